@@ -1,0 +1,5 @@
+"""The built-in tasks, registered with Gymnasium under ``sb3_eil/...`` with their default experts.
+
+Each task module registers its env ids (``gymnasium.register``) and default experts
+(``sb3_eil.experts.register_expert``) when imported.
+"""

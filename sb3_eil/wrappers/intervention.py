@@ -1,0 +1,207 @@
+"""``InterventionWrapper``: gives any Gymnasium env an expert who may take over."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from sb3_eil.experts.base import Expert
+from sb3_eil.wrappers.gates import Gate, ThresholdGate
+
+MODES = ("gated", "label", "expert", "monitor")
+
+
+def check_probability(value: float, name: str) -> float:
+    """Validate a probability (``beta``)."""
+    if not 0.0 <= float(value) <= 1.0:
+        raise ValueError(f"{name}={value} is outside [0, 1]: it is a probability")
+    return float(value)
+
+
+class InterventionWrapper(gym.Wrapper):
+    """An env whose steps an expert may take over.
+
+    ``step(learner_action)`` executes the learner's action or the expert's, by mode:
+
+    - ``"gated"`` (EIL, HG-DAgger): the gate decides, step by step, who acts;
+    - ``"label"`` (DAgger): the learner acts; the expert labels every step and its action is
+      executed instead with probability ``beta``;
+    - ``"expert"`` (BC): the expert always acts;
+    - ``"monitor"`` (evaluation): the learner always acts; the gate still runs, and the
+      takeovers it would make are counted in ``would_takeovers``.
+
+    Every step's ``info`` has ``intervened`` (the expert's action was executed),
+    ``expert_sample`` (the step's action label came from the expert), ``takeover`` (a takeover
+    started this step), ``would_intervene`` (monitor mode: the gate would have the expert in
+    control), ``learner_action``, ``expert_action``, ``executed_action``, ``expert_cost`` (cost
+    of the learner's action, ``None`` when the expert has none) and, when the env has
+    ``action_masks()``, ``action_mask``: the mask of the state the action was taken in.
+
+    :param env: the env to wrap
+    :param expert: the expert (see :class:`sb3_eil.experts.Expert`)
+    :param gate: decides takeovers in gated and monitor modes; default
+        ``ThresholdGate(expert.default_threshold)`` when the expert has a cost and a threshold
+    :param mode: one of ``"gated"``, ``"label"``, ``"expert"``, ``"monitor"`` (settable later,
+        also through ``VecEnv.env_method("set_mode", mode)``)
+    :param expert_obs: ``env -> observation`` for the expert, where it differs from the
+        learner's (a pixel learner and a state-based expert); called before each step
+    :param beta: label mode's probability of executing the expert's action
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        expert: Expert,
+        gate: Gate | None = None,
+        mode: str = "gated",
+        expert_obs: Callable[[gym.Env], Any] | None = None,
+        beta: float = 0.0,
+    ) -> None:
+        super().__init__(env)
+        if not isinstance(expert, Expert):
+            raise TypeError(
+                f"expert must be an sb3_eil.experts.Expert, got {type(expert).__name__}; "
+                "wrap functions with CallableExpert(act_fn, cost_fn) or a model with PolicyExpert(model)"
+            )
+        self.expert = expert
+        if gate is None and expert.has_cost and expert.default_threshold is not None:
+            gate = ThresholdGate(expert.default_threshold)
+        if gate is not None and gate.needs_cost and not expert.has_cost:
+            raise ValueError(
+                f"{gate!r} needs the expert's cost, but {expert!r} has none: give the expert a cost "
+                "(CallableExpert(act_fn, cost_fn)) or use a gate that reads none (HumanGate)"
+            )
+        self.gate = gate
+        self.expert_obs = expert_obs
+        self._mode = "gated"
+        self.set_mode(mode)
+        self.beta = check_probability(beta, "beta")
+        self._rng = np.random.default_rng()
+        self._has_masks = _has_action_masks(env)
+        self._obs: Any = None
+        self._in_control = False
+        self.total_steps = 0
+        self.expert_samples = 0
+        self.takeovers = 0
+        self.would_takeovers = 0
+
+    # -- settings the algorithms switch -------------------------------------------------------
+    @property
+    def mode(self) -> str:
+        return self._mode
+
+    @mode.setter
+    def mode(self, mode: str) -> None:
+        self.set_mode(mode)
+
+    def set_mode(self, mode: str) -> None:
+        """Switch mode (``"gated"``, ``"label"``, ``"expert"`` or ``"monitor"``)."""
+        if mode not in MODES:
+            raise ValueError(f"mode={mode!r} is unknown: use one of {', '.join(map(repr, MODES))}")
+        if mode in ("gated", "monitor") and self.gate is None:
+            hint = "ThresholdGate(threshold)" if self.expert.has_cost else "HumanGate(pressed)"
+            raise ValueError(
+                f"mode={mode!r} needs a gate and none could be derived from {self.expert!r}: "
+                f"pass gate={hint} to InterventionWrapper"
+            )
+        self._mode = mode
+        self._in_control = False
+
+    def set_beta(self, beta: float) -> None:
+        """Set label mode's probability of executing the expert's action."""
+        self.beta = check_probability(beta, "beta")
+
+    def counters(self) -> dict[str, int]:
+        """Steps, expert samples, takeovers and would-be takeovers since construction."""
+        return {
+            "total_steps": self.total_steps,
+            "expert_samples": self.expert_samples,
+            "takeovers": self.takeovers,
+            "would_takeovers": self.would_takeovers,
+        }
+
+    # -- gymnasium API -------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        if self.gate is not None:
+            self.gate.reset(seed)
+        self.expert.reset()
+        self._in_control = False
+        self._obs = obs
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        if self._obs is None:
+            raise RuntimeError("InterventionWrapper.step() called before reset()")
+        learner_action = self._normalise(action)
+        mask = np.asarray(self.env.get_wrapper_attr("action_masks")(), dtype=bool) if self._has_masks else None
+        view = self.expert_obs(self.env) if self.expert_obs is not None else self._obs
+        expert_action = self._expert_action(view)
+        cost = self.expert.cost(view, learner_action) if self.expert.has_cost else None
+
+        was_in_control = self._in_control
+        if self._mode in ("gated", "monitor"):
+            self._in_control = self.gate(was_in_control, cost)  # type: ignore[misc]
+        intervened = {
+            "gated": self._in_control,
+            "monitor": False,
+            "label": bool(self._rng.random() < self.beta),
+            "expert": True,
+        }[self._mode]
+        expert_sample = intervened or self._mode == "label"
+        takeover = self._in_control and not was_in_control and self._mode == "gated"
+        would = self._in_control if self._mode == "monitor" else intervened
+
+        executed = expert_action if intervened else learner_action
+        obs, reward, terminated, truncated, info = self.env.step(executed)
+        self._obs = obs
+        self.total_steps += 1
+        self.expert_samples += int(expert_sample)
+        self.takeovers += int(takeover)
+        self.would_takeovers += int(self._mode == "monitor" and self._in_control and not was_in_control)
+        info.update(
+            intervened=intervened,
+            expert_sample=expert_sample,
+            takeover=takeover,
+            would_intervene=would,
+            learner_action=learner_action,
+            expert_action=expert_action,
+            executed_action=executed,
+            expert_cost=cost,
+        )
+        if mask is not None:
+            info["action_mask"] = mask
+        return obs, reward, terminated, truncated, info
+
+    # -- helpers --------------------------------------------------------------------------------
+    def _normalise(self, action: Any) -> Any:
+        """Discrete actions as plain ints (SB3 hands over 0-d or 1-element arrays)."""
+        if isinstance(self.action_space, spaces.Discrete):
+            arr = np.asarray(action)
+            if arr.size == 1 and np.issubdtype(arr.dtype, np.integer):
+                return int(arr.reshape(()))
+        return action
+
+    def _expert_action(self, view: Any) -> Any:
+        raw = self.expert.act(view)
+        action = self._normalise(raw)
+        if not self.action_space.contains(action):
+            raise ValueError(
+                f"expert {self.expert!r} returned action {raw!r}, which is not in the env's action "
+                f"space {self.action_space}: make its act(obs) return an element of that space"
+            )
+        return action
+
+
+def _has_action_masks(env: gym.Env) -> bool:
+    try:
+        env.get_wrapper_attr("action_masks")
+    except AttributeError:
+        return False
+    return True
