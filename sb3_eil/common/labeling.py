@@ -11,6 +11,7 @@ was executed at step ``t``. Each step gets bit flags:
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from numbers import Integral, Real
@@ -62,7 +63,7 @@ def segments(intervened: np.ndarray) -> list[tuple[int, int, bool]]:
         return []
     change = np.flatnonzero(intervened[1:] != intervened[:-1]) + 1
     bounds = np.concatenate(([0], change, [n]))
-    return [(int(a), int(b), bool(intervened[a])) for a, b in zip(bounds[:-1], bounds[1:])]
+    return [(int(a), int(b), bool(intervened[a])) for a, b in itertools.pairwise(bounds)]
 
 
 def label_episode(

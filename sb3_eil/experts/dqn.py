@@ -36,7 +36,9 @@ class DQNExpert(Expert):
         self.n_actions = int(model.action_space.n)
 
     @classmethod
-    def load(cls, path: str | os.PathLike, cost: CostKind = "value", default_threshold: float | None = None, **kwargs: Any) -> DQNExpert:
+    def load(
+        cls, path: str | os.PathLike, cost: CostKind = "value", default_threshold: float | None = None, **kwargs: Any
+    ) -> DQNExpert:
         """Load any SB3 DQN zip; ``buffer_size=1`` so no replay buffer is allocated."""
         model = DQN.load(path, buffer_size=1, device=kwargs.pop("device", "cpu"), **kwargs)
         return cls(model, cost=cost, default_threshold=default_threshold)
