@@ -109,3 +109,21 @@ def label_episode(
 def label_all(n_steps: int) -> np.ndarray:
     """Labels for an episode in which the expert labelled every step (DAgger, BC)."""
     return np.full(n_steps, INTERVENTION, dtype=np.uint8)
+
+
+def settled_steps(intervened: Sequence[bool] | np.ndarray, alpha_l: Alpha = 15, alpha_e: Alpha = 0) -> int:
+    """How many leading steps of an *open* episode have labels that later steps cannot change.
+
+    Used to aggregate data while an episode is still running (the fully online setting): the
+    last ``alpha_l`` learner steps may still turn BAD if the expert takes over, a fractional
+    alpha depends on the final segment length, and a takeover shorter than ``alpha_e`` may still
+    gain BAD steps.
+    """
+    runs = segments(np.asarray(intervened, dtype=bool))
+    if not runs:
+        return 0
+    start, stop, expert = runs[-1]
+    if expert:
+        final = alpha_e == 0 or (isinstance(alpha_e, Integral) and stop - start >= alpha_e)
+        return stop if final else start
+    return max(start, stop - int(alpha_l)) if isinstance(alpha_l, Integral) else start

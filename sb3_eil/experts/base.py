@@ -38,15 +38,17 @@ class Expert:
             "validation suboptimality; give it a cost function or use a HumanGate"
         )
 
-    def costs(self, obs: Any) -> np.ndarray:
+    def costs(self, obs: Any, n_actions: int | None = None) -> np.ndarray:
         """The cost of every discrete action in ``obs``, shape ``(n_actions,)``.
 
         The default loops over :meth:`cost`; experts with a vectorised score override it.
-        Requires :attr:`n_actions`.
+
+        :param obs: one observation (the expert's view)
+        :param n_actions: number of actions (default: the expert's own ``n_actions``)
         """
-        n_actions = getattr(self, "n_actions", None)
+        n_actions = n_actions or getattr(self, "n_actions", None)
         if n_actions is None:
-            raise NotImplementedError(f"{type(self).__name__} does not know its number of actions")
+            raise ValueError(f"{self!r} does not know its number of actions: pass n_actions")
         return np.array([self.cost(obs, a) for a in range(n_actions)], dtype=np.float64)
 
     def reset(self) -> None:
@@ -112,7 +114,7 @@ class LinearExpert(Expert):
         if self.theta.ndim != 1:
             raise ValueError(f"theta must be a vector of feature weights, got shape {self.theta.shape}")
 
-    def costs(self, obs: Any) -> np.ndarray:
+    def costs(self, obs: Any, n_actions: int | None = None) -> np.ndarray:
         features = np.asarray(obs, dtype=np.float64)
         if features.ndim != 2 or features.shape[1] != len(self.theta):
             raise ValueError(

@@ -49,7 +49,7 @@ class DQNExpert(Expert):
         with th.no_grad():
             return self.model.q_net(obs_tensor)[0].cpu().numpy().astype(np.float64)
 
-    def costs(self, obs: Any) -> np.ndarray:
+    def costs(self, obs: Any, n_actions: int | None = None) -> np.ndarray:
         q = self.q_values(obs)
         return q.max() - q if self.cost_kind == "advantage" else -q
 

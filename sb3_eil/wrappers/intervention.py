@@ -81,7 +81,7 @@ class InterventionWrapper(gym.Wrapper):
         self.set_mode(mode)
         self.beta = check_probability(beta, "beta")
         self._rng = np.random.default_rng()
-        self._has_masks = _has_action_masks(env)
+        self._has_masks = has_wrapper_attr(env, "action_masks")
         self._obs: Any = None
         self._in_control = False
         self.total_steps = 0
@@ -108,8 +108,9 @@ class InterventionWrapper(gym.Wrapper):
                 f"mode={mode!r} needs a gate and none could be derived from {self.expert!r}: "
                 f"pass gate={hint} to InterventionWrapper"
             )
+        if mode != self._mode:
+            self._in_control = False
         self._mode = mode
-        self._in_control = False
 
     def set_beta(self, beta: float) -> None:
         """Set label mode's probability of executing the expert's action."""
@@ -199,9 +200,10 @@ class InterventionWrapper(gym.Wrapper):
         return action
 
 
-def _has_action_masks(env: gym.Env) -> bool:
+def has_wrapper_attr(env: gym.Env, name: str) -> bool:
+    """Whether ``env`` or one of the envs it wraps has attribute ``name``."""
     try:
-        env.get_wrapper_attr("action_masks")
+        env.get_wrapper_attr(name)
     except AttributeError:
         return False
     return True

@@ -1,0 +1,14 @@
+"""Behavioural cloning: the expert always drives; its actions are fitted with ``l_C``."""
+
+from __future__ import annotations
+
+from sb3_eil.common.base import InterventionAlgorithm
+
+
+class BC(InterventionAlgorithm):
+    """BC: every iteration is one more expert episode; every step is INTERVENTION.
+
+    Options: see :class:`~sb3_eil.common.base.InterventionAlgorithm`.
+    """
+
+    wrapper_mode = "expert"

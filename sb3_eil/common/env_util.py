@@ -1,0 +1,92 @@
+"""How the constructor reads its first argument, and what env it learns on."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+from gymnasium import spaces
+from stable_baselines3.common.preprocessing import is_image_space
+from stable_baselines3.common.vec_env import VecEnv
+
+from sb3_eil.experts.registry import known_experts, make_expert
+from sb3_eil.wrappers.intervention import InterventionWrapper
+
+
+def split_policy_and_env(policy: Any, env: Any, policy_aliases: dict[str, type]) -> tuple[Any, Any]:
+    """``EIL(env)``, ``EIL("env-id")`` and ``EIL("MlpPolicy", env)`` all work.
+
+    The first argument is the env when it is a ``gym.Env`` / ``VecEnv``, or a string that is not
+    a policy alias (an env id); otherwise it is the policy.
+    """
+    first_is_env = isinstance(policy, gym.Env | VecEnv) or (isinstance(policy, str) and policy not in policy_aliases)
+    if first_is_env:
+        if env is not None:
+            raise ValueError(f"got an env twice: {policy!r} as the first argument and env={env!r}")
+        return None, policy
+    return policy, env
+
+
+def intervention_env(env: Any) -> gym.Env | VecEnv:
+    """The env to learn on: an env id gets its default expert; a bare env is checked for a wrapper.
+
+    :param env: an env id, a ``gym.Env`` or a ``VecEnv``
+    """
+    if isinstance(env, str):
+        return InterventionWrapper(gym.make(env), _default_expert(env))
+    if isinstance(env, VecEnv):
+        if not all(env.env_is_wrapped(InterventionWrapper)):
+            raise ValueError(
+                "the VecEnv's envs have no InterventionWrapper: build them as "
+                "make_vec_env(lambda: InterventionWrapper(gym.make(env_id), expert, gate), n_envs=...)"
+            )
+        return env
+    if _is_wrapped(env):
+        return env
+    spec_id = env.spec.id if env.spec is not None else None
+    if spec_id is None:
+        raise ValueError(_how_to_wrap(repr(env)))
+    return InterventionWrapper(env, _default_expert(spec_id))
+
+
+def check_action_space(action_space: spaces.Space, algorithm: str) -> None:
+    """These algorithms rank a finite set of actions."""
+    if not isinstance(action_space, spaces.Discrete):
+        raise ValueError(
+            f"{algorithm} needs a discrete action space (Discrete(n)), got {action_space}: the policy is "
+            "argmin_a Q(s, a) over a finite set. Discretise the controls into a library of motion "
+            "primitives (as sb3_eil/RightTurn-v0 does) or a few fixed actions (as sb3_eil/CarRacingSteer-v0)"
+        )
+
+
+def default_policy(observation_space: spaces.Space, metadata: dict[str, Any]) -> str:
+    """``ActionFeaturePolicy`` where the env declares per-action features, ``CnnPolicy`` for images,
+    ``MultiInputPolicy`` for dicts, else ``MlpPolicy``."""
+    if metadata.get("action_features"):
+        return "ActionFeaturePolicy"
+    if isinstance(observation_space, spaces.Dict):
+        return "MultiInputPolicy"
+    if is_image_space(observation_space):
+        return "CnnPolicy"
+    return "MlpPolicy"
+
+
+def _is_wrapped(env: gym.Env) -> bool:
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, InterventionWrapper):
+            return True
+        env = env.env
+    return False
+
+
+def _default_expert(env_id: str):
+    if env_id not in known_experts():
+        raise ValueError(_how_to_wrap(repr(env_id)))
+    return make_expert(env_id)
+
+
+def _how_to_wrap(what: str) -> str:
+    return (
+        f"{what} has no InterventionWrapper and no known default expert (known: {', '.join(known_experts()) or 'none'}): "
+        "wrap it yourself, e.g. InterventionWrapper(env, CallableExpert(act_fn, cost_fn), ThresholdGate(threshold))"
+    )

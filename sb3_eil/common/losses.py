@@ -1,0 +1,121 @@
+"""The relaxed losses of the paper's section 4.2, and the objective of eq. (14).
+
+Each constraint of section 4.1 becomes a hinge with margin ``m`` (the paper's hinges have none;
+with ``m = 0`` a zero-initialised ``Q`` gets no gradient from the strict inequalities):
+
+- GOOD, ``Q(s, a) <= B``:  ``max(0, Q(s, a) - B + m)``  (eq. 11)
+- BAD,  ``Q(s, a) > B``:   ``max(0, B - Q(s, a) + m)``  (eq. 12)
+- INTERVENTION, ``Q(s, a_E) < Q(s, a')``: ``sum_{a' != a_E} max(0, Q(s, a_E) - Q(s, a') + m)``
+  over the available actions (eq. 13), or cross-entropy over ``-Q`` as an alternative.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, NamedTuple
+
+import torch as th
+import torch.nn.functional as F
+
+from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
+
+ClassificationLoss = Literal["hinge", "cross_entropy"]
+
+
+def bounds_loss(q_sa: th.Tensor, labels: th.Tensor, bound: float = 0.0, margin: float = 1.0) -> th.Tensor:
+    """Per-sample bounds hinge ``l_B``: eq. (11) on GOOD rows, eq. (12) on BAD rows, 0 elsewhere.
+
+    :param q_sa: ``Q(s, a)`` of the executed action, shape ``(batch,)``
+    :param labels: ``uint8`` label bits, shape ``(batch,)``
+    :param bound: the level set ``B``
+    :param margin: the hinge margin ``m``
+    """
+    good = (labels & int(GOOD)) > 0
+    bad = (labels & int(BAD)) > 0
+    return th.where(good, F.relu(q_sa - bound + margin), 0.0) + th.where(bad, F.relu(bound - q_sa + margin), 0.0)
+
+
+def ranking_loss(
+    q_values: th.Tensor, expert_actions: th.Tensor, margin: float = 1.0, action_masks: th.Tensor | None = None
+) -> th.Tensor:
+    """Per-sample ranking hinge ``l_C`` (eq. 13): ``sum_{a' != a_E} max(0, Q(s, a_E) - Q(s, a') + m)``.
+
+    Masked (unavailable) actions are left out, so equivalent actions are not forced apart.
+
+    :param q_values: ``Q(s, .)``, shape ``(batch, n_actions)``
+    :param expert_actions: ``a_E``, shape ``(batch,)``
+    :param margin: the hinge margin ``m``
+    :param action_masks: ``True`` where an action is available, shape ``(batch, n_actions)``
+    """
+    q_expert = q_values.gather(1, expert_actions.long().view(-1, 1))
+    hinge = F.relu(q_expert - q_values + margin)
+    others = th.ones_like(hinge, dtype=th.bool).scatter(1, expert_actions.long().view(-1, 1), False)
+    if action_masks is not None:
+        others &= action_masks
+    return (hinge * others).sum(dim=1)
+
+
+def cross_entropy_loss(
+    q_values: th.Tensor, expert_actions: th.Tensor, action_masks: th.Tensor | None = None
+) -> th.Tensor:
+    """Per-sample cross-entropy of ``a_E`` under ``softmax(-Q)`` over the available actions."""
+    logits = -q_values
+    if action_masks is not None:
+        logits = logits.masked_fill(~action_masks, float("-inf"))
+    return F.cross_entropy(logits, expert_actions.long(), reduction="none")
+
+
+class Objective(NamedTuple):
+    """The value of eq. (14) on a batch and its parts."""
+
+    loss: th.Tensor
+    bounds: th.Tensor
+    classification: th.Tensor
+
+
+def objective(
+    q_values: th.Tensor,
+    actions: th.Tensor,
+    expert_actions: th.Tensor,
+    labels: th.Tensor,
+    n_bounds: int,
+    n_intervention: int,
+    lam: float = 1.0,
+    bound: float = 0.0,
+    margin: float = 1.0,
+    classification_loss: ClassificationLoss = "hinge",
+    action_masks: th.Tensor | None = None,
+    scale: float = 1.0,
+) -> Objective:
+    """Eq. (14): one mean of ``l_B`` over GOOD and BAD rows plus ``lam`` times one mean of ``l_C``
+    over INTERVENTION rows.
+
+    Each sample is weighted by 1/|its set| (``n_bounds``, ``n_intervention``: the sizes of the
+    sets in the whole training data), so a minibatch drawn uniformly from ``N`` rows with
+    ``scale = N / batch_size`` is an unbiased estimate of the full objective; with the whole
+    data as one batch and ``scale = 1`` it is exact. An empty set contributes 0.
+
+    :param q_values: ``Q(s, .)``, shape ``(batch, n_actions)``
+    :param actions: executed actions (the ``a`` of GOOD and BAD rows)
+    :param expert_actions: the expert's actions (the ``a_E`` of INTERVENTION rows)
+    :param labels: ``uint8`` label bits
+    :param n_bounds: number of GOOD or BAD rows in the training data
+    :param n_intervention: number of INTERVENTION rows in the training data
+    :param lam: weight of the classification term
+    :param bound: the level set ``B``
+    :param margin: the hinge margin ``m``
+    :param classification_loss: ``"hinge"`` (eq. 13) or ``"cross_entropy"``
+    :param action_masks: available actions, ``True`` = available
+    :param scale: ``N / batch_size`` for a minibatch estimate
+    """
+    q_sa = q_values.gather(1, actions.long().view(-1, 1)).squeeze(1)
+    l_b = bounds_loss(q_sa, labels, bound, margin).sum() * (scale / n_bounds) if n_bounds else q_values.new_zeros(())
+    if n_intervention:
+        expert_rows = (labels & int(INTERVENTION)) > 0
+        if classification_loss == "hinge":
+            per_sample = ranking_loss(q_values, expert_actions, margin, action_masks)
+        else:
+            per_sample = cross_entropy_loss(q_values, expert_actions, action_masks)
+        l_c = th.where(expert_rows, per_sample, 0.0).sum() * (scale / n_intervention)
+    else:
+        l_c = q_values.new_zeros(())
+    return Objective(l_b + lam * l_c, l_b, l_c)

@@ -1,0 +1,205 @@
+"""Greedy cost-minimising policies: ``pi(s) = argmin_a Q(s, a)`` over the unmasked actions.
+
+``Q`` is a learned cost, not a Bellman value (the paper's section 4.1), so there is no target
+network and no exploration: the learner always executes its greedy action and the expert's
+takeovers provide the off-policy states.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.torch_layers import (
+    BaseFeaturesExtractor,
+    CombinedExtractor,
+    FlattenExtractor,
+    NatureCNN,
+    create_mlp,
+)
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from torch import nn
+
+
+def greedy(q_values: th.Tensor, action_masks: th.Tensor | None = None) -> th.Tensor:
+    """``argmin_a Q(s, a)`` per row, leaving out masked (unavailable) actions."""
+    if action_masks is not None:
+        q_values = q_values.masked_fill(~action_masks, float("inf"))
+    return q_values.argmin(dim=1)
+
+
+class QPolicy(BasePolicy):
+    """A cost network ``Q(s, .)`` with one output per discrete action, and its greedy policy.
+
+    :param observation_space: observation space
+    :param action_space: a ``Discrete`` action space
+    :param lr_schedule: learning-rate schedule
+    :param net_arch: hidden layer sizes between the features and the costs (``[]``: linear head)
+    :param activation_fn: activation between hidden layers
+    :param features_extractor_class: features extractor (``FlattenExtractor``, ``NatureCNN``, ...)
+    :param features_extractor_kwargs: its keyword arguments
+    :param normalize_images: divide image observations by 255
+    :param optimizer_class: optimizer of the refit
+    :param optimizer_kwargs: its keyword arguments (besides the learning rate)
+    """
+
+    action_space: spaces.Discrete
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Discrete,
+        lr_schedule: Schedule,
+        net_arch: list[int] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        features_extractor_class: type[BaseFeaturesExtractor] = FlattenExtractor,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor_class,
+            features_extractor_kwargs,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            normalize_images=normalize_images,
+        )
+        self.net_arch = [64, 64] if net_arch is None else list(net_arch)
+        self.activation_fn = activation_fn
+        self.features_extractor = self.make_features_extractor()
+        self.q_net = self.make_q_net()
+        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+
+    def make_q_net(self) -> nn.Module:
+        """The head from features to one cost per action."""
+        layers = create_mlp(
+            self.features_extractor.features_dim, int(self.action_space.n), self.net_arch, self.activation_fn
+        )
+        return nn.Sequential(*layers)
+
+    def forward(self, obs: PyTorchObs) -> th.Tensor:
+        """``Q(s, .)``, shape ``(batch, n_actions)``."""
+        return self.q_net(self.extract_features(obs, self.features_extractor))
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
+        return greedy(self(observation))
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+        action_masks: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """SB3's ``predict``, plus ``action_masks`` (sb3-contrib's convention: True = available).
+
+        The policy is greedy whatever ``deterministic`` says.
+        """
+        if action_masks is None:
+            return super().predict(observation, state, episode_start, deterministic)
+        self.set_training_mode(False)
+        obs_tensor, vectorized = self.obs_to_tensor(observation)
+        masks = th.as_tensor(np.asarray(action_masks, dtype=bool), device=self.device).reshape(-1, self.action_space.n)
+        with th.no_grad():
+            actions = greedy(self(obs_tensor), masks).cpu().numpy()
+        return (actions if vectorized else actions.squeeze(axis=0)), state
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(net_arch=self.net_arch, activation_fn=self.activation_fn)
+        return data
+
+
+class MlpPolicy(QPolicy):
+    """``Q`` as an MLP over the flattened observation (default ``net_arch=[64, 64]``)."""
+
+
+class CnnPolicy(QPolicy):
+    """``Q`` on image observations: SB3's ``NatureCNN`` then a linear head (``net_arch=[]``)."""
+
+    def __init__(
+        self, observation_space: spaces.Space, action_space: spaces.Discrete, lr_schedule: Schedule, **kwargs: Any
+    ):
+        kwargs.setdefault("features_extractor_class", NatureCNN)
+        kwargs.setdefault("net_arch", [])
+        super().__init__(observation_space, action_space, lr_schedule, **kwargs)
+
+
+class MultiInputPolicy(QPolicy):
+    """``Q`` on ``Dict`` observations: SB3's ``CombinedExtractor`` then an MLP."""
+
+    def __init__(
+        self, observation_space: spaces.Space, action_space: spaces.Discrete, lr_schedule: Schedule, **kwargs: Any
+    ):
+        kwargs.setdefault("features_extractor_class", CombinedExtractor)
+        super().__init__(observation_space, action_space, lr_schedule, **kwargs)
+
+
+class LinearPolicy(QPolicy):
+    """A linear head on the features: ``Q(s, a) = w_a . phi(s) + b_a``.
+
+    With ``ExpertFeaturesExtractor`` (the DQN expert's hidden layer) this is the paper's
+    CarRacing learner (8 x 3 weights + 3 biases).
+    """
+
+    def __init__(
+        self, observation_space: spaces.Space, action_space: spaces.Discrete, lr_schedule: Schedule, **kwargs: Any
+    ):
+        if kwargs.get("net_arch"):
+            raise ValueError(f"LinearPolicy has no hidden layers, got net_arch={kwargs['net_arch']}; use MlpPolicy")
+        kwargs["net_arch"] = []
+        super().__init__(observation_space, action_space, lr_schedule, **kwargs)
+
+
+class ActionFeaturesExtractor(BaseFeaturesExtractor):
+    """Passes the per-action feature matrix ``(batch, n_actions, d)`` through unchanged."""
+
+    def __init__(self, observation_space: spaces.Box) -> None:
+        super().__init__(observation_space, features_dim=int(observation_space.shape[-1]))
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        return observations
+
+
+def check_action_features(observation_space: spaces.Space, action_space: spaces.Space) -> None:
+    """Raise unless observations are ``(n_actions, d)`` per-action feature matrices."""
+    n = getattr(action_space, "n", None)
+    shape = getattr(observation_space, "shape", None)
+    if not isinstance(observation_space, spaces.Box) or shape is None or len(shape) != 2 or shape[0] != n:
+        raise ValueError(
+            f"ActionFeaturePolicy needs observations of shape (n_actions, d) = ({n}, d), row a holding "
+            f"the features f(s, a); got {observation_space}. Use MlpPolicy for a plain observation vector"
+        )
+
+
+class ActionFeaturePolicy(QPolicy):
+    """The paper's function class: ``Q(s, a) = theta . f(s, a)`` on per-action features.
+
+    The observation is the matrix ``f`` of shape ``(n_actions, d)``. There is no separate bias
+    (as in the paper, a bias is a constant feature); with ``net_arch`` non-empty a small MLP
+    (also without biases) maps each ``f(s, a)`` to its cost. With one-hot features it is tabular.
+
+    :param net_arch: hidden layers of the MLP over ``f(s, a)`` (default ``[]``: linear)
+    """
+
+    def __init__(
+        self, observation_space: spaces.Space, action_space: spaces.Discrete, lr_schedule: Schedule, **kwargs: Any
+    ):
+        check_action_features(observation_space, action_space)
+        kwargs.setdefault("net_arch", [])
+        kwargs["features_extractor_class"] = ActionFeaturesExtractor
+        super().__init__(observation_space, action_space, lr_schedule, **kwargs)
+
+    def make_q_net(self) -> nn.Module:
+        layers = create_mlp(self.features_extractor.features_dim, 1, self.net_arch, self.activation_fn, with_bias=False)
+        return nn.Sequential(*layers, nn.Flatten(start_dim=-2))
+
+    def extract_features(self, obs: PyTorchObs, features_extractor: BaseFeaturesExtractor) -> th.Tensor:
+        return features_extractor(obs.float())  # type: ignore[union-attr]

@@ -1,0 +1,3 @@
+from sb3_eil.dagger.dagger import DAgger
+
+__all__ = ["DAgger"]

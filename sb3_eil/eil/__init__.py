@@ -1,0 +1,3 @@
+from sb3_eil.eil.eil import EIL
+
+__all__ = ["EIL"]

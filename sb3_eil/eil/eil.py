@@ -1,0 +1,77 @@
+"""Expert Intervention Learning (Spencer et al. 2021, Algorithm 1)."""
+
+from __future__ import annotations
+
+from typing import Any, TypeVar
+
+import numpy as np
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+
+from sb3_eil.common.base import InterventionAlgorithm
+from sb3_eil.common.labeling import Alpha, check_alpha, label_episode, settled_steps
+from sb3_eil.common.losses import ClassificationLoss
+from sb3_eil.common.policies import QPolicy
+
+SelfEIL = TypeVar("SelfEIL", bound="EIL")
+
+
+class EIL(InterventionAlgorithm):
+    """EIL: learn a cost ``Q`` from when the expert takes over *and* from when it does not.
+
+    The learner drives; the expert takes over when the gate fires. Learner steps the expert let
+    pass are GOOD (``Q <= B``), the last ``alpha_l`` before a takeover and the first ``alpha_e``
+    of it are BAD (``Q > B``), expert steps are INTERVENTION (``Q(s, a_E) < Q(s, a')``); the
+    objective is ``mean l_B + lam * mean l_C`` over all aggregated data (eq. 14). ``lam=0``
+    learns from implicit feedback only (Corollary 1: e-stop style disengagements).
+
+    :param policy: policy class or alias, or the env as the first argument (see the base class)
+    :param env: an intervention env, a VecEnv of them, or an env id with a default expert
+    :param alpha_l: learner steps before a takeover labelled BAD (int), or a fraction of the
+        segment (float in [0, 1]); the paper uses the MPC horizon, 15
+    :param alpha_e: first expert steps of a takeover also labelled BAD (the paper: 0)
+    :param lam: weight of the classification (explicit feedback) term
+    :param bound: the level set ``B`` (the paper: 0)
+    :param margin: hinge margin ``m``
+    :param classification_loss: ``"hinge"`` (eq. 13) or ``"cross_entropy"``
+    :param kwargs: the shared options of :class:`~sb3_eil.common.base.InterventionAlgorithm`
+    """
+
+    def __init__(
+        self,
+        policy: str | type[QPolicy] | GymEnv | None = None,
+        env: GymEnv | str | None = None,
+        alpha_l: Alpha = 15,
+        alpha_e: Alpha = 0,
+        lam: float = 1.0,
+        bound: float = 0.0,
+        margin: float = 1.0,
+        classification_loss: ClassificationLoss = "hinge",
+        **kwargs: Any,
+    ) -> None:
+        self.alpha_l = check_alpha(alpha_l, "alpha_l")
+        self.alpha_e = check_alpha(alpha_e, "alpha_e")
+        if lam < 0:
+            raise ValueError(f"lam={lam} is negative: it weighs the classification term, use lam >= 0")
+        self.lam = lam
+        self.bound = bound
+        super().__init__(policy, env, margin=margin, classification_loss=classification_loss, **kwargs)
+
+    def label_steps(self, intervened: np.ndarray, failed: bool) -> np.ndarray:
+        return label_episode(intervened, self.alpha_l, self.alpha_e, failed)
+
+    def settled_steps(self, intervened: np.ndarray) -> int:
+        return settled_steps(intervened, self.alpha_l, self.alpha_e)
+
+    def learn(
+        self: SelfEIL,
+        total_timesteps: int | None = None,
+        callback: MaybeCallback = None,
+        log_interval: int = 1,
+        tb_log_name: str = "EIL",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+        n_iterations: int | None = None,
+    ) -> SelfEIL:
+        return super().learn(
+            total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar, n_iterations
+        )
