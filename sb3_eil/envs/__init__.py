@@ -3,3 +3,5 @@
 Each task module registers its env ids (``gymnasium.register``) and default experts
 (``sb3_eil.experts.register_expert``) when imported.
 """
+
+import sb3_eil.envs.counter_example  # noqa: F401
