@@ -45,3 +45,44 @@ def _action_masks(self) -> np.ndarray:
 
 class MaskedCounterEnv(CounterEnv):
     action_masks = _action_masks
+
+
+class LaneEnv(gym.Env):
+    """Lane keeping in one dimension, with per-action features (the tests' own small task).
+
+    The car drifts right by ``drift`` per step; steering ``a - 1`` in {-1, 0, 1} moves it by
+    ``0.3 (a - 1)``. Row ``a`` of the observation is ``f(s, a) = [|y'|, |a - 1|, 1]`` with ``y'``
+    the predicted offset after action ``a``. Leaving the lane (``|y| > 2``) terminates (a failure).
+    """
+
+    metadata = {"render_modes": [], "action_features": True}
+    drift = 0.15
+
+    def __init__(self, length: int = 40) -> None:
+        self.length = length
+        self.observation_space = spaces.Box(-10.0, 10.0, shape=(3, 3), dtype=np.float32)
+        self.action_space = spaces.Discrete(3)
+        self.y = 0.0
+        self.t = 0
+
+    def _obs(self) -> np.ndarray:
+        steer = np.array([-1.0, 0.0, 1.0])
+        return np.stack([np.abs(self.y + 0.3 * steer + self.drift), np.abs(steer), np.ones(3)], axis=1).astype(
+            np.float32
+        )
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.y = float(self.np_random.uniform(-0.5, 0.5))
+        self.t = 0
+        return self._obs(), {}
+
+    def step(self, action):
+        self.y += 0.3 * (int(action) - 1) + self.drift + float(self.np_random.normal(0.0, 0.02))
+        self.t += 1
+        off_road = abs(self.y) > 2.0
+        return self._obs(), -abs(self.y), off_road, self.t >= self.length and not off_road, {}
+
+
+LANE_THETA_E = np.array([1.0, 0.05, 0.0])
+LANE_THRESHOLD = 0.5

@@ -38,7 +38,7 @@ from stable_baselines3.common.type_aliases import (
     TrainFreq,
     TrainFrequencyUnit,
 )
-from stable_baselines3.common.utils import should_collect_more_steps
+from stable_baselines3.common.utils import configure_logger, should_collect_more_steps
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_eil.common.buffers import InterventionBuffer, InterventionSamples, atomic_pickle, stack_obs
@@ -212,7 +212,8 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         self.classification_loss = classification_loss
         self.l2 = l2
         self.keep_best = keep_best
-        self.validation_set = validation_set
+        # an int is a setting (saved); a ValidationSet is data (kept out of the zip)
+        self.validation_set = None if isinstance(validation_set, ValidationSet) else validation_set
         self.validation_seed = validation_seed
         self.label_failures = label_failures
         # progress, saved with the model
@@ -259,7 +260,6 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         # experts, validation data and env handles stay out of the zip
         return [
             *super()._excluded_save_params(),
-            "validation_set",
             "initial_parameters",
             "_validation",
             "_best",
@@ -327,7 +327,8 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
 
         iterations = 0
         while (self.num_timesteps < total_timesteps) if n_iterations is None else (iterations < n_iterations):
-            if not self._iterate(callback, self.train_freq, log_interval, total_timesteps=total_timesteps):
+            step_budget = total_timesteps if n_iterations is None else None
+            if not self._iterate(callback, self.train_freq, log_interval, total_timesteps=step_budget):
                 break
             iterations += 1
         return self._finish(callback)
@@ -465,6 +466,8 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         :param gradient_steps: minibatch steps (ignored when ``n_epochs`` is set)
         :param batch_size: minibatch size; the whole data when it is smaller
         """
+        if not hasattr(self, "_logger"):  # a refit outside learn(), e.g. on loaded data
+            self.set_logger(configure_logger(self.verbose, None, "", reset_num_timesteps=False))
         buffer = self.replay_buffer
         rows = buffer.rows(None if self.aggregate else self.n_refits)
         if self.reinit:

@@ -79,3 +79,46 @@ def collect_validation_set(
         np.asarray(actions, dtype=np.int64),
         np.asarray(masks) if has_masks else None,
     )
+
+
+def evaluate_interventions(model: Any, env: gym.Env, n_episodes: int = 5, seed: int = 0) -> dict[str, float]:
+    """Run the learner alone (the wrapper in monitor mode) and count the takeovers it would get.
+
+    :param model: anything with ``predict(obs, deterministic=True, action_masks=...)``
+    :param env: an ``InterventionWrapper`` env; its mode is set to ``"monitor"`` for the run and
+        restored afterwards
+    :param n_episodes: episodes; episode ``k`` is reset with ``seed + k``
+    :param seed: first seed
+    :return: ``takeovers`` (would-be takeovers in all), ``takeover_rate`` (per step, of steps the
+        gate would have the expert in control), ``failures`` (terminations without success),
+        ``steps`` and ``mean_reward`` (per episode)
+    """
+    previous = env.get_wrapper_attr("mode")
+    set_mode = env.get_wrapper_attr("set_mode")
+    set_mode("monitor")
+    has_masks = has_wrapper_attr(env, "action_masks")
+    would_takeovers_before = env.get_wrapper_attr("would_takeovers")
+    would_steps = failures = steps = 0
+    total_reward = 0.0
+    try:
+        for k in range(n_episodes):
+            obs, _ = env.reset(seed=seed + k)
+            done = False
+            while not done:
+                masks = env.get_wrapper_attr("action_masks")() if has_masks else None
+                action, _ = model.predict(obs, deterministic=True, action_masks=masks)
+                obs, reward, terminated, truncated, info = env.step(action)
+                steps += 1
+                total_reward += float(reward)
+                would_steps += int(info["would_intervene"])
+                done = terminated or truncated
+                failures += int(terminated and not info.get("is_success", False))
+    finally:
+        set_mode(previous)
+    return {
+        "takeovers": float(env.get_wrapper_attr("would_takeovers") - would_takeovers_before),
+        "takeover_rate": would_steps / max(steps, 1),
+        "failures": float(failures),
+        "steps": float(steps),
+        "mean_reward": total_reward / max(n_episodes, 1),
+    }

@@ -75,7 +75,9 @@ class CounterExampleEnv(gym.Env):
         obs[[LEFT, RIGHT], [2 * self.state + LEFT, 2 * self.state + RIGHT]] = 1.0
         return obs
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         self.state = S0
         return self.observation(), {"state": self.state}

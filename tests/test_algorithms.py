@@ -1,0 +1,360 @@
+"""EIL, HG-DAgger, DAgger and BC: behaviour on the counter-example and a lane-keeping task,
+SB3 integration (save/load, buffers, TensorBoard, VecEnv, callbacks) and bad input."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from scripted import LANE_THETA_E, LANE_THRESHOLD, CounterEnv, LaneEnv
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_util import make_vec_env
+
+from sb3_eil import BC, EIL, DAgger, HGDAgger
+from sb3_eil.common.evaluation import evaluate_interventions
+from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION, label_episode
+from sb3_eil.common.policies import ActionFeaturePolicy, MlpPolicy
+from sb3_eil.envs.counter_example import LEFT, RIGHT, S0, S1, counter_example_expert
+from sb3_eil.experts import CallableExpert, LinearExpert
+from sb3_eil.wrappers import InterventionWrapper, ThresholdGate
+
+COUNTER = "sb3_eil/CounterExample-v0"
+G, B, I = int(GOOD), int(BAD), int(INTERVENTION)
+
+
+def tabular(q_s0: tuple[float, float], q_s1: tuple[float, float]) -> list[float]:
+    """Weights of the tabular ActionFeaturePolicy on the counter-example: theta[2 s + a] = Q(s, a)."""
+    return [*q_s0, *q_s1, 0.0, 0.0, 0.0, 0.0]
+
+
+TRAP = tabular((-1.0, 0.0), (0.0, 0.0))  # prefers Left at s0: straight into s1
+
+
+def lane_env():
+    return InterventionWrapper(LaneEnv(), LinearExpert(LANE_THETA_E, default_threshold=LANE_THRESHOLD))
+
+
+# -- the counter-example (Appendix B) ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("policy", "l_b", "l_c"),
+    [((LEFT, LEFT), 2, 0), ((LEFT, RIGHT), 2, 1), ((RIGHT, LEFT), 0, 0), ((RIGHT, RIGHT), 0, 0)],
+)
+def test_counter_example_policies_have_the_appendix_losses(policy, l_b, l_c):
+    env = InterventionWrapper(gym.make(COUNTER), counter_example_expert())
+    env.reset(seed=0)
+    intervened, misclassified, done = [], 0, False
+    while not done:
+        state = env.unwrapped.state
+        proposal = policy[state] if state in (S0, S1) else LEFT
+        _, _, terminated, truncated, info = env.step(proposal)
+        intervened.append(info["intervened"])
+        misclassified += int(info["intervened"] and proposal != info["expert_action"])
+        done = terminated or truncated
+    labels = label_episode(intervened, alpha_l=1, alpha_e=1)
+    assert int(np.count_nonzero(labels & BAD)) == l_b
+    assert misclassified == l_c
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_eil_stops_being_intervened_on_and_hg_dagger_does_not(seed):
+    eil = EIL(COUNTER, alpha_l=1, alpha_e=1, n_demo_episodes=0, initial_parameters=TRAP, seed=seed)
+    eil.learn(n_iterations=8)
+    interventions = [h["interventions"] for h in eil.history]
+    assert interventions[0] == 1  # started in the trap
+    assert interventions[3:] == [0] * 5  # free of interventions within three iterations, and stays so
+    assert eil.predict(gym.make(COUNTER).reset()[0])[0] == RIGHT
+
+    hg = HGDAgger(COUNTER, n_demo_episodes=0, initial_parameters=TRAP, seed=seed)
+    hg.learn(n_iterations=8)
+    assert [h["interventions"] for h in hg.history] == [1] * 8
+    # it did learn the recovery: Left at s1
+    s1 = np.zeros((2, 8), dtype=np.float32)
+    s1[[0, 1], [2 * S1, 2 * S1 + 1]] = 1
+    assert hg.predict(s1)[0] == LEFT
+
+
+def test_counter_example_labels_in_the_buffer():
+    model = EIL(COUNTER, alpha_l=1, alpha_e=1, n_demo_episodes=0, initial_parameters=TRAP, seed=0)
+    model.learn(n_iterations=1)
+    buffer = model.replay_buffer
+    # s0 (learner Left, BAD) -> s1 (expert Left, BAD | INTERVENTION) -> s3 (learner, GOOD)
+    assert buffer.array("labels").tolist() == [B, B | I, G]
+    assert buffer.array("actions").tolist()[:2] == [LEFT, LEFT]
+    assert buffer.array("expert_actions").tolist()[:2] == [RIGHT, LEFT]
+    assert buffer.array("learner_actions").tolist()[0] == LEFT
+    assert model.expert_samples == 1 and model.num_timesteps == 3
+    assert model.history[0]["interventions"] == 1
+
+
+def test_learn_without_arguments_runs_24_iterations_after_one_demonstration():
+    model = EIL(COUNTER, alpha_l=1, alpha_e=1, seed=0).learn()
+    assert len(model.history) == 25 and model.history[0]["demonstration"]
+    assert [h["iteration"] for h in model.history] == list(range(1, 26))
+    # the demonstration (s0 R, s2) is expert data only
+    assert model.replay_buffer.array("labels")[:2].tolist() == [I, I]
+
+
+# -- a lane-keeping task: fewer expert samples than DAgger and BC ---------------------------------
+
+
+def samples_to_no_override(cls, seed, **kwargs):
+    """Expert samples spent until the learner alone gets no would-be takeover and no failure."""
+    model = cls(
+        lane_env(),
+        n_demo_episodes=0,
+        validation_set=None,
+        keep_best=False,
+        seed=seed,
+        initial_parameters=[0.0, 0.0, 0.0],
+        **kwargs,
+    )
+    for _ in range(10):
+        model.learn(n_iterations=1, reset_num_timesteps=False)
+        result = evaluate_interventions(model, lane_env(), n_episodes=3, seed=100)
+        if result["takeovers"] == 0 and result["failures"] == 0:
+            return model.expert_samples
+    return np.inf
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_eil_needs_fewer_expert_samples_than_dagger_and_bc(seed):
+    eil = samples_to_no_override(EIL, seed, alpha_l=3)
+    dagger = samples_to_no_override(DAgger, seed)
+    bc = samples_to_no_override(BC, seed)
+    assert eil < np.inf
+    assert eil < dagger and eil < bc
+
+
+def test_lam_zero_learns_from_implicit_feedback_only():
+    model = EIL(COUNTER, alpha_l=1, alpha_e=1, lam=0.0, n_demo_episodes=0, initial_parameters=TRAP, seed=0)
+    model.learn(n_iterations=6)
+    assert model.history[-1]["interventions"] == 0
+    assert model.logger.name_to_value.get("train/loss_classification", 0.0) >= 0.0
+
+
+# -- what each algorithm keeps -------------------------------------------------------------------
+
+
+def test_each_algorithm_sets_its_wrapper_mode_and_keeps_its_rows():
+    env = InterventionWrapper(gym.make(COUNTER), counter_example_expert())
+    for cls, mode in ((BC, "expert"), (DAgger, "label"), (HGDAgger, "gated"), (EIL, "gated")):
+        model = cls(env, n_demo_episodes=0, initial_parameters=TRAP, seed=0)
+        model.learn(n_iterations=1)
+        assert env.mode == mode
+        labels = model.replay_buffer.array("labels").tolist()
+        if cls in (BC, DAgger):  # every visited state labelled by the expert
+            assert labels == [I] * model.num_timesteps
+        elif cls is HGDAgger:  # the expert's steps only
+            assert labels == [I]
+        else:
+            assert len(labels) == 3
+
+
+def test_dagger_beta_schedule():
+    model = DAgger(COUNTER, p=0.5, n_demo_episodes=0, seed=0)
+    assert [model.beta(i) for i in (1, 2, 3)] == [1.0, 0.5, 0.25]
+    model.learn(n_iterations=2)
+    assert model.get_env().get_attr("beta") == [0.5]  # set for the second iteration
+    custom = DAgger(COUNTER, beta_schedule=lambda i: 0.0, n_demo_episodes=0)
+    assert custom.beta(1) == 0.0
+    with pytest.raises(ValueError, match=r"beta=2 is outside \[0, 1\]"):
+        DAgger(COUNTER, beta_schedule=lambda i: 2).beta(1)
+
+
+# -- SB3 behaviour -------------------------------------------------------------------------------
+
+
+def test_constructor_forms_and_default_policy():
+    assert isinstance(EIL(COUNTER).policy, ActionFeaturePolicy)
+    env = InterventionWrapper(gym.make(COUNTER), counter_example_expert())
+    assert isinstance(EIL(env).policy, ActionFeaturePolicy)
+    assert isinstance(EIL(env=env).policy, ActionFeaturePolicy)
+    assert isinstance(EIL("MlpPolicy", env).policy, MlpPolicy)
+    wrapped_counter = InterventionWrapper(
+        CounterEnv(), CallableExpert(lambda o: 0, lambda o, a: 0.0), ThresholdGate(1.0)
+    )
+    assert isinstance(EIL(wrapped_counter).policy, MlpPolicy)
+    # a bare env with a known default expert is wrapped with it
+    assert EIL(gym.make(COUNTER)).get_env().env_is_wrapped(InterventionWrapper) == [True]
+
+
+def test_save_load_predictions_identical(tmp_path):
+    model = EIL(lane_env(), alpha_l=3, n_demo_episodes=1, validation_set=None, seed=0)
+    model.learn(n_iterations=2)
+    model.save(tmp_path / "eil")
+    loaded = EIL.load(tmp_path / "eil", env=lane_env())
+    obs = np.random.default_rng(0).uniform(0, 2, size=(50, 3, 3)).astype(np.float32)
+    assert np.array_equal(model.predict(obs)[0], loaded.predict(obs)[0])
+    assert loaded.alpha_l == 3 and loaded.n_refits == 3 and loaded.history == model.history
+    assert loaded.expert_samples == model.expert_samples
+    # and it keeps learning
+    loaded.learn(n_iterations=1, reset_num_timesteps=False)
+    assert loaded.n_refits == 4
+
+
+def test_replay_buffer_round_trip(tmp_path):
+    model = EIL(lane_env(), alpha_l=3, validation_set=None, seed=0)
+    model.learn(n_iterations=2)
+    model.save_replay_buffer(tmp_path / "data")
+    other = EIL(lane_env(), validation_set=None, seed=1)
+    other.load_replay_buffer(tmp_path / "data.pkl")
+    for name in other.replay_buffer.fields:
+        assert np.array_equal(other.replay_buffer.array(name), model.replay_buffer.array(name))
+    assert other.replay_buffer.size() == model.replay_buffer.size() == model.num_timesteps
+    # the aggregated data can be refitted on
+    other.train(gradient_steps=5, batch_size=16)
+
+
+def test_buffer_memory_is_the_arrays_size():
+    model = EIL(lane_env(), alpha_l=3, validation_set=None, seed=0)
+    model.learn(n_iterations=3)
+    buffer = model.replay_buffer
+    n = buffer.size()
+    row = 3 * 3 * 4 + 3 * 8 + 1 + 4 + 3  # obs float32, 3 int64 actions, label, iteration, mask
+    assert buffer.nbytes() == n * row
+
+
+def test_tensorboard_scalars(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    model = EIL(COUNTER, alpha_l=1, alpha_e=1, tensorboard_log=str(tmp_path), seed=0)
+    model.learn(n_iterations=2)
+    run = next(tmp_path.iterdir())
+    tags = set(EventAccumulator(str(run)).Reload().Tags()["scalars"])
+    expected = {
+        "rollout/expert_samples",
+        "rollout/total_samples",
+        "rollout/interventions",
+        "rollout/intervention_rate",
+        "train/loss",
+        "train/loss_bounds",
+        "train/loss_classification",
+        "train/n_good",
+        "train/n_bad",
+        "train/n_intervention",
+        "eval/suboptimality",
+    }
+    assert expected <= tags
+    events = EventAccumulator(str(run)).Reload().Scalars("rollout/expert_samples")
+    assert [e.value for e in events] == [h["expert_samples"] for h in model.history]
+
+
+def test_two_env_vec_env_with_step_iterations():
+    venv = make_vec_env(lane_env, n_envs=2, seed=0)
+    model = EIL(venv, alpha_l=3, train_freq=(20, "step"), validation_set=None, n_demo_episodes=0, seed=0)
+    model.learn(n_iterations=6)
+    assert model.num_timesteps == 6 * 20 * 2
+    buffer = model.replay_buffer
+    # episodes of 40 steps: six iterations of 20 vectorised steps close three episodes per env
+    assert buffer.size() == model.num_timesteps
+    assert model.expert_samples == sum(buffer.array("labels") & INTERVENTION > 0)
+
+
+def test_online_refits_after_every_step():
+    model = EIL(lane_env(), alpha_l=3, online=True, gradient_steps=2, validation_set=None, n_demo_episodes=0, seed=0)
+    model.learn(total_timesteps=40)
+    assert model.num_timesteps == 40
+    assert model.n_refits >= 40  # one per step (plus the iteration's own)
+    # settled rows were aggregated while the episode ran; the episode closed at 40 steps
+    assert model.replay_buffer.size() == 40
+
+
+def test_aggregate_false_fits_the_newest_iteration_only():
+    model = EIL(lane_env(), alpha_l=3, aggregate=False, validation_set=None, n_demo_episodes=0, seed=0)
+    model.learn(n_iterations=3)
+    n_last = len(model.replay_buffer.rows(iteration=2))
+    assert model.logger.name_to_value["train/n_good"] + model.logger.name_to_value["train/n_bad"] <= n_last
+    assert model.replay_buffer.size() == 120  # everything is kept
+
+
+def test_total_timesteps_budget_callback_and_progress_bar():
+    class StopAt(BaseCallback):
+        def _on_step(self) -> bool:
+            return self.num_timesteps < 25
+
+    model = EIL(lane_env(), validation_set=None, n_demo_episodes=0, seed=0)
+    model.learn(total_timesteps=1000, callback=StopAt(), progress_bar=True)
+    assert model.num_timesteps == 25
+    model = EIL(lane_env(), validation_set=None, n_demo_episodes=0, seed=0).learn(total_timesteps=100)
+    assert model.num_timesteps == 100
+
+
+def test_keep_best_restores_the_best_iterate():
+    model = EIL(lane_env(), alpha_l=3, validation_set=None, seed=0)
+    assert model.validation_suboptimality() is None
+    from sb3_eil.common.evaluation import collect_validation_set
+
+    validation = collect_validation_set(LaneEnv(), LinearExpert(LANE_THETA_E), n_episodes=2, seed=5)
+    model = EIL(lane_env(), alpha_l=3, validation_set=validation, seed=0, initial_parameters=[0, 0, 0])
+    model.learn(n_iterations=4)
+    best = min(h["suboptimality"] for h in model.history)
+    assert model.validation_suboptimality() == pytest.approx(best)
+    assert all(h["suboptimality"] is not None for h in model.history)
+
+
+def test_unsettled_open_episode_is_kept_when_learning_restarts():
+    model = EIL(lane_env(), alpha_l=3, validation_set=None, n_demo_episodes=0, seed=0)
+    model.learn(total_timesteps=10)
+    assert model.replay_buffer.size() == 0  # the episode is still open
+    model.learn(total_timesteps=5)  # reset_num_timesteps=True resets the env: keep what was collected
+    assert model.replay_buffer.size() == 10
+
+
+# -- bad input -------------------------------------------------------------------------------------
+
+
+def test_continuous_actions_are_refused():
+    env = InterventionWrapper(gym.make("Pendulum-v1"), CallableExpert(lambda o: np.zeros(1, np.float32)), mode="expert")
+    with pytest.raises(ValueError, match=r"EIL needs a discrete action space \(Discrete\(n\)\).*motion primitives"):
+        EIL(env)
+
+
+def test_env_without_wrapper_or_expert_is_refused():
+    with pytest.raises(
+        ValueError,
+        match=r"'CartPole-v1' has no InterventionWrapper and no known default expert.*InterventionWrapper\(env",
+    ):
+        EIL("CartPole-v1")
+    with pytest.raises(ValueError, match="no InterventionWrapper"):
+        EIL(gym.make("CartPole-v1"))
+    with pytest.raises(ValueError, match="VecEnv's envs have no InterventionWrapper"):
+        EIL(make_vec_env("CartPole-v1", n_envs=1))
+
+
+def test_action_feature_policy_needs_feature_matrices():
+    env = InterventionWrapper(CounterEnv(), CallableExpert(lambda o: 0, lambda o, a: 0.0), ThresholdGate(1.0))
+    with pytest.raises(
+        ValueError, match=r"ActionFeaturePolicy needs observations of shape \(n_actions, d\) = \(3, d\)"
+    ):
+        EIL("ActionFeaturePolicy", env)
+
+
+def test_unknown_hyperparameters_are_named_with_suggestions():
+    with pytest.raises(
+        TypeError, match=r"unknown hyperparameter\(s\) for EIL: 'alpha' \(did you mean 'alpha_l' or 'alpha_e'\?\)"
+    ):
+        EIL(COUNTER, alpha=3)
+    with pytest.raises(TypeError, match="'buffer_size'"):
+        HGDAgger(COUNTER, buffer_size=10)
+
+
+def test_other_bad_settings():
+    with pytest.raises(ValueError, match="alpha_l=-1 is negative"):
+        EIL(COUNTER, alpha_l=-1)
+    with pytest.raises(ValueError, match="lam=-1 is negative"):
+        EIL(COUNTER, lam=-1)
+    with pytest.raises(ValueError, match="classification_loss='svm' is unknown"):
+        EIL(COUNTER, classification_loss="svm")
+    with pytest.raises(ValueError, match="initial_parameters has 2 values, the policy has 8 parameters"):
+        EIL(COUNTER, initial_parameters=[1, 2])
+    with pytest.raises(ValueError, match="got an env twice"):
+        EIL(COUNTER, env=COUNTER)
+
+
+def test_cross_entropy_classification_learns_the_recovery():
+    model = HGDAgger(COUNTER, classification_loss="cross_entropy", n_demo_episodes=0, initial_parameters=TRAP, seed=0)
+    model.learn(n_iterations=3)
+    q = model.policy.q_net[0].weight.data.view(-1)
+    assert q[2 * S1 + LEFT] < q[2 * S1 + RIGHT]
+    assert th.isfinite(q).all()
