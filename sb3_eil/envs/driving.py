@@ -1,0 +1,369 @@
+"""Motion-primitive driving (the paper's MuSHR setup, section 5.1): Hallway, RightTurn, Track.
+
+``gymnasium.make("sb3_eil/RightTurn-v0", config={...})`` builds a task; ``make_expert`` gives its
+default expert, a :class:`~sb3_eil.experts.LinearExpert` over the same features as the learner.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from sb3_eil.envs.primitives import build_library
+from sb3_eil.envs.scenarios import HALLWAY, RIGHT_TURN, TRACK, DrivingMap
+from sb3_eil.experts.base import LinearExpert
+from sb3_eil.experts.registry import register_expert
+
+#: Column names of the feature matrix, in order.
+FEATURE_NAMES = ("boundary", "curvature", "proximity", "path_distance", "bias")
+
+#: The simulated expert's weights ``theta_E`` over :data:`FEATURE_NAMES` (hand-tuned, see docs/tasks.md).
+EXPERT_THETA = (10.0, 0.2, 2.0, 1.0, -2.0)
+
+#: The simulated expert's takeover threshold ``B_E`` on ``theta_E . f(s, a_learner)``.
+EXPERT_THRESHOLD = 0.0
+
+
+class PrimitiveDrivingEnv(gym.Env):
+    """A 1/10-scale car choosing one of 64 motion primitives each step, on a map with a reference path.
+
+    **Action**: ``Discrete(n_primitives)``, an index into the primitive library
+    (:func:`sb3_eil.envs.primitives.build_library`: index 0 is the hardest right turn, the last
+    the hardest left). The first steering control of the chosen primitive is executed for one
+    step of ``dt`` at constant ``speed`` (receding horizon).
+
+    **Observation** (``config["observation"] == "features"``, the default): the matrix
+    ``f(s, a)`` of shape ``(n_primitives, 5)``, float32, row ``a`` for primitive ``a``, each
+    column a mean over the primitive's ``H`` predicted states (``metadata["action_features"]``
+    is true, so ``ActionFeaturePolicy`` reads it directly):
+
+    ====  ===============  ========  ===========================================================
+    col   name             range     definition
+    ====  ===============  ========  ===========================================================
+    0     boundary         [0, 1]    fraction of predicted states whose disc of ``car_radius``
+                                     overlaps a wall or obstacle (the paper's 0-1 violation)
+    1     curvature        [0, 1]    mean ``|tan(phi_k)| / tan(max_steering)``: absolute
+                                     curvature from each state to the next, 1 = full lock
+    2     proximity        [0, 1]    mean ``clip(1 - clearance / proximity_range, 0, 1)``, with
+                                     clearance the distance from the disc to the nearest
+                                     obstacle: the paper's obstacle distance, as a proximity so
+                                     that higher is worse (1 at contact, 0 beyond the range)
+    3     path_distance    [0, 1]    mean ``min(d / path_range, 1)``, ``d`` the distance to the
+                                     reference path (continued past an open path's end)
+    4     bias             1         the unity bias
+    ====  ===============  ========  ===========================================================
+
+    With ``config["observation"] == "pose"``: ``[x, y, cos(heading), sin(heading), speed,
+    steering]`` (float32; metres, m/s, rad) for MLP learners; :meth:`action_features` still gives
+    the feature matrix (the expert's view: ``InterventionWrapper(..., expert_obs=action_features)``).
+
+    **Episode**: starts at the path's start, offset sideways by up to ``start_lateral_noise``
+    and turned by up to ``start_heading_noise`` (uniform, from the reset seed). It terminates on
+    a collision (the car's disc overlaps a wall; a failure) or on reaching the end of the path
+    (``info["is_success"]``), and is truncated after ``max_steps`` steps.
+
+    **Reward** (only for SB3's and the zoo's evaluation tools; the algorithms never read it): the
+    fraction of the path gained this step (a full run sums to 1), minus ``collision_penalty`` on
+    a collision.
+
+    **Info**: ``pose`` (x, y, heading), ``steering`` (executed, rad), ``collision``,
+    ``obstacle_distance`` (m from the car's centre to the nearest obstacle), ``path_distance``
+    (m to the reference path), ``progress`` (fraction of the path done, 0..1), ``is_success``.
+
+    :param config: overrides of :meth:`default_config` (a plain dict; unknown keys are errors)
+    :param render_mode: ``"rgb_array"`` or ``"human"`` (a pygame window)
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 5, "action_features": True}
+
+    def __init__(self, config: dict[str, Any] | None = None, render_mode: str | None = None) -> None:
+        self.config = self.default_config()
+        unknown = set(config or {}) - set(self.config)
+        if unknown:
+            raise KeyError(f"unknown config keys {sorted(unknown)}; known: {sorted(self.config)}")
+        self.config.update(config or {})
+        if self.config["observation"] not in ("features", "pose"):
+            raise ValueError(f"config['observation']={self.config['observation']!r}: use 'features' or 'pose'")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r}: use one of {self.metadata['render_modes']}")
+        self.render_mode = render_mode
+        cfg = self.config
+        self.metadata = {**self.metadata, "action_features": cfg["observation"] == "features"}
+
+        self.library = build_library(
+            n_primitives=cfg["n_primitives"],
+            horizon=cfg["horizon"],
+            switch_step=cfg["switch_step"],
+            max_steering=cfg["max_steering"],
+            speed=cfg["speed"],
+            wheelbase=cfg["wheelbase"],
+            dt=cfg["dt"],
+        )
+        self.map = DrivingMap(
+            cfg,
+            resolution=cfg["resolution"],
+            path_extension=cfg["horizon"] * cfg["speed"] * cfg["dt"] + 0.5,
+        )
+        clearance = self.map.clearance.ravel() - cfg["car_radius"]
+        self._clearance = self.map.clearance.ravel()
+        self._path_distance = self.map.path_distance.ravel()
+        fields = np.zeros((clearance.size, len(FEATURE_NAMES)), dtype=np.float32)
+        fields[:, 0] = clearance < 0
+        fields[:, 2] = np.clip(1.0 - clearance / cfg["proximity_range"], 0.0, 1.0)
+        fields[:, 3] = np.minimum(self._path_distance / cfg["path_range"], 1.0)
+        self._fields = fields
+        self._constant = np.zeros((self.library.n_primitives, len(FEATURE_NAMES)), dtype=np.float32)
+        self._constant[:, 1] = np.minimum(self.library.curvature(), 1.0)
+        self._constant[:, 4] = 1.0
+        self._local = np.ascontiguousarray(self.library.states[..., :2].reshape(-1, 2).T)
+        self._starts = np.arange(0, self._local.shape[1], self.library.horizon)
+
+        self.action_space = spaces.Discrete(self.library.n_primitives)
+        if cfg["observation"] == "features":
+            self.observation_space = spaces.Box(0.0, 1.0, (self.library.n_primitives, len(FEATURE_NAMES)), np.float32)
+        else:
+            x0, x1, y0, y1 = self.map.extent
+            low = np.array([x0, y0, -1.0, -1.0, 0.0, -cfg["max_steering"]])
+            high = np.array([x1, y1, 1.0, 1.0, cfg["speed"], cfg["max_steering"]])
+            self.observation_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+
+        self.pose = np.zeros(3)
+        self.steering = 0.0
+        self.steps = 0
+        self._path_index = 0
+        self._last_choice: tuple[np.ndarray, int] | None = None
+        self._window: Any = None
+        self._clock: Any = None
+        self._background: Any = None
+
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        """The configuration keys and their defaults (scenario subclasses set the geometry).
+
+        - ``observation``: ``"features"`` (the ``(64, 5)`` matrix) or ``"pose"``
+        - ``max_steps``: episode length limit (truncation), 70
+        - ``speed`` (1.0 m/s), ``dt`` (0.2 s): 0.2 m per step, so a 15-step primitive spans 3 m
+        - ``wheelbase`` (0.33 m), ``max_steering`` (0.34 rad): MuSHR's car
+        - ``n_primitives`` (64), ``horizon`` (15), ``switch_step`` (5): the library
+        - ``car_radius``: the car as a disc for collisions and the boundary feature, 0.25 m
+        - ``proximity_range``: clearance (m) at which the proximity feature reaches 0, 1.0
+        - ``path_range``: path distance (m) at which the path feature saturates at 1, 1.0
+        - ``start_lateral_noise`` (0.2 m), ``start_heading_noise`` (0.1 rad): uniform start offsets
+        - ``collision_penalty``: subtracted from the reward on a collision, 1.0
+        - ``resolution``: cell size of the distance fields, 0.05 m
+        - ``free``, ``obstacles``, ``path``, ``closed_path``: the geometry
+          (:mod:`sb3_eil.envs.scenarios`); the base class has the hallway's
+        """
+        return {
+            "observation": "features",
+            "max_steps": 70,
+            "speed": 1.0,
+            "dt": 0.2,
+            "wheelbase": 0.33,
+            "max_steering": 0.34,
+            "n_primitives": 64,
+            "horizon": 15,
+            "switch_step": 5,
+            "car_radius": 0.25,
+            "proximity_range": 1.0,
+            "path_range": 1.0,
+            "start_lateral_noise": 0.2,
+            "start_heading_noise": 0.1,
+            "collision_penalty": 1.0,
+            "resolution": 0.05,
+            **HALLWAY,
+        }
+
+    # -- features ------------------------------------------------------------------------------
+    def action_features(self) -> np.ndarray:
+        """The feature matrix ``f(s, a)`` of the current state, shape ``(n_primitives, 5)``."""
+        rotation, offset = self.map.grid_transform(self.pose)
+        values = self._fields.take(self.map.flat_index(rotation @ self._local + offset), axis=0)
+        return np.add.reduceat(values, self._starts, axis=0) / self.library.horizon + self._constant
+
+    def _observation(self) -> np.ndarray:
+        if self.config["observation"] == "features":
+            return self.action_features()
+        x, y, heading = self.pose
+        obs = [x, y, math.cos(heading), math.sin(heading), self.config["speed"], self.steering]
+        return np.clip(np.array(obs, dtype=np.float32), self.observation_space.low, self.observation_space.high)
+
+    def _info(self, collision: bool, success: bool) -> dict[str, Any]:
+        cell = self.map.cell_of(self.pose[0], self.pose[1])
+        return {
+            "pose": self.pose.copy(),
+            "steering": self.steering,
+            "collision": collision,
+            "obstacle_distance": float(self._clearance[cell]),
+            "path_distance": float(self._path_distance[cell]),
+            "progress": float(self.map.path_arc[self._path_index] / self.map.path_length),
+            "is_success": success,
+        }
+
+    # -- gymnasium API -------------------------------------------------------------------------
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        cfg = self.config
+        start, nxt = self.map.waypoints[0], self.map.waypoints[1]
+        heading = math.atan2(nxt[1] - start[1], nxt[0] - start[0])
+        lateral = self.np_random.uniform(-cfg["start_lateral_noise"], cfg["start_lateral_noise"])
+        turn = self.np_random.uniform(-cfg["start_heading_noise"], cfg["start_heading_noise"])
+        normal = np.array([-math.sin(heading), math.cos(heading)])
+        self.pose = np.array([*(start + lateral * normal), heading + turn])
+        self.steering = 0.0
+        self.steps = 0
+        self._path_index = 0
+        self._last_choice = None
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), self._info(collision=False, success=False)
+
+    def step(self, action: int) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        if not self.action_space.contains(action):
+            raise ValueError(f"action {action!r} is not in {self.action_space}")
+        cfg = self.config
+        self._last_choice = (self.pose.copy(), int(action))
+        self.steering = float(self.library.controls[int(action), 0])
+        # Executing the first control moves the car to the primitive's first predicted state.
+        dx, dy, turn = self.library.states[int(action), 0]
+        x, y, heading = self.pose
+        c, s = math.cos(heading), math.sin(heading)
+        self.pose = np.array([x + c * dx - s * dy, y + s * dx + c * dy, math.remainder(heading + turn, math.tau)])
+        self.steps += 1
+
+        before = self._path_index
+        self._path_index = self._nearest_path_index()
+        collision = bool(self._clearance[self.map.cell_of(self.pose[0], self.pose[1])] < cfg["car_radius"])
+        success = not collision and self._path_index == len(self.map.path_arc) - 1
+        reward = (self.map.path_arc[self._path_index] - self.map.path_arc[before]) / self.map.path_length
+        reward -= cfg["collision_penalty"] * collision
+        truncated = self.steps >= cfg["max_steps"] and not (collision or success)
+        if self.render_mode == "human":
+            self.render()
+        return self._observation(), float(reward), collision or success, truncated, self._info(collision, success)
+
+    def _nearest_path_index(self) -> int:
+        """The nearest path sample within a window around the last one (so a lap cannot jump)."""
+        lo = max(self._path_index - 10, 0)
+        window = self.map.path_points[lo : self._path_index + 40]
+        return lo + int(np.argmin(np.sum((window - self.pose[:2]) ** 2, axis=1)))
+
+    # -- rendering -----------------------------------------------------------------------------
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        import pygame
+
+        scale = self._scale()
+        x0, _, _, y1 = self.map.extent
+
+        def to_px(xy: np.ndarray) -> list[tuple[float, float]]:
+            return [((px - x0) * scale, (y1 - py) * scale) for px, py in np.asarray(xy).reshape(-1, 2)]
+
+        if self._background is None:
+            grey = np.where(self.map.free[::-1], 245, 70).astype(np.uint8)
+            rgb = np.repeat(grey[..., None], 3, axis=2)
+            surface = pygame.surfarray.make_surface(np.ascontiguousarray(rgb.transpose(1, 0, 2)))
+            size = (
+                round(self.map.shape[1] * self.map.resolution * scale),
+                round(self.map.shape[0] * self.map.resolution * scale),
+            )
+            self._background = pygame.transform.scale(surface, size)
+        canvas = self._background.copy()
+        pygame.draw.lines(canvas, (60, 110, 220), self.map.closed, to_px(self.map.waypoints), 2)
+        fan = self._primitive_paths(self.pose)
+        for path in fan:
+            pygame.draw.lines(canvas, (170, 170, 170), False, to_px(path), 1)
+        if self._last_choice is not None:
+            pose, action = self._last_choice
+            pygame.draw.lines(canvas, (220, 40, 40), False, to_px(self._primitive_paths(pose)[action]), 3)
+        x, y, heading = self.pose
+        c, s = math.cos(heading), math.sin(heading)
+        corners = np.array([[0.22, 0.12], [0.22, -0.12], [-0.22, -0.12], [-0.22, 0.12]])
+        body = corners @ np.array([[c, s], [-s, c]]) + (x, y)
+        pygame.draw.polygon(canvas, (20, 20, 20), to_px(body))
+        pygame.draw.circle(canvas, (220, 130, 0), to_px(self.pose[:2])[0], self.config["car_radius"] * scale, 1)
+
+        if self.render_mode == "human":
+            if self._window is None:
+                pygame.display.init()
+                self._window = pygame.display.set_mode(canvas.get_size())
+                pygame.display.set_caption(type(self).__name__)
+                self._clock = pygame.time.Clock()
+            self._window.blit(canvas, (0, 0))
+            pygame.event.pump()
+            pygame.display.flip()
+            self._clock.tick(self.metadata["render_fps"])
+            return None
+        return np.transpose(pygame.surfarray.array3d(canvas), (1, 0, 2))
+
+    def _scale(self) -> float:
+        """Pixels per metre: the map fits 900 x 700 pixels, at most 80 px/m."""
+        width = self.map.shape[1] * self.map.resolution
+        height = self.map.shape[0] * self.map.resolution
+        return min(900 / width, 700 / height, 80.0)
+
+    def _primitive_paths(self, pose: np.ndarray) -> np.ndarray:
+        """Every primitive's predicted positions from ``pose``, with the start: ``(n, H + 1, 2)``."""
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        world = self.library.states[..., :2] @ np.array([[c, s], [-s, c]]) + pose[:2]
+        start = np.broadcast_to(pose[:2], (world.shape[0], 1, 2))
+        return np.concatenate([start, world], axis=1)
+
+    def close(self) -> None:
+        if self._window is not None:
+            import pygame
+
+            pygame.display.quit()
+            self._window = None
+
+
+class HallwayEnv(PrimitiveDrivingEnv):
+    """``sb3_eil/Hallway-v0``: a straight 1.6 m corridor, 12 m of path (about 60 steps); repetitive."""
+
+
+class RightTurnEnv(PrimitiveDrivingEnv):
+    """``sb3_eil/RightTurn-v0``: a sharp right corner whose reference path cuts the wall tip."""
+
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        return {**super().default_config(), **RIGHT_TURN}
+
+
+class TrackEnv(PrimitiveDrivingEnv):
+    """``sb3_eil/Track-v0``: one clockwise lap of a rectangular track (about 100 steps, limit 120)."""
+
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        return {**super().default_config(), **TRACK, "max_steps": 120}
+
+
+def default_expert() -> LinearExpert:
+    """The simulated expert of the driving tasks: ``LinearExpert(EXPERT_THETA, EXPERT_THRESHOLD)``."""
+    return LinearExpert(EXPERT_THETA, default_threshold=EXPERT_THRESHOLD)
+
+
+def action_features(env: gym.Env) -> np.ndarray:
+    """The feature matrix of a (wrapped) driving env: the expert's view for a ``pose`` learner.
+
+    :param env: a driving env, possibly wrapped
+    """
+    return env.unwrapped.action_features()  # type: ignore[attr-defined]
+
+
+DRIVING_ENVS = {
+    "sb3_eil/Hallway-v0": "sb3_eil.envs.driving:HallwayEnv",
+    "sb3_eil/RightTurn-v0": "sb3_eil.envs.driving:RightTurnEnv",
+    "sb3_eil/Track-v0": "sb3_eil.envs.driving:TrackEnv",
+}
+
+for _env_id, _entry_point in DRIVING_ENVS.items():
+    gym.register(id=_env_id, entry_point=_entry_point)
+    register_expert(_env_id, default_expert)
