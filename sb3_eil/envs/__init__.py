@@ -4,4 +4,7 @@ Each task module registers its env ids (``gymnasium.register``) and default expe
 (``sb3_eil.experts.register_expert``) when imported.
 """
 
-import sb3_eil.envs.counter_example  # noqa: F401
+import sb3_eil.envs.car_racing
+import sb3_eil.envs.counter_example
+import sb3_eil.envs.driving
+import sb3_eil.envs.highway  # noqa: F401
