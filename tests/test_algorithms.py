@@ -211,7 +211,7 @@ def test_buffer_memory_is_the_arrays_size():
     model.learn(n_iterations=3)
     buffer = model.replay_buffer
     n = buffer.size()
-    row = 3 * 3 * 4 + 3 * 8 + 1 + 4 + 3  # obs float32, 3 int64 actions, label, iteration, mask
+    row = 3 * 3 * 4 + 3 * 8 + 1 + 4  # obs float32, three int64 actions, label, iteration (no masks)
     assert buffer.nbytes() == n * row
 
 

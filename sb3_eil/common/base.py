@@ -552,9 +552,12 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         rows = self.replay_buffer.rows() if rows is None else rows
         counts = self._label_counts(rows)
         total = Objective(th.zeros(()), th.zeros(()), th.zeros(()))
+        contiguous = len(rows) > 0 and rows[-1] - rows[0] + 1 == len(rows)
         with th.no_grad():
             for start in range(0, len(rows), chunk):
-                part = self._objective(self.replay_buffer.samples(rows[start : start + chunk]), counts, 1.0)
+                part_rows = rows[start : start + chunk]
+                index = slice(part_rows[0], part_rows[-1] + 1) if contiguous else part_rows
+                part = self._objective(self.replay_buffer.samples(index), counts, 1.0)
                 total = Objective(*(a + b.cpu() for a, b in zip(total, part, strict=True)))
         return total
 

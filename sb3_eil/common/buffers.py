@@ -22,7 +22,7 @@ from stable_baselines3.common.preprocessing import get_obs_shape
 
 from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
 
-FIELDS = ("actions", "learner_actions", "expert_actions", "labels", "iterations", "action_masks")
+FIELDS = ("actions", "learner_actions", "expert_actions", "labels", "iterations")
 
 
 def stack_obs(observations: list[Any]) -> np.ndarray | dict[str, np.ndarray]:
@@ -71,8 +71,9 @@ class InterventionBuffer(ReplayBuffer):
             self.obs_fields = {f"obs:{key}": space for key, space in observation_space.spaces.items()}
         else:
             self.obs_fields = {"observations": observation_space}
-        self.fields = (*self.obs_fields, *FIELDS)
-        self._chunks: dict[str, list[np.ndarray]] = {name: [] for name in self.fields}
+        #: whether rows carry action masks: decided by the first episode (envs with action_masks())
+        self.masked: bool | None = None
+        self._chunks: dict[str, list[np.ndarray]] = {name: [] for name in (*self.obs_fields, *FIELDS, "action_masks")}
         self._arrays: dict[str, np.ndarray] = {}
         self.n_episodes = 0
         self.label_counts = {"good": 0, "bad": 0, "intervention": 0}
@@ -100,7 +101,10 @@ class InterventionBuffer(ReplayBuffer):
         n = int(keep.sum())
         if n == 0:
             return
-        masks = np.ones((len(keep), self.n_actions), dtype=bool) if action_masks is None else np.asarray(action_masks)
+        if self.masked is None:
+            self.masked = action_masks is not None
+        if self.masked != (action_masks is not None):
+            raise ValueError("every episode of one buffer must come with action masks, or none")
         obs = observations if isinstance(observations, dict) else {"": observations}
         rows = {
             name: np.asarray(obs[name[4:] if name.startswith("obs:") else ""], dtype=space.dtype)[keep]
@@ -112,14 +116,20 @@ class InterventionBuffer(ReplayBuffer):
             "expert_actions": np.asarray(expert_actions, dtype=np.int64)[keep],
             "labels": np.asarray(labels, dtype=np.uint8)[keep],
             "iterations": np.full(n, iteration, dtype=np.int32),
-            "action_masks": masks.astype(bool)[keep],
         }
+        if action_masks is not None:
+            rows["action_masks"] = np.asarray(action_masks, dtype=bool)[keep]
         for name, value in rows.items():
             self._chunks[name].append(value)
         self.pos += n
         self.label_counts["good"] += int(np.count_nonzero(rows["labels"] & GOOD))
         self.label_counts["bad"] += int(np.count_nonzero(rows["labels"] & BAD))
         self.label_counts["intervention"] += int(np.count_nonzero(rows["labels"] & INTERVENTION))
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        """The stored arrays' names."""
+        return (*self.obs_fields, *FIELDS, *(("action_masks",) if self.masked else ()))
 
     def size(self) -> int:
         return self.pos
@@ -149,21 +159,19 @@ class InterventionBuffer(ReplayBuffer):
             return np.arange(self.pos)
         return np.flatnonzero(self.array("iterations") == iteration)
 
-    def samples(self, indices: np.ndarray | th.Tensor) -> InterventionSamples:
-        """The rows at ``indices`` as torch tensors (CPU data shares memory with the arrays)."""
-        idx = th.as_tensor(indices, dtype=th.long)
+    def samples(self, indices: np.ndarray | slice) -> InterventionSamples:
+        """The rows at ``indices`` (an index array, or a slice: no copy on CPU) as torch tensors."""
+        idx = indices if isinstance(indices, slice) else np.asarray(indices, dtype=np.int64)
 
         def get(name: str) -> th.Tensor:
-            return th.from_numpy(self.array(name))[idx].to(self.device)
+            return th.from_numpy(self.array(name)[idx]).to(self.device)
 
         if "observations" in self.obs_fields:
             observations: th.Tensor | dict[str, th.Tensor] = get("observations")
         else:
             observations = {name[4:]: get(name) for name in self.obs_fields}
-        masks = get("action_masks")
-        return InterventionSamples(
-            observations, get("actions"), get("expert_actions"), get("labels"), None if masks.all() else masks
-        )
+        masks = get("action_masks") if self.masked else None
+        return InterventionSamples(observations, get("actions"), get("expert_actions"), get("labels"), masks)
 
     def sample(self, batch_size: int, env: Any = None) -> InterventionSamples:  # type: ignore[override]
         """A uniform minibatch of rows (with replacement, as SB3's buffers)."""

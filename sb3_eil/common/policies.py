@@ -43,7 +43,8 @@ class QPolicy(BasePolicy):
     :param features_extractor_kwargs: its keyword arguments
     :param normalize_images: divide image observations by 255
     :param optimizer_class: optimizer of the refit
-    :param optimizer_kwargs: its keyword arguments (besides the learning rate)
+    :param optimizer_kwargs: its keyword arguments (besides the learning rate); for Adam the
+        default is ``{"fused": True}``
     """
 
     action_space: spaces.Discrete
@@ -61,6 +62,9 @@ class QPolicy(BasePolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
     ) -> None:
+        if optimizer_kwargs is None and optimizer_class in (th.optim.Adam, th.optim.AdamW):
+            # the fused kernel: a refit is many small steps, where the per-step overhead dominates
+            optimizer_kwargs = {"fused": True}
         super().__init__(
             observation_space,
             action_space,
