@@ -85,12 +85,15 @@ def test_counter_example_labels_in_the_buffer():
     assert buffer.array("learner_actions").tolist()[0] == LEFT
     assert model.expert_samples == 1 and model.num_timesteps == 3
     assert model.history[0]["interventions"] == 1
+    (episode,) = model.closed_episodes
+    assert episode.labels.tolist() == [B, B | I, G] and not episode.failed
+    assert [info["state"] for info in episode.infos] == [S0, S1, 3]
 
 
 def test_learn_without_arguments_runs_24_iterations_after_one_demonstration():
     model = EIL(COUNTER, alpha_l=1, alpha_e=1, seed=0).learn()
     assert len(model.history) == 25 and model.history[0]["demonstration"]
-    assert [h["iteration"] for h in model.history] == list(range(1, 26))
+    assert [h["iteration"] for h in model.history] == list(range(25))  # 0 is the demonstration
     # the demonstration (s0 R, s2) is expert data only
     assert model.replay_buffer.array("labels")[:2].tolist() == [I, I]
 

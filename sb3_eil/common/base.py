@@ -63,7 +63,18 @@ class OpenEpisode:
     intervened: list[bool] = field(default_factory=list)
     demonstration: list[bool] = field(default_factory=list)
     action_masks: list[np.ndarray] = field(default_factory=list)
+    infos: list[dict[str, Any]] = field(default_factory=list)
     written: int = 0
+
+
+@dataclass
+class ClosedEpisode:
+    """An episode closed in the current iteration, for callbacks and figures (e.g. Fig. 3)."""
+
+    env_index: int
+    labels: np.ndarray
+    infos: list[dict[str, Any]]
+    failed: bool
 
 
 @dataclass
@@ -226,6 +237,8 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         self._open: list[OpenEpisode] = []
         self._demonstrating = False
         self._stats = IterationStats()
+        #: the episodes closed in the current iteration (labels and step infos), for callbacks
+        self.closed_episodes: list[ClosedEpisode] = []
         if _init_setup_model:
             self._setup_model()
 
@@ -266,6 +279,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
             "_open",
             "_first_weights",
             "_stats",
+            "closed_episodes",
         ]
 
     # -- the labels each algorithm keeps (overridden by EIL and HG-DAgger) ---------------------------
@@ -380,6 +394,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         """
         self.policy.set_training_mode(False)
         self._stats = stats = IterationStats()
+        self.closed_episodes = []
         masked = env.has_attr("action_masks")
         settle_each_step = train_freq.unit == TrainFrequencyUnit.STEP
         callback.on_rollout_start()
@@ -402,7 +417,8 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
                         and not info.get("TimeLimit.truncated", False)
                         and not info.get("is_success", False)
                     )
-                    self._flush(self._open[i], final=True, failed=failed)
+                    labels = self._flush(self._open[i], final=True, failed=failed)
+                    self.closed_episodes.append(ClosedEpisode(i, labels, self._open[i].infos, failed))
                     self._open[i] = OpenEpisode()
                     stats.episodes += 1
                     self._episode_num += 1
@@ -429,6 +445,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         episode.expert_actions.append(int(info["expert_action"]))
         episode.intervened.append(bool(info["intervened"]))
         episode.demonstration.append(self._demonstrating)
+        episode.infos.append(info)
         if mask is not None:
             episode.action_masks.append(mask)
         stats = self._stats
@@ -437,16 +454,16 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         stats.intervened_steps += int(info["intervened"])
         self.expert_samples += int(info["expert_sample"])
 
-    def _flush(self, episode: OpenEpisode, final: bool, failed: bool = False) -> None:
+    def _flush(self, episode: OpenEpisode, final: bool, failed: bool = False) -> np.ndarray:
         """Label an episode and aggregate its rows not yet written (all of them when it closed,
-        else those whose labels are settled)."""
+        else those whose labels are settled). Returns the episode's labels."""
         intervened = np.asarray(episode.intervened, dtype=bool)
         end = len(intervened) if final else self.settled_steps(intervened)
-        if end <= episode.written:
-            return
         labels = self.label_steps(intervened, failed)
         # demonstrations are expert data only: no state in them was judged bad
         labels[np.asarray(episode.demonstration, dtype=bool)] = INTERVENTION
+        if end <= episode.written:
+            return labels
         rows = slice(episode.written, end)
         self.replay_buffer.add_episode(
             stack_obs(episode.observations[rows]),
@@ -458,6 +475,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
             action_masks=np.stack(episode.action_masks[rows]) if episode.action_masks else None,
         )
         episode.written = end
+        return labels
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         """Refit (Follow-the-Leader): minimise eq. (14) on all aggregated data, or on the newest
@@ -615,7 +633,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
     def _log_iteration(self, suboptimality: float | None, demonstration: bool, log_interval: int) -> None:
         stats = self._stats
         record = {
-            "iteration": self.n_refits,
+            "iteration": sum(not h["demonstration"] for h in self.history) + (not demonstration),
             "demonstration": demonstration,
             "steps": stats.steps,
             "expert_samples": self.expert_samples,

@@ -1,0 +1,3 @@
+from sb3_eil.cli import main
+
+main()
