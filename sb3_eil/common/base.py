@@ -658,7 +658,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         spec = self.env.get_attr("spec", indices=[0])[0]
         episode = (spec.max_episode_steps if spec is not None else None) or 1000
         per_iteration = self.train_freq.frequency * (
-            episode if self.train_freq.unit == TrainFrequencyUnit.EPISODE else 1
+            episode if self.train_freq.unit == TrainFrequencyUnit.EPISODE else self.n_envs
         )
         demo = 0 if self.n_refits else self.n_demo_episodes * episode
         return max(1, demo + n_iterations * per_iteration)
