@@ -105,7 +105,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
     :param n_demo_episodes: expert episodes demonstrated before the first iteration (the paper
         gives every algorithm one)
     :param initial_parameters: the policy's starting weights, a ``state_dict`` or a flat vector of
-        all its parameters (the paper starts every algorithm from the same bad weights)
+        its trainable parameters (the paper starts every algorithm from the same bad weights)
     :param reinit: refit from ``initial_parameters`` (or the first weights) each time instead of
         warm-starting from the current ones
     :param online: refit after every env step, on the data whose labels are settled (the
@@ -254,10 +254,14 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
             self.policy.load_state_dict(weights)
             return
         vector = th.as_tensor(np.asarray(weights, dtype=np.float32).ravel(), device=self.device)
-        n = sum(p.numel() for p in self.policy.parameters())
+        n = sum(p.numel() for p in self.trainable_parameters())
         if vector.numel() != n:
             raise ValueError(f"initial_parameters has {vector.numel()} values, the policy has {n} parameters")
-        th.nn.utils.vector_to_parameters(vector, self.policy.parameters())
+        th.nn.utils.vector_to_parameters(vector, self.trainable_parameters())
+
+    def trainable_parameters(self) -> list[th.nn.Parameter]:
+        """The policy's parameters the refit changes (a frozen features extractor's are left out)."""
+        return [p for p in self.policy.parameters() if p.requires_grad]
 
     def _reject_unknown(self, unknown: dict[str, Any]) -> None:
         valid = sorted(name for name in _init_parameters(type(self)) if not name.startswith("_"))
@@ -500,7 +504,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         for batch, scale in self._minibatches(rows, gradient_steps, batch_size):
             result = self._objective(batch, counts, scale)
             loss = (
-                result.loss + self.l2 * sum((p**2).sum() for p in self.policy.parameters()) if self.l2 else result.loss
+                result.loss + self.l2 * sum((p**2).sum() for p in self.trainable_parameters()) if self.l2 else result.loss
             )
             self.policy.optimizer.zero_grad()
             loss.backward()
