@@ -349,7 +349,7 @@ def test_other_bad_settings():
         EIL(COUNTER, lam=-1)
     with pytest.raises(ValueError, match="classification_loss='svm' is unknown"):
         EIL(COUNTER, classification_loss="svm")
-    with pytest.raises(ValueError, match="initial_parameters has 2 values, the policy has 8 parameters"):
+    with pytest.raises(ValueError, match="initial_parameters has 2 values, the policy has 8 trainable parameters"):
         EIL(COUNTER, initial_parameters=[1, 2])
     with pytest.raises(ValueError, match="got an env twice"):
         EIL(COUNTER, env=COUNTER)

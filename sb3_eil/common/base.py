@@ -256,7 +256,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         vector = th.as_tensor(np.asarray(weights, dtype=np.float32).ravel(), device=self.device)
         n = sum(p.numel() for p in self.trainable_parameters())
         if vector.numel() != n:
-            raise ValueError(f"initial_parameters has {vector.numel()} values, the policy has {n} parameters")
+            raise ValueError(f"initial_parameters has {vector.numel()} values, the policy has {n} trainable parameters")
         th.nn.utils.vector_to_parameters(vector, self.trainable_parameters())
 
     def trainable_parameters(self) -> list[th.nn.Parameter]:
