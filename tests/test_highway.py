@@ -16,9 +16,13 @@ from sb3_eil.wrappers import InterventionWrapper
 LANE_LEFT, IDLE, LANE_RIGHT = 0, 1, 2
 
 
-def test_kinematics_preset_builds_and_checks():
+@pytest.mark.parametrize("env_id", ["sb3_eil/HighwayKinematics-v0", "sb3_eil/HighwayPixels-v0"])
+def test_presets_pass_the_env_checker(env_id):
+    check_env(gym.make(env_id), skip_render_check=True)
+
+
+def test_kinematics_preset_observes_what_its_expert_view_does():
     env = gym.make("sb3_eil/HighwayKinematics-v0")
-    check_env(env, skip_render_check=True)
     obs, _ = env.reset(seed=0)
     assert obs.shape == (5, 5) and env.action_space == gym.spaces.Discrete(5)
     np.testing.assert_allclose(kinematics_observation(env), obs)
