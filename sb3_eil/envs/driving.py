@@ -59,7 +59,8 @@ class PrimitiveDrivingEnv(gym.Env):
 
     With ``config["observation"] == "pose"``: ``[x, y, cos(heading), sin(heading), speed,
     steering]`` (float32; metres, m/s, rad) for MLP learners; :meth:`action_features` still gives
-    the feature matrix (the expert's view: ``InterventionWrapper(..., expert_obs=action_features)``).
+    the feature matrix, the expert's view:
+    ``InterventionWrapper(env, expert, expert_obs=sb3_eil.envs.driving.action_features)``.
 
     **Episode**: starts at the path's start, offset sideways by up to ``start_lateral_noise``
     and turned by up to ``start_heading_noise`` (uniform, from the reset seed). It terminates on
@@ -92,7 +93,11 @@ class PrimitiveDrivingEnv(gym.Env):
             raise ValueError(f"render_mode={render_mode!r}: use one of {self.metadata['render_modes']}")
         self.render_mode = render_mode
         cfg = self.config
-        self.metadata = {**self.metadata, "action_features": cfg["observation"] == "features"}
+        self.metadata = {
+            **self.metadata,
+            "render_fps": 1.0 / cfg["dt"],  # real time
+            "action_features": cfg["observation"] == "features",
+        }
 
         self.library = build_library(
             n_primitives=cfg["n_primitives"],

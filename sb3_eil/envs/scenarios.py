@@ -102,6 +102,8 @@ class DrivingMap:
         self.waypoints = np.asarray(scenario["path"], dtype=np.float64)
         if self.waypoints.ndim != 2 or self.waypoints.shape[0] < 2 or self.waypoints.shape[1] != 2:
             raise ValueError(f"path must be a list of at least two [x, y] waypoints, got {scenario['path']!r}")
+        if np.any(np.all(np.diff(self.waypoints, axis=0) == 0, axis=1)):
+            raise ValueError(f"path has repeated consecutive waypoints: {scenario['path']!r}")
         self.closed = bool(scenario["closed_path"])
         self.resolution = float(resolution)
         self.origin = free[:, :2].min(axis=0) - margin
