@@ -361,3 +361,25 @@ def test_cross_entropy_classification_learns_the_recovery():
     q = model.policy.q_net[0].weight.data.view(-1)
     assert q[2 * S1 + LEFT] < q[2 * S1 + RIGHT]
     assert th.isfinite(q).all()
+
+
+def test_data_dir_keeps_every_closed_episode_through_a_crash(tmp_path):
+    class Crash(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps == 100:
+                raise KeyboardInterrupt  # the run is killed mid-episode
+            return True
+
+    model = EIL(lane_env(), alpha_l=3, validation_set=None, data_dir=str(tmp_path / "data"), seed=0)
+    with pytest.raises(KeyboardInterrupt):
+        model.learn(n_iterations=5, callback=Crash())
+    # the demonstration and one learner episode closed (40 steps each); the open one is lost
+    files = sorted((tmp_path / "data").iterdir())
+    assert [f.name for f in files] == ["chunk_00000000.npz", "chunk_00000001.npz"]
+    resumed = EIL(lane_env(), alpha_l=3, validation_set=None, data_dir=str(tmp_path / "data"), seed=0)
+    assert resumed.replay_buffer.size() == 80
+    for name in model.replay_buffer.fields:
+        assert np.array_equal(resumed.replay_buffer.array(name), model.replay_buffer.array(name))
+    resumed.learn(n_iterations=1)
+    assert not resumed.history[0]["demonstration"]  # fitted on the resumed data instead
+    assert resumed.replay_buffer.size() == 120 and len(list((tmp_path / "data").iterdir())) == 3

@@ -122,6 +122,9 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
     :param validation_seed: seed of the first validation episode
     :param label_failures: a termination that is not a success labels the last ``alpha_l``
         learner steps BAD, as if the expert had taken over
+    :param data_dir: a folder where every closed episode's labelled rows are written as they
+        close (atomically); the rows already there are loaded, so a killed run resumes with
+        everything it had closed
     :param policy_kwargs: keyword arguments of the policy
     :param tensorboard_log: TensorBoard log folder
     :param verbose: 0 silent, 1 iteration summaries, 2 debug
@@ -169,6 +172,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         validation_set: ValidationSet | int | None = 3,
         validation_seed: int = 10_000,
         label_failures: bool = True,
+        data_dir: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         tensorboard_log: str | None = None,
         verbose: int = 0,
@@ -227,6 +231,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         self.validation_set = None if isinstance(validation_set, ValidationSet) else validation_set
         self.validation_seed = validation_seed
         self.label_failures = label_failures
+        self.data_dir = data_dir
         # progress, saved with the model
         self.expert_samples = 0
         self.n_refits = 0
@@ -245,6 +250,10 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
     # -- setup -------------------------------------------------------------------------------------
     def _setup_model(self) -> None:
         super()._setup_model()
+        if self.data_dir is not None:
+            resumed = self.replay_buffer.attach(self.data_dir)
+            if resumed and self.verbose:
+                print(f"resumed {resumed} labelled rows from {self.data_dir}")
         if self.initial_parameters is not None:
             self._set_weights(self.initial_parameters)
         self._first_weights = copy.deepcopy(self.policy.state_dict())
@@ -339,6 +348,9 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
 
         self._validation = self._validation or self._collect_validation_set()
         self._validate()  # theta_1 is a candidate too
+        if self.n_refits == 0 and self.replay_buffer.size() > 0:  # resumed data: fit it first
+            self.train(self.gradient_steps if self.gradient_steps >= 0 else self.replay_buffer.size(), self.batch_size)
+            self._validate()
         demonstrate = self.n_refits == 0 and self.n_demo_episodes > 0
         if demonstrate and not self._iterate(callback, self._demo_freq(), log_interval, demonstration=True):
             return self._finish(callback)
@@ -504,7 +516,9 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         for batch, scale in self._minibatches(rows, gradient_steps, batch_size):
             result = self._objective(batch, counts, scale)
             loss = (
-                result.loss + self.l2 * sum((p**2).sum() for p in self.trainable_parameters()) if self.l2 else result.loss
+                result.loss + self.l2 * sum((p**2).sum() for p in self.trainable_parameters())
+                if self.l2
+                else result.loss
             )
             self.policy.optimizer.zero_grad()
             loss.backward()

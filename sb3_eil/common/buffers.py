@@ -12,7 +12,8 @@ import os
 import pickle
 import tempfile
 from pathlib import Path
-from typing import Any, NamedTuple
+from collections.abc import Callable
+from typing import Any, BinaryIO, NamedTuple
 
 import numpy as np
 import torch as th
@@ -20,7 +21,6 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.preprocessing import get_obs_shape
 
-from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
 
 FIELDS = ("actions", "learner_actions", "expert_actions", "labels", "iterations")
 
@@ -75,8 +75,8 @@ class InterventionBuffer(ReplayBuffer):
         self.masked: bool | None = None
         self._chunks: dict[str, list[np.ndarray]] = {name: [] for name in (*self.obs_fields, *FIELDS, "action_masks")}
         self._arrays: dict[str, np.ndarray] = {}
-        self.n_episodes = 0
-        self.label_counts = {"good": 0, "bad": 0, "intervention": 0}
+        self.n_chunks = 0
+        self.directory: Path | None = None
         self.pos = 0
 
     # -- writing -----------------------------------------------------------------------------------
@@ -101,10 +101,6 @@ class InterventionBuffer(ReplayBuffer):
         n = int(keep.sum())
         if n == 0:
             return
-        if self.masked is None:
-            self.masked = action_masks is not None
-        if self.masked != (action_masks is not None):
-            raise ValueError("every episode of one buffer must come with action masks, or none")
         obs = observations if isinstance(observations, dict) else {"": observations}
         rows = {
             name: np.asarray(obs[name[4:] if name.startswith("obs:") else ""], dtype=space.dtype)[keep]
@@ -119,12 +115,36 @@ class InterventionBuffer(ReplayBuffer):
         }
         if action_masks is not None:
             rows["action_masks"] = np.asarray(action_masks, dtype=bool)[keep]
+        self._append(rows)
+        if self.directory is not None:
+            atomic_write(self.directory / f"chunk_{self.n_chunks:08d}.npz", lambda f: np.savez(f, **rows))
+        self.n_chunks += 1
+
+    def _append(self, rows: dict[str, np.ndarray]) -> None:
+        masked = "action_masks" in rows
+        if self.masked is None:
+            self.masked = masked
+        if self.masked != masked:
+            raise ValueError("every episode of one buffer must come with action masks, or none")
         for name, value in rows.items():
             self._chunks[name].append(value)
-        self.pos += n
-        self.label_counts["good"] += int(np.count_nonzero(rows["labels"] & GOOD))
-        self.label_counts["bad"] += int(np.count_nonzero(rows["labels"] & BAD))
-        self.label_counts["intervention"] += int(np.count_nonzero(rows["labels"] & INTERVENTION))
+        self.pos += len(rows["labels"])
+
+    def attach(self, directory: str | os.PathLike) -> int:
+        """Persist every chunk added from now on to ``directory`` (one ``.npz`` per closed episode,
+        written atomically), after loading the chunks already there: a killed run resumes with
+        everything it had closed. Returns the number of rows loaded.
+
+        :param directory: the data folder (created if missing)
+        """
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        before = self.pos
+        for path in sorted(self.directory.glob("chunk_*.npz")):
+            with np.load(path) as data:
+                self._append({name: data[name] for name in data.files})
+            self.n_chunks += 1
+        return self.pos - before
 
     @property
     def fields(self) -> tuple[str, ...]:
@@ -192,18 +212,23 @@ class InterventionBuffer(ReplayBuffer):
         return atomic_pickle(self, path)
 
 
-def atomic_pickle(obj: Any, path: str | os.PathLike) -> Path:
-    """Write ``obj`` with pickle through a temporary file renamed over ``path`` (``.pkl`` added if no suffix)."""
-    target = Path(path)
-    if not target.suffix:
-        target = target.with_suffix(".pkl")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+def atomic_write(path: Path, write: Callable[[BinaryIO], Any]) -> Path:
+    """Write a file through a temporary file renamed over ``path``: a crash never leaves half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
-            pickle.dump(obj, f, protocol=pickle.HIGHEST_PROTOCOL)
-        os.replace(tmp, target)
+            write(f)
+        os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    return target
+    return path
+
+
+def atomic_pickle(obj: Any, path: str | os.PathLike) -> Path:
+    """Pickle ``obj`` to ``path`` atomically (``.pkl`` added when it has no suffix, as SB3 does)."""
+    target = Path(path)
+    if not target.suffix:
+        target = target.with_suffix(".pkl")
+    return atomic_write(target, lambda f: pickle.dump(obj, f, protocol=pickle.HIGHEST_PROTOCOL))
