@@ -11,8 +11,8 @@ from __future__ import annotations
 import os
 import pickle
 import tempfile
-from pathlib import Path
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, BinaryIO, NamedTuple
 
 import numpy as np
@@ -20,7 +20,6 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.preprocessing import get_obs_shape
-
 
 FIELDS = ("actions", "learner_actions", "expert_actions", "labels", "iterations")
 
