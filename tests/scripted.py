@@ -86,3 +86,29 @@ class LaneEnv(gym.Env):
 
 LANE_THETA_E = np.array([1.0, 0.05, 0.0])
 LANE_THRESHOLD = 0.5
+
+
+class TinyImageEnv(gym.Env):
+    """36 x 36 grey images (NatureCNN's smallest input) or a dict of an image and a vector."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, as_dict: bool = False) -> None:
+        image = spaces.Box(0, 255, shape=(36, 36, 1), dtype=np.uint8)
+        self.as_dict = as_dict
+        self.observation_space = spaces.Dict({"image": image, "speed": spaces.Box(-1, 1, (2,))}) if as_dict else image
+        self.action_space = spaces.Discrete(2)
+        self.t = 0
+
+    def _obs(self):
+        image = np.full((36, 36, 1), 10 * self.t, dtype=np.uint8)
+        return {"image": image, "speed": np.zeros(2, np.float32)} if self.as_dict else image
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return self._obs(), {}
+
+    def step(self, action):
+        self.t += 1
+        return self._obs(), 0.0, False, self.t >= 5, {}

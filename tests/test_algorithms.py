@@ -383,3 +383,38 @@ def test_data_dir_keeps_every_closed_episode_through_a_crash(tmp_path):
     resumed.learn(n_iterations=1)
     assert not resumed.history[0]["demonstration"]  # fitted on the resumed data instead
     assert resumed.replay_buffer.size() == 120 and len(list((tmp_path / "data").iterdir())) == 3
+
+
+@pytest.mark.parametrize(("as_dict", "policy_cls"), [(False, "CnnPolicy"), (True, "MultiInputPolicy")])
+def test_image_and_dict_observations(as_dict, policy_cls):
+    from scripted import TinyImageEnv
+
+    from sb3_eil.common.policies import CnnPolicy, MultiInputPolicy
+
+    expert = CallableExpert(lambda obs: 1, lambda obs, a: float(a != 1), default_threshold=0.5, n_actions=2)
+    model = EIL(
+        InterventionWrapper(TinyImageEnv(as_dict), expert), alpha_l=1, validation_set=None, gradient_steps=3, seed=0
+    )
+    assert isinstance(model.policy, {"CnnPolicy": CnnPolicy, "MultiInputPolicy": MultiInputPolicy}[policy_cls])
+    model.learn(n_iterations=2)
+    assert model.replay_buffer.size() == 15
+    if as_dict:
+        assert model.replay_buffer.array("obs:image").shape == (15, 1, 36, 36)  # SB3's VecTransposeImage
+
+
+def test_epochs_and_reinit():
+    model = EIL(lane_env(), alpha_l=3, n_epochs=2, batch_size=16, validation_set=None, n_demo_episodes=0, seed=0)
+    model.learn(n_iterations=1)
+    assert model._n_updates == 2 * 3  # two passes over 40 rows in batches of 16
+    start = [0.5, 0.5, 0.5]
+    model = EIL(lane_env(), reinit=True, gradient_steps=0, initial_parameters=start, validation_set=None, seed=0)
+    model.learn(n_iterations=2)
+    assert model.policy.q_net[0].weight.data.view(-1).tolist() == start
+
+
+def test_load_without_env_predicts(tmp_path):
+    model = EIL(COUNTER, alpha_l=1, alpha_e=1, seed=0).learn(n_iterations=2)
+    model.save(tmp_path / "m")
+    loaded = EIL.load(tmp_path / "m")
+    obs = gym.make(COUNTER).reset(seed=0)[0]
+    assert loaded.predict(obs)[0] == model.predict(obs)[0]
