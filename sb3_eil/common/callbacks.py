@@ -1,0 +1,462 @@
+"""Callbacks: evaluation of the learner alone, and TensorBoard figures of its trajectories.
+
+- :class:`InterventionEvalCallback`: SB3's ``EvalCallback`` on an intervention env in monitor
+  mode; logs ``eval/takeover_rate`` besides ``eval/mean_reward``, and can make minus the takeover
+  rate the objective (best model, Optuna);
+- :class:`TrajectoryFigureCallback`: per iteration, the learner's trajectories coloured by label
+  (GOOD, BAD, INTERVENTION: the paper's Fig. 3), for envs whose step infos carry a ``pose``;
+- :class:`PolicyRolloutCallback`: every few iterations, rollouts of the current policy alone on
+  a fresh copy of the env (the paper's Fig. 7).
+
+The figures are drawn with matplotlib's object API (no pyplot state), recorded as SB3 ``Figure``
+values for TensorBoard only, and written by the logger's next dump (the loop dumps once per
+iteration). Nothing is drawn when the logger has no TensorBoard output.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import os
+import warnings
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure as MplFigure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Rectangle
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.logger import Figure, Logger, TensorBoardOutputFormat
+from stable_baselines3.common.vec_env import VecEnv, sync_envs_normalization
+
+from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
+from sb3_eil.wrappers.intervention import InterventionWrapper, has_wrapper_attr
+
+#: What an evaluation may optimise: the mean return, or minus the would-be takeover rate.
+OBJECTIVES = ("reward", "takeover_rate")
+#: Figures go to TensorBoard only.
+FIGURE_EXCLUDE = ("stdout", "log", "json", "csv")
+
+#: How a step's label bits are drawn, checked in this order (a step can be BAD and INTERVENTION:
+#: the first ``alpha_e`` expert steps of a takeover). Steps labelled 0 are not trained on
+#: (HG-DAgger discards the learner's steps).
+LABEL_STYLES: tuple[tuple[str, int, str], ...] = (
+    ("BAD + INTERVENTION", BAD | INTERVENTION, "tab:purple"),
+    ("BAD", BAD, "tab:red"),
+    ("INTERVENTION", INTERVENTION, "tab:orange"),
+    ("GOOD", GOOD, "tab:green"),
+    ("not used", 0, "tab:gray"),
+)
+
+
+def label_style(label: int) -> tuple[str, str]:
+    """The legend name and colour of a step's label bits (see :data:`LABEL_STYLES`)."""
+    for name, bits, colour in LABEL_STYLES[:-1]:
+        if (label & bits) == bits:
+            return name, colour
+    name, _, colour = LABEL_STYLES[-1]
+    return name, colour
+
+
+def has_tensorboard(logger: Logger) -> bool:
+    """Whether ``logger`` writes TensorBoard events."""
+    return any(isinstance(output, TensorBoardOutputFormat) for output in logger.output_formats)
+
+
+def draw_scene(ax: Any, config: dict[str, Any]) -> None:
+    """Draw a driving task's free space, obstacles and reference path (its ``config``) on ``ax``.
+
+    :param ax: a matplotlib axes
+    :param config: the env's ``config``; drawn only if it has the driving tasks' ``free`` key
+    """
+    if "free" not in config:
+        return
+    ax.set_facecolor("0.55")
+    for x0, y0, x1, y1 in config["free"]:
+        ax.add_patch(_rectangle(x0, y0, x1, y1, "white"))
+    for x0, y0, x1, y1 in config.get("obstacles", []):
+        ax.add_patch(_rectangle(x0, y0, x1, y1, "0.55"))
+    path = np.asarray(config.get("path", []), dtype=float)
+    if len(path):
+        ax.plot(path[:, 0], path[:, 1], linestyle="--", color="0.35", linewidth=0.8, label="reference path")
+
+
+def _rectangle(x0: float, y0: float, x1: float, y1: float, colour: str) -> Rectangle:
+    return Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor=colour, edgecolor="none", zorder=0)
+
+
+def _new_axes(title: str, config: dict[str, Any] | None) -> tuple[MplFigure, Any]:
+    """A figure sized to the driving scene (when ``config`` has one), with the scene drawn."""
+    size = (6.0, 4.5)
+    free = np.asarray(config.get("free", []), dtype=float) if config else np.empty((0, 4))
+    if len(free):
+        width, height = free[:, 2].max() - free[:, 0].min(), free[:, 3].max() - free[:, 1].min()
+        size = (8.0, float(np.clip(8.0 * height / width + 1.2, 2.5, 8.0)))
+    figure = MplFigure(figsize=size, dpi=100)
+    ax = figure.add_subplot()
+    if config:
+        draw_scene(ax, config)
+    if len(free):
+        ax.set_xlim(free[:, 0].min() - 0.3, free[:, 2].max() + 0.3)
+        ax.set_ylim(free[:, 1].min() - 0.3, free[:, 3].max() + 0.3)
+    ax.set_aspect("equal", adjustable="box" if len(free) else "datalim")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title)
+    figure.tight_layout()
+    return figure, ax
+
+
+def _env_config(env: VecEnv | gym.Env) -> dict[str, Any] | None:
+    try:
+        config = env.get_attr("config", [0])[0] if isinstance(env, VecEnv) else env.get_wrapper_attr("config")
+    except AttributeError:
+        return None
+    return config if isinstance(config, dict) else None
+
+
+def label_figure(episodes: Sequence[Any], title: str, config: dict[str, Any] | None = None) -> MplFigure:
+    """The paths of closed episodes coloured by label (Fig. 3).
+
+    The segment from the state ``s_t`` to ``s_{t+1}`` has step ``t``'s colour; the first step
+    (from the reset pose, which the step infos do not hold) is not drawn. A cross marks an
+    episode that ended in a failure.
+
+    :param episodes: :class:`~sb3_eil.common.base.ClosedEpisode` objects with ``pose`` infos
+    :param title: the figure title
+    :param config: the env's ``config``, to draw the scene
+    """
+    figure, ax = _new_axes(title, config)
+    seen: dict[str, str] = {}
+    for episode in episodes:
+        poses = np.array([info["pose"][:2] for info in episode.infos], dtype=float)
+        styles = [label_style(int(label)) for label in episode.labels[1:]]
+        segments = np.stack([poses[:-1], poses[1:]], axis=1)
+        ax.add_collection(LineCollection(segments, colors=[colour for _, colour in styles], linewidths=2.5))
+        seen.update(styles)
+        if episode.failed:
+            ax.plot(*poses[-1], marker="x", color="black", markersize=8)
+    if config is None or "free" not in config:
+        ax.autoscale_view()
+    handles = [Line2D([], [], color=colour, linewidth=2.5, label=name) for name, colour in seen.items()]
+    if any(episode.failed for episode in episodes):
+        handles.append(Line2D([], [], color="black", marker="x", linestyle="none", label="failure"))
+    ax.legend(handles=handles, loc="best", fontsize="small")
+    return figure
+
+
+class TrajectoryFigureCallback(BaseCallback):
+    """Per iteration, the episodes it closed as paths coloured by label (the paper's Fig. 3).
+
+    Drawn for envs whose step infos carry ``pose`` (``x, y, heading``; the driving tasks), logged
+    as ``tag`` (TensorBoard only) and written with the iteration's logs.
+
+    :param every: draw every this many iterations (the demonstration counts as one)
+    :param max_episodes: draw at most this many of the iteration's episodes (the last ones)
+    :param tag: the TensorBoard tag
+    :param verbose: verbosity
+    """
+
+    def __init__(self, every: int = 1, max_episodes: int = 8, tag: str = "trajectory/labels", verbose: int = 0):
+        super().__init__(verbose)
+        if every < 1 or max_episodes < 1:
+            raise ValueError(f"every={every} and max_episodes={max_episodes} must be >= 1")
+        self.every = every
+        self.max_episodes = max_episodes
+        self.tag = tag
+        self._rollouts = 0
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self._rollouts += 1
+        if self._rollouts % self.every or not has_tensorboard(self.logger):
+            return
+        episodes = [e for e in getattr(self.model, "closed_episodes", []) if len(e.infos) > 1 and "pose" in e.infos[0]][
+            -self.max_episodes :
+        ]
+        if not episodes:
+            return
+        iteration = len(self.model.history)  # type: ignore[attr-defined]
+        title = f"iteration {iteration}" + (" (demonstration)" if iteration == 0 else "") + ": labels"
+        figure = label_figure(episodes, title, _env_config(self.training_env))
+        self.logger.record(self.tag, Figure(figure, close=True), exclude=FIGURE_EXCLUDE)
+
+
+@dataclasses.dataclass
+class Rollout:
+    """One episode of the learner alone: its poses (from the reset), would-be takeovers, end.
+
+    :param poses: ``(T + 1, 2)`` positions
+    :param would_intervene: ``(T,)`` whether the expert would have been in control at each step
+    :param failed: the episode terminated without success
+    """
+
+    poses: np.ndarray
+    would_intervene: np.ndarray
+    failed: bool
+
+
+def rollout_poses(model: Any, env: gym.Env, n_episodes: int, seed: int) -> list[Rollout]:
+    """Run ``model`` alone for ``n_episodes`` seeded episodes and record where it drove.
+
+    :param model: anything with ``predict(obs, deterministic=True, action_masks=...)``
+    :param env: an env whose infos carry ``pose`` (an ``InterventionWrapper`` in monitor mode
+        also tells where the expert would have taken over)
+    :param n_episodes: episodes; episode ``k`` is reset with ``seed + k``
+    :param seed: first seed
+    """
+    masked = has_wrapper_attr(env, "action_masks")
+    rollouts = []
+    for k in range(n_episodes):
+        obs, info = env.reset(seed=seed + k)
+        poses, would, done, failed = [info["pose"][:2]], [], False, False
+        while not done:
+            masks = env.get_wrapper_attr("action_masks")() if masked else None
+            action, _ = model.predict(obs, deterministic=True, action_masks=masks)
+            obs, _, terminated, truncated, info = env.step(action)
+            poses.append(info["pose"][:2])
+            would.append(bool(info.get("would_intervene", False)))
+            done = terminated or truncated
+            failed = terminated and not info.get("is_success", False)
+        rollouts.append(Rollout(np.asarray(poses, dtype=float), np.asarray(would, dtype=bool), failed))
+    return rollouts
+
+
+def rollout_figure(rollouts: Sequence[Rollout], title: str, config: dict[str, Any] | None = None) -> MplFigure:
+    """The learner's paths (Fig. 7), orange where the expert would have taken over.
+
+    :param rollouts: from :func:`rollout_poses`
+    :param title: the figure title
+    :param config: the env's ``config``, to draw the scene
+    """
+    figure, ax = _new_axes(title, config)
+    for rollout in rollouts:
+        segments = np.stack([rollout.poses[:-1], rollout.poses[1:]], axis=1)
+        colours = np.where(rollout.would_intervene, "tab:orange", "tab:blue")
+        ax.add_collection(LineCollection(segments, colors=list(colours), linewidths=2.0))
+        ax.plot(*rollout.poses[0], marker="o", color="tab:blue", markersize=4)
+        end = ("x", "black") if rollout.failed else ("*", "tab:green")
+        ax.plot(*rollout.poses[-1], marker=end[0], color=end[1], markersize=9)
+    if config is None or "free" not in config:
+        ax.autoscale_view()
+    handles = [
+        Line2D([], [], color="tab:blue", linewidth=2, label="learner"),
+        Line2D([], [], color="tab:orange", linewidth=2, label="expert would take over"),
+        Line2D([], [], color="tab:green", marker="*", linestyle="none", label="success / time limit"),
+        Line2D([], [], color="black", marker="x", linestyle="none", label="failure"),
+    ]
+    ax.legend(handles=handles, loc="best", fontsize="small")
+    return figure
+
+
+def fresh_monitor_env(training_env: VecEnv) -> gym.Env:
+    """A new copy of the training env (rebuilt from its spec) with its expert, in monitor mode.
+
+    :param training_env: the model's VecEnv of ``InterventionWrapper`` envs
+    :raises ValueError: when it cannot be rebuilt (no spec, or an expert that cannot be read)
+    """
+    spec, expert, gate, expert_obs = (
+        training_env.get_attr(name, [0])[0] for name in ("spec", "expert", "gate", "expert_obs")
+    )
+    if spec is None:
+        raise ValueError("the training env has no spec to rebuild it from")
+    names = [wrapper.name for wrapper in spec.additional_wrappers]
+    inner = names.index(InterventionWrapper.__name__) if InterventionWrapper.__name__ in names else len(names)
+    env = gym.make(dataclasses.replace(spec, additional_wrappers=spec.additional_wrappers[:inner]))
+    return InterventionWrapper(env, expert, copy.deepcopy(gate), mode="monitor", expert_obs=expert_obs)
+
+
+class PolicyRolloutCallback(BaseCallback):
+    """Every few iterations, rollouts of the current policy alone (the paper's Fig. 7).
+
+    The policy drives a fresh copy of the env in monitor mode (nothing is learned or counted as
+    a sample); the figure shows where it went and where the expert would have taken over. One
+    more figure shows the returned policy at the end of ``learn()``.
+
+    :param every: draw every this many iterations (the demonstration counts as one)
+    :param n_episodes: rollouts per figure, seeded ``seed, seed + 1, ...``
+    :param seed: seed of the first rollout (the same episodes every time)
+    :param env_factory: builds the env to roll out on (default: a copy of the training env
+        rebuilt from its spec, with its expert and gate, in monitor mode)
+    :param tag: the TensorBoard tag
+    :param verbose: verbosity
+    """
+
+    def __init__(
+        self,
+        every: int = 5,
+        n_episodes: int = 3,
+        seed: int = 2_000,
+        env_factory: Callable[[], gym.Env] | None = None,
+        tag: str = "trajectory/policy",
+        verbose: int = 0,
+    ):
+        super().__init__(verbose)
+        if every < 1 or n_episodes < 1:
+            raise ValueError(f"every={every} and n_episodes={n_episodes} must be >= 1")
+        self.every = every
+        self.n_episodes = n_episodes
+        self.seed = seed
+        self.env_factory = env_factory
+        self.tag = tag
+        self._rollouts = 0
+        self._env: gym.Env | None = None
+
+    def _init_callback(self) -> None:
+        if not has_tensorboard(self.logger):
+            return
+        try:
+            self._env = self.env_factory() if self.env_factory is not None else fresh_monitor_env(self.training_env)
+        except (AttributeError, TypeError, ValueError, gym.error.Error) as error:
+            warnings.warn(f"PolicyRolloutCallback draws nothing: cannot build an env to roll out on ({error})")
+            return
+        _, info = self._env.reset(seed=self.seed)
+        if "pose" not in info:
+            self._env.close()
+            self._env = None
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self._rollouts += 1
+        if self._rollouts % self.every == 0:
+            self._draw(f"after {self.model.num_timesteps} steps")
+
+    def _on_training_end(self) -> None:
+        if self._draw(f"returned policy, after {self.model.num_timesteps} steps"):
+            self.logger.record("time/total_timesteps", self.model.num_timesteps, exclude="tensorboard")
+            self.logger.dump(self.model.num_timesteps)
+        if self._env is not None:
+            self._env.close()
+            self._env = None
+
+    def _draw(self, title: str) -> bool:
+        if self._env is None:
+            return False
+        rollouts = rollout_poses(self.model, self._env, self.n_episodes, self.seed)
+        figure = rollout_figure(rollouts, f"policy rollouts, {title}", _env_config(self._env))
+        self.logger.record(self.tag, Figure(figure, close=True), exclude=FIGURE_EXCLUDE)
+        return True
+
+
+class InterventionEvalCallback(EvalCallback):
+    """SB3's ``EvalCallback`` for the learner alone, counting the takeovers it would get.
+
+    The eval env's ``InterventionWrapper`` is put in monitor mode (the learner always acts; the
+    gate still runs). Each evaluation logs ``eval/mean_reward``, ``eval/mean_ep_length``,
+    ``eval/takeover_rate`` (of steps, those where the expert would have been in control) and
+    ``eval/would_takeovers`` (per episode), and ``evaluations.npz`` gains ``takeover_rates``.
+
+    :param eval_env: the eval env (or VecEnv) of ``InterventionWrapper`` envs
+    :param objective: what ``last_mean_reward`` (which the best model and Optuna follow) is:
+        ``"reward"`` (the mean return, as SB3) or ``"takeover_rate"`` (minus the takeover rate)
+    :param kwargs: :class:`~stable_baselines3.common.callbacks.EvalCallback`'s arguments
+    """
+
+    def __init__(self, eval_env: gym.Env | VecEnv, *args: Any, objective: str = "reward", **kwargs: Any):
+        if objective not in OBJECTIVES:
+            raise ValueError(f"objective={objective!r} is unknown: use one of {', '.join(map(repr, OBJECTIVES))}")
+        super().__init__(eval_env, *args, **kwargs)
+        self.objective = objective
+        self.last_takeover_rate: float | None = None
+        self.evaluations_takeover_rates: list[float] = []
+        self._monitored = False
+        self._steps = self._would_steps = self._would_takeovers = 0
+        self._previous = np.zeros(self.eval_env.num_envs, dtype=bool)
+
+    def _init_callback(self) -> None:
+        super()._init_callback()
+        self._monitored = all(self.eval_env.env_is_wrapped(InterventionWrapper))
+        if self._monitored:
+            self.eval_env.env_method("set_mode", "monitor")
+        elif self.objective == "takeover_rate":
+            raise ValueError(
+                "objective='takeover_rate' needs an eval env wrapped in InterventionWrapper "
+                "(rl-zoo: env_wrapper: sb3_eil.zoo.intervention_wrapper)"
+            )
+
+    def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:
+        super()._log_success_callback(locals_, globals_)
+        i, info = locals_["i"], locals_["info"]
+        would = bool(info.get("would_intervene", False))
+        self._steps += 1
+        self._would_steps += would
+        self._would_takeovers += int(would and not self._previous[i])
+        self._previous[i] = would and not locals_["done"]
+
+    def _on_step(self) -> bool:
+        if self.eval_freq <= 0 or self.n_calls % self.eval_freq != 0:
+            return True
+        if self.model.get_vec_normalize_env() is not None:
+            sync_envs_normalization(self.training_env, self.eval_env)
+        self._is_success_buffer = []
+        self._steps = self._would_steps = self._would_takeovers = 0
+        self._previous[:] = False
+        episode_rewards, episode_lengths = evaluate_policy(
+            self.model,
+            self.eval_env,
+            n_eval_episodes=self.n_eval_episodes,
+            render=self.render,
+            deterministic=self.deterministic,
+            return_episode_rewards=True,
+            warn=self.warn,
+            callback=self._log_success_callback,
+        )
+        mean_reward, mean_length = float(np.mean(episode_rewards)), float(np.mean(episode_lengths))
+        self.last_takeover_rate = self._would_steps / max(self._steps, 1) if self._monitored else None
+        self.last_mean_reward = mean_reward if self.objective == "reward" else -float(self.last_takeover_rate or 0.0)
+        self._save_evaluation(episode_rewards, episode_lengths)
+
+        self.logger.record("eval/mean_reward", mean_reward)
+        self.logger.record("eval/mean_ep_length", mean_length)
+        if self._is_success_buffer:
+            self.logger.record("eval/success_rate", float(np.mean(self._is_success_buffer)))
+        if self.last_takeover_rate is not None:
+            self.logger.record("eval/takeover_rate", self.last_takeover_rate)
+            self.logger.record("eval/would_takeovers", self._would_takeovers / max(len(episode_rewards), 1))
+        if self.verbose >= 1:
+            rate = "" if self.last_takeover_rate is None else f", takeover rate={self.last_takeover_rate:.1%}"
+            print(f"Eval num_timesteps={self.num_timesteps}, episode_reward={mean_reward:.2f}{rate}")
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        self.logger.dump(self.num_timesteps)
+
+        continue_training = True
+        if self.last_mean_reward > self.best_mean_reward:
+            if self.verbose >= 1:
+                print(f"New best {self.objective}!")
+            if self.best_model_save_path is not None:
+                self.model.save(os.path.join(self.best_model_save_path, "best_model"))
+            self.best_mean_reward = self.last_mean_reward
+            if self.callback_on_new_best is not None:
+                continue_training = self.callback_on_new_best.on_step()
+        if self.callback is not None:
+            continue_training = continue_training and self._on_event()
+        return continue_training
+
+    def _save_evaluation(self, episode_rewards: Any, episode_lengths: Any) -> None:
+        if self.log_path is None:
+            return
+        self.evaluations_timesteps.append(self.num_timesteps)
+        self.evaluations_results.append(episode_rewards)
+        self.evaluations_length.append(episode_lengths)
+        extra: dict[str, Any] = {}
+        if self._is_success_buffer:
+            self.evaluations_successes.append(self._is_success_buffer)
+            extra["successes"] = self.evaluations_successes
+        if self.last_takeover_rate is not None:
+            self.evaluations_takeover_rates.append(self.last_takeover_rate)
+            extra["takeover_rates"] = self.evaluations_takeover_rates
+        np.savez(
+            self.log_path,
+            timesteps=self.evaluations_timesteps,
+            results=self.evaluations_results,
+            ep_lengths=self.evaluations_length,
+            **extra,
+        )
