@@ -1,22 +1,64 @@
 """The ``sb3-eil`` command.
 
-``sb3-eil demo`` is the main job on a built-in task: it learns with EIL (or a baseline) on a
-motion-primitive driving task with its simulated expert, then prints what was learned.
+- ``sb3-eil demo`` is the main job on a built-in task: it learns with EIL (or a baseline) on a
+  motion-primitive driving task with its simulated expert, then prints what was learned;
+- ``sb3-eil train`` runs an rl-zoo style hyperparameter file (``zoo_configs/<algo>.yml`` by
+  default) safely: YAML safe-loaded, objects imported by name, unknown hyperparameters refused;
+  it writes the model, a config record and TensorBoard logs under
+  ``<log-folder>/<algo>/<env>_<n>/`` and prints a summary;
+- ``sb3-eil enjoy`` (or ``eval``) runs a trained learner alone and counts the takeovers it would get;
+- ``sb3-eil train-expert ARGS`` forwards to ``sb3_eil.experts.training.main``.
+
+Each subcommand is a parser builder in :data:`PARSERS` and a function in :data:`COMMANDS`; more
+(``benchmark``, ``teleop``) plug in the same way.
 """
 
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
+import difflib
+import importlib
+import random
+import re
+import shutil
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
+import yaml
+from stable_baselines3.common.env_util import make_vec_env
 
+import sb3_eil
 from sb3_eil import BC, EIL, DAgger, HGDAgger
+from sb3_eil.common.callbacks import InterventionEvalCallback
 from sb3_eil.common.evaluation import evaluate_interventions
+from sb3_eil.config import (
+    ConfigError,
+    RunConfig,
+    load_yaml,
+    make_callbacks,
+    parse_overrides,
+    prepare,
+    read_entry,
+    wrapper_chain,
+)
 from sb3_eil.experts import make_expert
 from sb3_eil.wrappers import InterventionWrapper
+from sb3_eil.wrappers.intervention import has_wrapper_attr
 
 ALGOS = {"eil": EIL, "hg_dagger": HGDAgger, "dagger": DAgger, "bc": BC}
+#: The shipped hyperparameter files (in the source tree, next to the package).
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
+#: What every ``sb3-eil train`` entry gets unless it sets the key: the env's default expert in
+#: an InterventionWrapper, and the TensorBoard figures.
+ENTRY_DEFAULTS: dict[str, Any] = {
+    "env_wrapper": ["sb3_eil.zoo.intervention_wrapper"],
+    "callback": [
+        "sb3_eil.common.callbacks.TrajectoryFigureCallback",
+        "sb3_eil.common.callbacks.PolicyRolloutCallback",
+    ],
+}
 
 
 def demo(algo: str, env_id: str, iterations: int, seed: int, eval_episodes: int) -> None:
@@ -42,20 +84,312 @@ def demo(algo: str, env_id: str, iterations: int, seed: int, eval_episodes: int)
         print("learned weights:", [round(float(w), 3) for w in model.policy.q_net[0].weight.data.view(-1)])
 
 
-def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(
-        prog="sb3-eil", description="Learning from expert interventions with Stable-Baselines3"
+# -- runs on disk (rl-zoo's layout) -----------------------------------------------------------------
+def env_name(env_id: str) -> str:
+    """The file-name form of an env id, as rl-zoo names runs: ``/`` becomes ``-``."""
+    return env_id.replace("/", "-")
+
+
+def run_ids(log_folder: str | Path, algo: str, env_id: str) -> list[int]:
+    """The run numbers ``n`` of ``<log_folder>/<algo>/<env>_<n>`` folders, sorted."""
+    folder, pattern = Path(log_folder) / algo, re.compile(rf"^{re.escape(env_name(env_id))}_(\d+)$")
+    if not folder.is_dir():
+        return []
+    return sorted(int(m.group(1)) for p in folder.iterdir() if p.is_dir() and (m := pattern.match(p.name)))
+
+
+def run_dir(log_folder: str | Path, algo: str, env_id: str, exp_id: int) -> Path:
+    """The folder of run ``exp_id`` (``0``: the latest) of ``algo`` on ``env_id``."""
+    ids = run_ids(log_folder, algo, env_id)
+    if exp_id == 0:
+        if not ids:
+            raise ConfigError(f"no run of {algo} on {env_id} under {Path(log_folder) / algo}: train one first")
+        exp_id = ids[-1]
+    path = Path(log_folder) / algo / f"{env_name(env_id)}_{exp_id}"
+    if not path.is_dir():
+        raise ConfigError(f"{path} does not exist (runs: {', '.join(map(str, ids)) or 'none'})")
+    return path
+
+
+def ensure_registered(env_id: str, packages: Sequence[str] = ()) -> None:
+    """Import ``packages`` (and highway-env, for its ids) until ``env_id`` is a registered env id."""
+    for package in packages:
+        importlib.import_module(package)
+    if env_id not in gym.registry:
+        import highway_env  # noqa: F401  (registers highway-fast-v0 & co.)
+    if env_id not in gym.registry:
+        close = ", ".join(difflib.get_close_matches(env_id, list(gym.registry), n=3)) or "none close"
+        raise ConfigError(
+            f"{env_id!r} is not a registered env id (closest: {close}); register it or use --gym-packages"
+        )
+
+
+def _entry(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
+    """The config entry for the run and where it came from (file and env id)."""
+    if args.conf_file:
+        return read_entry(args.conf_file, args.env), f"{args.conf_file} [{args.env}]"
+    path = CONFIG_DIR / f"{args.algo}.yml"
+    content = load_yaml(path) if path.is_file() else None
+    if isinstance(content, dict) and args.env in content:
+        return read_entry(path, args.env), f"{path} [{args.env}]"
+    print(f"no entry for {args.env} in {path}: the algorithm's defaults and the env's default expert")
+    return {}, f"defaults [{args.env}]"
+
+
+def make_env_fn(env_id: str, run: RunConfig) -> Callable[[], gym.Env]:
+    """A function building one env of the run: ``gym.make`` with ``env_kwargs``, then ``env_wrapper``."""
+    wrap = wrapper_chain(run.env_wrapper)
+
+    def make_env() -> gym.Env:
+        env = gym.make(env_id, **run.env_kwargs)
+        return wrap(env) if wrap is not None else env
+
+    return make_env
+
+
+# -- sb3-eil train -----------------------------------------------------------------------------------
+def train(args: argparse.Namespace) -> Path:
+    """Train ``--algo`` on ``--env`` from its config entry; return the run folder."""
+    algorithm = ALGOS[args.algo]
+    ensure_registered(args.env, args.gym_packages)
+    entry, where = _entry(args)
+    entry = {**ENTRY_DEFAULTS, **entry, **parse_overrides(args.hyperparams or [])}
+    if args.env_kwargs:
+        entry["env_kwargs"] = {**(entry.get("env_kwargs") or {}), **parse_overrides(args.env_kwargs)}
+    if args.n_timesteps > 0:
+        entry["n_timesteps"] = args.n_timesteps
+    run = prepare(entry, algorithm, where)
+    seed = args.seed if args.seed >= 0 else random.randrange(2**31)
+
+    name = env_name(args.env)
+    folder = (
+        Path(args.log_folder) / args.algo / f"{name}_{(run_ids(args.log_folder, args.algo, args.env) or [0])[-1] + 1}"
     )
-    commands = parser.add_subparsers(dest="command", required=True)
+    tensorboard_log = args.tensorboard_log or str(folder / "tensorboard")
+    make_env = make_env_fn(args.env, run)
+    env = make_vec_env(make_env, n_envs=run.n_envs, seed=seed, monitor_dir=str(folder))
+    try:
+        model = algorithm(
+            env=env,
+            tensorboard_log=tensorboard_log,
+            seed=seed,
+            verbose=args.verbose,
+            device=args.device,
+            **run.hyperparameters,
+        )
+    except (TypeError, ValueError) as error:
+        env.close()
+        shutil.rmtree(folder)  # new, and only the monitor file in it: no run took place
+        raise ConfigError(f"{where}: {error}") from error
+    print(f"{'=' * 10} {args.env} {'=' * 10}\nSeed: {seed}\nConfig: {where}\nLog path: {folder}")
+    (folder / name).mkdir()
+    _write_yaml(folder / name / "config.yml", dict(sorted(run.record.items())))
+    _write_yaml(
+        folder / name / "args.yml", {**vars(args), "seed": seed, "conf_file": where, "version": sb3_eil.__version__}
+    )
+    callbacks = make_callbacks(run.callback)
+    eval_freq = args.eval_freq if args.eval_freq != 0 else max((run.n_timesteps or 10_000) // 10, 1)
+    if eval_freq > 0:
+        eval_env = make_vec_env(make_env, n_envs=1, seed=seed + 1_000)
+        callbacks.append(
+            InterventionEvalCallback(
+                eval_env,
+                n_eval_episodes=args.eval_episodes,
+                eval_freq=max(eval_freq // run.n_envs, 1),
+                log_path=str(folder),
+                verbose=args.verbose,
+            )
+        )
+    model.learn(
+        total_timesteps=run.n_timesteps,
+        callback=callbacks,
+        tb_log_name=algorithm.__name__,
+        progress_bar=not args.no_progress,
+    )
+    model_path = folder / f"{name}.zip"
+    model.save(model_path)
+    env.close()
+    print(summary(model, make_env(), args.eval_episodes, seed + 2_000, model_path, folder / name / "config.yml"))
+    return folder
+
+
+def summary(model: Any, env: gym.Env, n_episodes: int, seed: int, model_path: Path, config_path: Path) -> str:
+    """The end-of-run report: samples, takeovers per iteration, suboptimality, the learner alone, paths.
+
+    :param model: the trained model
+    :param env: an env to run the learner alone on (closed here)
+    :param n_episodes: episodes of that run
+    :param seed: seed of its first episode
+    :param model_path: where the model was saved
+    :param config_path: where the config record was written
+    """
+    history = [h for h in model.history if not h["demonstration"]]
+    takeovers = " ".join(str(h["interventions"]) for h in history) or "-"
+    suboptimality = model.validation_suboptimality()
+    lines = [
+        f"{type(model).__name__} on {env.spec.id if env.spec else env}: {len(history)} iterations, {model.num_timesteps} env steps",
+        f"  expert samples:        {model.expert_samples} ({model.expert_samples / max(model.num_timesteps, 1):.1%} of steps)",
+        f"  takeovers / iteration: {takeovers}",
+        "  final suboptimality:   "
+        + ("n/a (the expert has no cost)" if suboptimality is None else f"{suboptimality:.4f} (validation set D_T)"),
+    ]
+    if has_wrapper_attr(env, "set_mode"):
+        result = evaluate_interventions(model, env, n_episodes, seed=seed)
+        lines.append(
+            f"  the learner alone:     {n_episodes} episodes, mean return {result['mean_reward']:.3f}, "
+            f"{result['takeovers']:.0f} would-be takeovers ({result['takeover_rate']:.1%} of steps), "
+            f"{result['failures']:.0f} failures"
+        )
+    env.close()
+    lines += [
+        f"  model:                 {model_path}",
+        f"  config record:         {config_path}",
+        f"  TensorBoard:           tensorboard --logdir {model.logger.dir}",
+    ]
+    return "\n".join(lines)
+
+
+def _write_yaml(path: Path, data: dict[str, Any]) -> None:
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+
+
+# -- sb3-eil enjoy / eval ------------------------------------------------------------------------------
+def enjoy(args: argparse.Namespace) -> None:
+    """Run a trained learner alone (monitor mode) and print its return, would-be takeovers and failures."""
+    algorithm = ALGOS[args.algo]
+    ensure_registered(args.env, args.gym_packages)
+    name = env_name(args.env)
+    if args.model:
+        model_path, config_path = Path(args.model), Path(args.model).parent / name / "config.yml"
+    else:
+        folder = run_dir(args.folder, args.algo, args.env, args.exp_id)
+        model_path, config_path = folder / f"{name}.zip", folder / name / "config.yml"
+    if not model_path.is_file():
+        raise ConfigError(f"no model at {model_path}")
+    entry = load_yaml(config_path) if config_path.is_file() else {}
+    if not isinstance(entry, dict):
+        raise ConfigError(f"{config_path}: expected a mapping of hyperparameters")
+    run = prepare({**ENTRY_DEFAULTS, **entry}, algorithm, str(config_path))
+    env = make_env_fn(args.env, run)()
+    if not has_wrapper_attr(env, "set_mode"):
+        env = InterventionWrapper(env, make_expert(args.env), mode="monitor")
+    model = algorithm.load(model_path, device=args.device)
+    print(f"Loading {model_path}")
+    result = evaluate_interventions(model, env, args.n_episodes, seed=args.seed)
+    env.close()
+    print(
+        f"{type(model).__name__} alone on {args.env}, {args.n_episodes} episodes ({result['steps']:.0f} steps): "
+        f"mean return {result['mean_reward']:.3f}, {result['takeovers']:.0f} would-be takeovers "
+        f"({result['takeover_rate']:.1%} of steps the expert would have driven), {result['failures']:.0f} failures"
+    )
+
+
+# -- sb3-eil train-expert --------------------------------------------------------------------------------
+def train_expert(argv: list[str]) -> None:
+    """Forward ``argv`` to ``sb3_eil.experts.training.main`` (imported only now)."""
+    try:
+        training = importlib.import_module("sb3_eil.experts.training")
+    except ModuleNotFoundError as error:
+        if error.name != "sb3_eil.experts.training":
+            raise
+        raise SystemExit(
+            "sb3-eil train-expert: not available in this installation (the module sb3_eil.experts.training is missing)"
+        ) from error
+    training.main(argv)
+
+
+# -- the parser -----------------------------------------------------------------------------------------
+def _add_demo(commands: Any) -> None:
     run = commands.add_parser("demo", help="learn on a built-in task with its simulated expert and print the result")
     run.add_argument("--algo", choices=sorted(ALGOS), default="eil")
     run.add_argument("--env", default="sb3_eil/RightTurn-v0")
     run.add_argument("--iterations", type=int, default=EIL.default_iterations)
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--eval-episodes", type=int, default=5)
-    args = parser.parse_args(argv)
-    if args.command == "demo":
-        demo(args.algo, args.env, args.iterations, args.seed, args.eval_episodes)
+
+
+def _add_train(commands: Any) -> None:
+    run = commands.add_parser(
+        "train",
+        help="train from an rl-zoo style hyperparameter file (read safely)",
+        description="Train from zoo_configs/<algo>.yml (or -conf FILE); see docs/zoo.md.",
+    )
+    run.add_argument("--algo", choices=sorted(ALGOS), default="eil", help="algorithm (default: eil)")
+    run.add_argument("--env", required=True, help="env id, e.g. sb3_eil/RightTurn-v0")
+    run.add_argument("-conf", "--conf-file", default=None, help="hyperparameter YAML (default: zoo_configs/<algo>.yml)")
+    run.add_argument("-n", "--n-timesteps", type=int, default=-1, help="override n_timesteps (env steps)")
+    run.add_argument("--seed", type=int, default=-1, help="random seed (default: a random one, recorded)")
+    run.add_argument("-tb", "--tensorboard-log", default="", help="TensorBoard folder (default: <run>/tensorboard)")
+    run.add_argument("-f", "--log-folder", default="logs", help="runs go to <log-folder>/<algo>/<env>_<n>/")
+    run.add_argument(
+        "-params", "--hyperparams", nargs="+", default=None, metavar="KEY:VALUE", help="override hyperparameters"
+    )
+    run.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY:VALUE", help="gym.make keyword arguments")
+    run.add_argument(
+        "--eval-freq", type=int, default=0, help="evaluate the learner alone every N steps (0: 10 times; -1: never)"
+    )
+    run.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation and for the summary")
+    run.add_argument("--gym-packages", nargs="+", default=[], help="modules to import to register env ids")
+    run.add_argument("--device", default="auto")
+    run.add_argument("--verbose", type=int, default=1, help="0: summary only, 1: iteration logs")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _add_enjoy(commands: Any) -> None:
+    run = commands.add_parser(
+        "enjoy", aliases=["eval"], help="run a trained learner alone and count the takeovers it would get"
+    )
+    run.add_argument("--algo", choices=sorted(ALGOS), default="eil")
+    run.add_argument("--env", required=True)
+    run.add_argument("-f", "--folder", default="logs", help="the log folder of `sb3-eil train`")
+    run.add_argument("--exp-id", type=int, default=0, help="run number (default: the latest)")
+    run.add_argument("--model", default=None, help="a model zip instead of a run folder")
+    run.add_argument("-n", "--n-episodes", type=int, default=5)
+    run.add_argument("--seed", type=int, default=0, help="episode k is reset with seed + k")
+    run.add_argument("--gym-packages", nargs="+", default=[])
+    run.add_argument("--device", default="auto")
+
+
+def _add_train_expert(commands: Any) -> None:
+    commands.add_parser(
+        "train-expert", add_help=False, help="train a DQN expert (arguments go to sb3_eil.experts.training)"
+    )
+
+
+#: The subcommands' parser builders, in the order of the help.
+PARSERS: tuple[Callable[[Any], None], ...] = (_add_demo, _add_train, _add_enjoy, _add_train_expert)
+#: subcommand -> what runs it (``train-expert`` forwards its raw arguments instead)
+COMMANDS: dict[str, Callable[[argparse.Namespace], Any]] = {
+    "demo": lambda a: demo(a.algo, a.env, a.iterations, a.seed, a.eval_episodes),
+    "train": train,
+    "enjoy": enjoy,
+    "eval": enjoy,
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``sb3-eil`` parser with its subcommands."""
+    parser = argparse.ArgumentParser(
+        prog="sb3-eil", description="Learning from expert interventions with Stable-Baselines3"
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+    for add in PARSERS:
+        add(commands)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if args.command == "train-expert":
+        train_expert(extra)
+        return
+    if extra:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    try:
+        COMMANDS[args.command](args)
+    except ConfigError as error:
+        parser.exit(2, f"sb3-eil {args.command}: error: {error}\n")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,328 @@
+"""rl-baselines3-zoo integration: ``python -m sb3_eil.zoo train|enjoy ...`` is rl_zoo3's own entry.
+
+``main`` registers EIL, HG-DAgger, DAgger and BC in rl_zoo3's ``ALGOS`` (keys ``eil``,
+``hg_dagger``, ``dagger``, ``bc``), their Optuna samplers in ``HYPERPARAMS_SAMPLER`` (and
+``HYPERPARAMS_CONVERTER``), and then runs ``rl_zoo3.train.train()`` or ``rl_zoo3.enjoy.enjoy()``
+with the remaining arguments: every zoo flag works as in the zoo (``-optimize``, ``--storage``,
+``--n-jobs``, ``--max-total-trials``, ``-tb``, ...). For these four algorithms only:
+
+- ``-conf`` defaults to ``zoo_configs/<algo>.yml`` and ``enjoy``'s ``--folder`` to ``logs``;
+- the zoo's ``EvalCallback`` / ``TrialEvalCallback`` are replaced by
+  :class:`~sb3_eil.common.callbacks.InterventionEvalCallback` variants: the eval env runs in
+  monitor mode (the learner alone, would-be takeovers counted, ``eval/takeover_rate``), and
+  ``--objective takeover_rate`` makes minus the would-be takeover rate what the best model and
+  Optuna follow instead of the mean return (``--objective reward``, the default).
+
+In the YAML, each env's InterventionWrapper comes from :func:`intervention_wrapper` as the zoo's
+``env_wrapper``. rl_zoo3 evaluates ``policy_kwargs`` strings and reads saved ``config.yml`` files
+with an unsafe loader: use this entry with trusted files only (``sb3-eil train`` reads them
+safely).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+from stable_baselines3.common.monitor import Monitor
+
+from sb3_eil.cli import ALGOS
+from sb3_eil.common.callbacks import OBJECTIVES, InterventionEvalCallback
+from sb3_eil.config import ConfigError, import_object
+from sb3_eil.experts import DQNExpert, Expert, make_expert
+from sb3_eil.wrappers import Gate, InterventionWrapper, ThresholdGate
+
+#: The shipped hyperparameter files, one per algorithm (in the source tree, next to the package).
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
+
+
+def intervention_wrapper(
+    env: gym.Env,
+    expert: str | Expert | Callable[..., Expert] | None = None,
+    expert_kwargs: dict[str, Any] | None = None,
+    threshold: float | None = None,
+    release: float | None = None,
+    gate: str | Gate | Callable[..., Gate] | None = None,
+    gate_kwargs: dict[str, Any] | None = None,
+    expert_obs: str | Callable[[gym.Env], Any] | None = None,
+    mode: str = "monitor",
+) -> gym.Env:
+    """Wrap ``env`` in an :class:`InterventionWrapper`: the zoo's ``env_wrapper`` for our algorithms.
+
+    In YAML: ``env_wrapper: [{sb3_eil.zoo.intervention_wrapper: {threshold: 0.0}}]``. The env
+    starts in monitor mode: the algorithms switch their training env to their own mode when
+    learning starts, and an eval env stays in monitor mode (the learner alone is evaluated).
+    When ``env`` is SB3's ``Monitor`` (the zoo wraps it before ``env_wrapper``), the Monitor is
+    kept outermost so the env can still be rebuilt from its spec (the validation set).
+
+    :param env: the env (as the zoo passes it)
+    :param expert: the default expert of the env's id when omitted; a ``.zip`` path (a DQN,
+        loaded with ``DQNExpert.load(path, **expert_kwargs)``); a ``package.module:attr`` name or
+        a callable building the expert with ``expert_kwargs``; or an ``Expert``
+    :param expert_kwargs: arguments of the expert's factory
+    :param threshold: gate: ``ThresholdGate(threshold, release)``; default: the expert's
+        ``default_threshold``
+    :param release: the ``ThresholdGate``'s hand-back level (default: ``threshold``)
+    :param gate: another gate instead: a ``package.module:attr`` name or callable built with
+        ``gate_kwargs``, or a ``Gate``
+    :param gate_kwargs: arguments of the gate's factory
+    :param expert_obs: ``env -> observation`` for the expert (a ``package.module:attr`` name or
+        a callable), where it differs from the learner's
+    :param mode: the starting mode
+    """
+    monitor = env if isinstance(env, Monitor) else None
+    inner = monitor.env if monitor is not None else env
+    wrapped = InterventionWrapper(
+        inner,
+        _expert(expert, expert_kwargs, env),
+        _gate(gate, gate_kwargs, threshold, release),
+        mode=mode,
+        expert_obs=import_object(expert_obs) if isinstance(expert_obs, str) else expert_obs,
+    )
+    if monitor is None:
+        return wrapped
+    # the Monitor outermost: the spec then lists InterventionWrapper last, and the validation set
+    # is rebuilt from the wrappers before it (a Monitor cannot be rebuilt from a spec)
+    monitor.env = wrapped
+    monitor._cached_spec = None  # gymnasium caches a wrapper's spec; it changed with the inner env
+    return monitor
+
+
+def _expert(expert: Any, kwargs: dict[str, Any] | None, env: gym.Env) -> Expert:
+    kwargs = kwargs or {}
+    if expert is None:
+        if kwargs:
+            raise ValueError("expert_kwargs are given without an expert: name the expert's factory in 'expert'")
+        if env.spec is None:
+            raise ValueError("the env has no id to find its default expert: name one in 'expert'")
+        return make_expert(env.spec.id)
+    if isinstance(expert, Expert):
+        return expert
+    if isinstance(expert, str) and expert.endswith(".zip"):
+        return DQNExpert.load(expert, **kwargs)
+    factory = import_object(expert) if isinstance(expert, str) else expert
+    built = factory(**kwargs)
+    if not isinstance(built, Expert):
+        raise TypeError(f"expert {expert!r} built {built!r}, not an sb3_eil.experts.Expert")
+    return built
+
+
+def _gate(gate: Any, kwargs: dict[str, Any] | None, threshold: float | None, release: float | None) -> Gate | None:
+    if gate is not None and (threshold is not None or release is not None):
+        raise ValueError("give either a gate or a threshold (and release), not both")
+    if gate is None:
+        if threshold is None:
+            if release is not None:
+                raise ValueError("release is given without a threshold")
+            return None
+        return ThresholdGate(threshold, release)
+    if isinstance(gate, Gate):
+        return gate
+    factory = import_object(gate) if isinstance(gate, str) else gate
+    built = factory(**(kwargs or {}))
+    if not isinstance(built, Gate):
+        raise TypeError(f"gate {gate!r} built {built!r}, not an sb3_eil.wrappers.Gate")
+    return built
+
+
+# -- Optuna samplers (rl_zoo3's signature: trial, n_actions, n_envs, additional_args) -------------
+def _sample_shared(trial: Any) -> dict[str, Any]:
+    return {
+        "learning_rate": trial.suggest_float("learning_rate", 1e-3, 0.1, log=True),
+        "gradient_steps": trial.suggest_categorical("gradient_steps", [25, 50, 100, 200]),
+        "batch_size": trial.suggest_categorical("batch_size", [64, 128, 256, 512]),
+        "l2": trial.suggest_categorical("l2", [0.0, 1e-4, 1e-3]),
+    }
+
+
+def sample_eil_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict[str, Any]) -> dict[str, Any]:
+    """EIL: the shared refit settings, ``alpha_l`` and ``lam``.
+
+    :param trial: the Optuna trial
+    :param n_actions: unused (continuous-action noise in the zoo)
+    :param n_envs: unused
+    :param additional_args: unused (HER settings in the zoo)
+    """
+    return {
+        **_sample_shared(trial),
+        "alpha_l": trial.suggest_int("alpha_l", 1, 30),
+        "lam": trial.suggest_float("lam", 0.1, 10.0, log=True),
+    }
+
+
+def sample_refit_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict[str, Any]) -> dict[str, Any]:
+    """HG-DAgger and BC: the shared refit settings (learning rate, gradient steps, batch, L2).
+
+    :param trial: the Optuna trial
+    :param n_actions: unused
+    :param n_envs: unused
+    :param additional_args: unused
+    """
+    return _sample_shared(trial)
+
+
+def sample_dagger_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict[str, Any]) -> dict[str, Any]:
+    """DAgger: the shared refit settings and the mixing decay ``p`` (``beta_i = p^(i-1)``).
+
+    :param trial: the Optuna trial
+    :param n_actions: unused
+    :param n_envs: unused
+    :param additional_args: unused
+    """
+    return {**_sample_shared(trial), "p": trial.suggest_float("p", 0.1, 0.9)}
+
+
+def convert_params(params: dict[str, Any]) -> dict[str, Any]:
+    """A trial's parameters as hyperparameters (the samplers use the hyperparameters' names)."""
+    return dict(params)
+
+
+SAMPLERS: dict[str, Callable[..., dict[str, Any]]] = {
+    "eil": sample_eil_params,
+    "hg_dagger": sample_refit_params,
+    "dagger": sample_dagger_params,
+    "bc": sample_refit_params,
+}
+
+
+def register_algorithms() -> None:
+    """Add the four algorithms to rl_zoo3's ``ALGOS`` and their samplers to its Optuna tables."""
+    from rl_zoo3 import hyperparams_opt, utils
+
+    utils.ALGOS.update(ALGOS)
+    hyperparams_opt.HYPERPARAMS_SAMPLER.update(SAMPLERS)
+    hyperparams_opt.HYPERPARAMS_CONVERTER.update(dict.fromkeys(ALGOS, convert_params))
+
+
+class InterventionTrialEvalCallback(InterventionEvalCallback):
+    """rl_zoo3's ``TrialEvalCallback`` on :class:`InterventionEvalCallback`: reports each
+    evaluation's objective to the Optuna trial and stops a pruned trial.
+
+    :param eval_env: the eval env
+    :param trial: the Optuna trial
+    :param n_eval_episodes: episodes per evaluation
+    :param eval_freq: evaluate every this many steps
+    :param deterministic: passed to ``evaluate_policy``
+    :param verbose: verbosity
+    :param best_model_save_path: where to save the best model (or ``None``)
+    :param log_path: where to write ``evaluations.npz`` (or ``None``)
+    :param objective: ``"reward"`` or ``"takeover_rate"``
+    """
+
+    def __init__(
+        self,
+        eval_env: Any,
+        trial: Any,
+        n_eval_episodes: int = 5,
+        eval_freq: int = 10_000,
+        deterministic: bool = True,
+        verbose: int = 0,
+        best_model_save_path: str | None = None,
+        log_path: str | None = None,
+        objective: str = "reward",
+    ) -> None:
+        super().__init__(
+            eval_env,
+            n_eval_episodes=n_eval_episodes,
+            eval_freq=eval_freq,
+            deterministic=deterministic,
+            verbose=verbose,
+            best_model_save_path=best_model_save_path,
+            log_path=log_path,
+            objective=objective,
+        )
+        self.trial = trial
+        self.eval_idx = 0
+        self.is_pruned = False
+
+    def _on_step(self) -> bool:
+        if self.eval_freq <= 0 or self.n_calls % self.eval_freq != 0:
+            return True
+        super()._on_step()
+        self.eval_idx += 1
+        self.trial.report(self.last_mean_reward, self.eval_idx)
+        if self.trial.should_prune():
+            self.is_pruned = True
+            return False
+        return True
+
+
+@contextlib.contextmanager
+def _zoo_evaluation(objective: str) -> Iterator[None]:
+    """rl_zoo3's eval callbacks replaced by the intervention-aware ones while the zoo runs."""
+    from rl_zoo3 import exp_manager
+
+    saved = exp_manager.EvalCallback, exp_manager.TrialEvalCallback
+    exp_manager.EvalCallback = partial(InterventionEvalCallback, objective=objective)
+    exp_manager.TrialEvalCallback = partial(InterventionTrialEvalCallback, objective=objective)
+    try:
+        yield
+    finally:
+        exp_manager.EvalCallback, exp_manager.TrialEvalCallback = saved
+
+
+@contextlib.contextmanager
+def _argv(argv: list[str]) -> Iterator[None]:
+    saved = sys.argv
+    sys.argv = argv
+    try:
+        yield
+    finally:
+        sys.argv = saved
+
+
+def _has_flag(argv: Sequence[str], *flags: str) -> bool:
+    return any(arg in flags or arg.startswith(tuple(f"{flag}=" for flag in flags)) for arg in argv)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m sb3_eil.zoo train|enjoy [rl_zoo3 flags] [--objective reward|takeover_rate]``.
+
+    :param argv: the arguments (default: ``sys.argv[1:]``)
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = argparse.ArgumentParser(
+        prog="python -m sb3_eil.zoo",
+        description="rl_zoo3's train / enjoy with EIL, HG-DAgger, DAgger and BC registered "
+        "(run `python -m sb3_eil.zoo train -h` for the zoo's flags)",
+        add_help=False,
+        allow_abbrev=False,
+    )
+    parser.add_argument("command", choices=["train", "enjoy"])
+    parser.add_argument("--objective", choices=OBJECTIVES, default="reward")
+    parser.add_argument("--algo", default=None)
+    if not argv or argv[0] in ("-h", "--help"):
+        parser.print_help()
+        return
+    args, rest = parser.parse_known_args(argv)
+    ours = args.algo in ALGOS
+    if args.algo is not None:
+        rest = ["--algo", args.algo, *rest]
+    if args.objective != "reward" and (args.command != "train" or not ours):
+        parser.error(f"--objective is for `train` with --algo {' | '.join(ALGOS)}")
+    if ours and args.command == "train" and not _has_flag(rest, "-conf", "--conf-file"):
+        rest += ["--conf-file", str(CONFIG_DIR / f"{args.algo}.yml")]
+    if ours and args.command == "enjoy" and not _has_flag(rest, "-f", "--folder"):
+        rest += ["--folder", "logs"]
+
+    register_algorithms()
+    if args.command == "train":
+        from rl_zoo3.train import train as run
+    else:
+        from rl_zoo3.enjoy import enjoy as run
+    evaluation = _zoo_evaluation(args.objective) if ours else contextlib.nullcontext()
+    with evaluation, _argv([f"{parser.prog} {args.command}", *rest]):
+        try:
+            run()
+        except ConfigError as error:
+            parser.exit(2, f"{parser.prog} {args.command}: error: {error}\n")
+
+
+if __name__ == "__main__":
+    main()
