@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import torch as th
 import yaml
 from stable_baselines3.common.env_util import make_vec_env
 
@@ -152,6 +153,8 @@ def train(args: argparse.Namespace) -> Path:
     """Train ``--algo`` on ``--env`` from its config entry; return the run folder."""
     algorithm = ALGOS[args.algo]
     ensure_registered(args.env, args.gym_packages)
+    if args.num_threads > 0:
+        th.set_num_threads(args.num_threads)
     entry, where = _entry(args)
     entry = {**ENTRY_DEFAULTS, **entry, **parse_overrides(args.hyperparams or [])}
     if args.env_kwargs:
@@ -167,7 +170,10 @@ def train(args: argparse.Namespace) -> Path:
     )
     tensorboard_log = args.tensorboard_log or str(folder / "tensorboard")
     make_env = make_env_fn(args.env, run)
-    env = make_vec_env(make_env, n_envs=run.n_envs, seed=seed, monitor_dir=str(folder))
+    try:
+        env = make_vec_env(make_env, n_envs=run.n_envs, seed=seed, monitor_dir=str(folder))
+    except (KeyError, TypeError, ValueError, OSError, gym.error.Error) as error:
+        raise ConfigError(f"{where}: cannot build the env: {error}") from error
     try:
         model = algorithm(
             env=env,
@@ -266,7 +272,12 @@ def enjoy(args: argparse.Namespace) -> None:
         model_path, config_path = folder / f"{name}.zip", folder / name / "config.yml"
     if not model_path.is_file():
         raise ConfigError(f"no model at {model_path}")
-    entry = load_yaml(config_path) if config_path.is_file() else {}
+    try:
+        entry = load_yaml(config_path) if config_path.is_file() else {}
+    except ConfigError as error:
+        raise ConfigError(
+            f"{error}; a run of `python -m sb3_eil.zoo train` replays with `python -m sb3_eil.zoo enjoy`"
+        ) from error
     if not isinstance(entry, dict):
         raise ConfigError(f"{config_path}: expected a mapping of hyperparameters")
     run = prepare({**ENTRY_DEFAULTS, **entry}, algorithm, str(config_path))
@@ -331,6 +342,9 @@ def _add_train(commands: Any) -> None:
     run.add_argument("--eval-episodes", type=int, default=5, help="episodes per evaluation and for the summary")
     run.add_argument("--gym-packages", nargs="+", default=[], help="modules to import to register env ids")
     run.add_argument("--device", default="auto")
+    run.add_argument(
+        "--num-threads", type=int, default=-1, help="torch threads (-1: torch's default; 1 suits small nets)"
+    )
     run.add_argument("--verbose", type=int, default=1, help="0: summary only, 1: iteration logs")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
 

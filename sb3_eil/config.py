@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import difflib
 import importlib
+import math
 import os
 import re
 from collections.abc import Callable, Iterable
@@ -260,9 +261,9 @@ def prepare(entry: dict[str, Any], algorithm: type[InterventionAlgorithm], where
         )
     run = RunConfig(hyperparameters={}, record=dict(entry))
     values = dict(entry)
-    if values.get("n_timesteps") is not None:
-        run.n_timesteps = _positive_int(values.pop("n_timesteps"), "n_timesteps", where)
-    values.pop("n_timesteps", None)
+    n_timesteps = values.pop("n_timesteps", None)
+    if n_timesteps is not None:
+        run.n_timesteps = _positive_int(n_timesteps, "n_timesteps", where)
     run.n_envs = _positive_int(values.pop("n_envs", 1), "n_envs", where)
     env_kwargs = values.pop("env_kwargs", None) or {}
     if not isinstance(env_kwargs, dict):
@@ -286,7 +287,8 @@ def prepare(entry: dict[str, Any], algorithm: type[InterventionAlgorithm], where
 
 
 def _positive_int(value: Any, key: str, where: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | float) or value != int(value) or value < 1:
+    number = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    if not number or value != int(value) or value < 1:
         raise ConfigError(f"{where}: {key} must be a positive integer, got {value!r}")
     return int(value)
 
