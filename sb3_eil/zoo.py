@@ -295,8 +295,14 @@ def main(argv: Sequence[str] | None = None) -> None:
         allow_abbrev=False,
     )
     parser.add_argument("command", choices=["train", "enjoy"])
-    parser.add_argument("--objective", choices=OBJECTIVES, default="reward")
-    parser.add_argument("--algo", default=None)
+    parser.add_argument(
+        "--objective",
+        choices=OBJECTIVES,
+        default="reward",
+        help="train, our algorithms: what the best model and Optuna follow, the eval episodes' mean return "
+        "or minus the learner's would-be takeover rate",
+    )
+    parser.add_argument("--algo", default=None, help="eil, hg_dagger, dagger, bc, or one of the zoo's")
     if not argv or argv[0] in ("-h", "--help"):
         parser.print_help()
         return
