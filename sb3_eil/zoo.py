@@ -30,7 +30,6 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-from stable_baselines3.common.monitor import Monitor
 
 from sb3_eil.cli import ALGOS
 from sb3_eil.common.callbacks import OBJECTIVES, InterventionEvalCallback
@@ -58,8 +57,6 @@ def intervention_wrapper(
     In YAML: ``env_wrapper: [{sb3_eil.zoo.intervention_wrapper: {threshold: 0.0}}]``. The env
     starts in monitor mode: the algorithms switch their training env to their own mode when
     learning starts, and an eval env stays in monitor mode (the learner alone is evaluated).
-    When ``env`` is SB3's ``Monitor`` (the zoo wraps it before ``env_wrapper``), the Monitor is
-    kept outermost so the env can still be rebuilt from its spec (the validation set).
 
     :param env: the env (as the zoo passes it)
     :param expert: the default expert of the env's id when omitted; a ``.zip`` path (a DQN,
@@ -76,22 +73,13 @@ def intervention_wrapper(
         a callable), where it differs from the learner's
     :param mode: the starting mode
     """
-    monitor = env if isinstance(env, Monitor) else None
-    inner = monitor.env if monitor is not None else env
-    wrapped = InterventionWrapper(
-        inner,
+    return InterventionWrapper(
+        env,
         _expert(expert, expert_kwargs, env),
         _gate(gate, gate_kwargs, threshold, release),
         mode=mode,
         expert_obs=import_object(expert_obs) if isinstance(expert_obs, str) else expert_obs,
     )
-    if monitor is None:
-        return wrapped
-    # the Monitor outermost: the spec then lists InterventionWrapper last, and the validation set
-    # is rebuilt from the wrappers before it (a Monitor cannot be rebuilt from a spec)
-    monitor.env = wrapped
-    monitor._cached_spec = None  # gymnasium caches a wrapper's spec; it changed with the inner env
-    return monitor
 
 
 def _expert(expert: Any, kwargs: dict[str, Any] | None, env: gym.Env) -> Expert:

@@ -11,7 +11,6 @@ import optuna
 import pytest
 from stable_baselines3 import DQN
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.monitor import Monitor
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_eil import EIL, zoo
@@ -32,10 +31,7 @@ def test_wrapper_defaults_to_the_envs_expert_in_monitor_mode():
     assert env.gate.threshold == env.expert.default_threshold
 
 
-def test_wrapper_keeps_the_zoos_monitor_outermost_so_the_validation_set_can_be_rebuilt():
-    monitor = Monitor(gym.make(HALLWAY))
-    assert zoo.intervention_wrapper(monitor) is monitor and isinstance(monitor.env, InterventionWrapper)
-
+def test_validation_set_is_rebuilt_through_the_zoos_monitor():
     # as rl_zoo3 builds its envs: Monitor first, then env_wrapper
     env = make_vec_env(lambda: gym.make(HALLWAY), n_envs=1, seed=0, wrapper_class=zoo.intervention_wrapper)
     model = EIL(env, seed=0, gradient_steps=1, validation_set=1)

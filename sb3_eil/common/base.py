@@ -29,6 +29,7 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import (
     GymEnv,
@@ -614,11 +615,13 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         if spec is None:
             warnings.warn("no validation set: the env has no spec to build a fresh copy from; pass validation_set=...")
             return None
-        # the env as it was before the InterventionWrapper (and what SB3 wrapped it in)
+        # the env as it was before the InterventionWrapper, less SB3's Monitor (it changes no
+        # observation, and cannot be rebuilt from a spec)
         names = [w.name for w in spec.additional_wrappers]
         inner = names.index(InterventionWrapper.__name__) if InterventionWrapper.__name__ in names else len(names)
+        wrappers = tuple(w for w in spec.additional_wrappers[:inner] if w.name != Monitor.__name__)
         try:
-            fresh = gym.make(dataclasses.replace(spec, additional_wrappers=spec.additional_wrappers[:inner]))
+            fresh = gym.make(dataclasses.replace(spec, additional_wrappers=wrappers))
         except (ValueError, gym.error.Error) as error:
             warnings.warn(f"no validation set: cannot rebuild the env from its spec ({error}); pass validation_set=...")
             return None
