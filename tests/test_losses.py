@@ -27,6 +27,9 @@ def test_ranking_hinge_by_hand():
     # masking action 1 out of row 0 and action 0 out of row 1
     masks = th.tensor([[True, False, True], [False, True, True]])
     assert ranking_loss(q, a_e, margin=1.0, action_masks=masks).tolist() == pytest.approx([0.0, 1.0])
+    # an unavailable expert action (highway's meta-actions act as IDLE then) is still ranked above the others
+    masks = th.tensor([[False, True, True], [True, True, False]])
+    assert ranking_loss(q, a_e, margin=1.0, action_masks=masks).tolist() == pytest.approx([2.0, 2.0])
 
 
 def test_cross_entropy_over_negative_costs():

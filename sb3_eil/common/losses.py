@@ -29,9 +29,9 @@ def bounds_loss(q_sa: th.Tensor, labels: th.Tensor, bound: float = 0.0, margin: 
     :param bound: the level set ``B``
     :param margin: the hinge margin ``m``
     """
-    good = (labels & int(GOOD)) > 0
-    bad = (labels & int(BAD)) > 0
-    return th.where(good, F.relu(q_sa - bound + margin), 0.0) + th.where(bad, F.relu(bound - q_sa + margin), 0.0)
+    # GOOD: +1, BAD: -1 (never both on one row), else 0: one hinge serves eqs. (11) and (12)
+    sign = (labels & int(GOOD)).float() - (labels & int(BAD)).float() / int(BAD)
+    return F.relu(sign * (q_sa - bound) + margin) * sign.abs()
 
 
 def ranking_loss(
@@ -48,10 +48,11 @@ def ranking_loss(
     """
     q_expert = q_values.gather(1, expert_actions.long().view(-1, 1))
     hinge = F.relu(q_expert - q_values + margin)
-    others = th.ones_like(hinge, dtype=th.bool).scatter(1, expert_actions.long().view(-1, 1), False)
-    if action_masks is not None:
-        others &= action_masks
-    return (hinge * others).sum(dim=1)
+    # the a' = a_E term is max(0, m): subtracted rather than masked out (fewer operations)
+    if action_masks is None:
+        return hinge.sum(dim=1) - max(margin, 0.0)
+    expert_available = action_masks.gather(1, expert_actions.long().view(-1, 1)).squeeze(1)
+    return (hinge * action_masks).sum(dim=1) - max(margin, 0.0) * expert_available
 
 
 def cross_entropy_loss(
