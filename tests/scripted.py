@@ -1,10 +1,26 @@
-"""Tiny deterministic envs of the tests' own."""
+"""Tiny deterministic envs of the tests' own, and the contract's TensorBoard scalars."""
 
 from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+
+#: DESIGN.md section 3's TensorBoard scalars (eval/takeover_rate needs a monitor-mode eval env)
+CONTRACT_SCALARS = {
+    "rollout/expert_samples",
+    "rollout/total_samples",
+    "rollout/interventions",
+    "rollout/intervention_rate",
+    "train/loss",
+    "train/loss_bounds",
+    "train/loss_classification",
+    "train/n_good",
+    "train/n_bad",
+    "train/n_intervention",
+    "eval/suboptimality",
+    "eval/takeover_rate",
+}
 
 
 class CounterEnv(gym.Env):

@@ -5,7 +5,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-from scripted import LANE_THETA_E, LANE_THRESHOLD, CounterEnv, LaneEnv
+from scripted import CONTRACT_SCALARS, LANE_THETA_E, LANE_THRESHOLD, CounterEnv, LaneEnv
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 
@@ -225,20 +225,7 @@ def test_tensorboard_scalars(tmp_path):
     model.learn(n_iterations=2)
     run = next(tmp_path.iterdir())
     tags = set(EventAccumulator(str(run)).Reload().Tags()["scalars"])
-    expected = {
-        "rollout/expert_samples",
-        "rollout/total_samples",
-        "rollout/interventions",
-        "rollout/intervention_rate",
-        "train/loss",
-        "train/loss_bounds",
-        "train/loss_classification",
-        "train/n_good",
-        "train/n_bad",
-        "train/n_intervention",
-        "eval/suboptimality",
-    }
-    assert expected <= tags
+    assert CONTRACT_SCALARS - {"eval/takeover_rate"} <= tags  # no monitor-mode eval env here
     events = EventAccumulator(str(run)).Reload().Scalars("rollout/expert_samples")
     assert [e.value for e in events] == [h["expert_samples"] for h in model.history]
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from scripted import CONTRACT_SCALARS
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_eil import cli
@@ -17,21 +18,6 @@ from sb3_eil.config import valid_keys
 
 HALLWAY = "sb3_eil/Hallway-v0"
 COUNTER = "sb3_eil/CounterExample-v0"
-#: DESIGN.md section 3's TensorBoard scalars (the Hallway expert has a cost; the eval env is in monitor mode)
-CONTRACT_SCALARS = {
-    "rollout/expert_samples",
-    "rollout/total_samples",
-    "rollout/interventions",
-    "rollout/intervention_rate",
-    "train/loss",
-    "train/loss_bounds",
-    "train/loss_classification",
-    "train/n_good",
-    "train/n_bad",
-    "train/n_intervention",
-    "eval/suboptimality",
-    "eval/takeover_rate",
-}
 
 
 @pytest.fixture(scope="module")
