@@ -2,8 +2,9 @@
 
 1. ``EIL.learn`` time per env step against SB3 ``DQN.learn`` with the same network ([64, 64]),
    env (CartPole-v1), batch size and number of gradient steps (one per env step).
-2. One refit (default settings: 100 gradient steps of 256) on 1e4 and 1e5 aggregated samples
-   with a linear head over (64, 5) per-action features, as on the driving tasks.
+2. One refit (default settings: 100 gradient steps of 256, then the exact loss on all rows) on
+   1e4 and 1e5 aggregated samples with a linear head over (64, 5) per-action features, as on the
+   driving tasks (median of 5 refits).
 3. Memory held per stored sample against the size of its arrays.
 
 Run: ``python benchmarks/bench_algorithms.py [--steps 5000] [--seeds 3]``
@@ -71,8 +72,8 @@ def time_per_step(steps: int, seed: int) -> tuple[float, float]:
     return dqn_time, eil_time
 
 
-def refit_seconds(n_samples: int, seed: int = 0) -> float:
-    """Wall time of one default refit on ``n_samples`` aggregated rows of (64, 5) features."""
+def refit_seconds(n_samples: int, seed: int = 0, repeats: int = 5) -> float:
+    """Median wall time of one default refit on ``n_samples`` aggregated rows of (64, 5) features."""
     rng = np.random.default_rng(seed)
     env = gym.make("sb3_eil/CounterExample-v0")  # any env: the data below is synthetic
     model = EIL(
@@ -99,9 +100,12 @@ def refit_seconds(n_samples: int, seed: int = 0) -> float:
             iteration=0,
         )
     model.train(model.gradient_steps, model.batch_size)  # warm-up (consolidates the chunks)
-    start = time.perf_counter()
-    model.train(model.gradient_steps, model.batch_size)
-    return time.perf_counter() - start
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        model.train(model.gradient_steps, model.batch_size)
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
 
 
 def memory_ratio(n_samples: int = 20_000) -> tuple[float, float]:
