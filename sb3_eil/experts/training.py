@@ -5,7 +5,7 @@ hyperparameters of ``zoo_configs/dqn_experts.yml`` (rl-zoo format, one entry per
 env ids are registered by the zoo's ``--gym-packages sb3_eil``. The trained model is then
 
 - re-saved as ``<output-dir>/<name>.zip`` (``name`` is the env id with ``/`` replaced by ``-``)
-  with a fresh optimizer, so that the zip holds the weights and not Adam's moments;
+  holding each weight once (:func:`save_compact`);
 - evaluated on ``--eval-episodes`` seeded episodes, and a random policy on the same seeds;
 - given its default gate threshold: the ``--quantile`` quantile of its cost ``-Q(s, a_E)`` of its
   own greedy action over the states it visits in those episodes, so that the gate
@@ -105,37 +105,48 @@ def train_with_zoo(env_id: str, conf: Path, timesteps: int, seed: int, log_folde
     return run_dir / f"{name}.zip"
 
 
-def save_without_optimizer_state(model: DQN, path: Path) -> None:
-    """Save ``model`` with a fresh optimizer (no Adam moments: about a third of the zip's size).
+def save_compact(model: DQN, path: Path) -> None:
+    """Save ``model`` holding each weight once: no Adam moments, no separate target network.
 
-    :param model: the trained DQN (its optimizer is replaced)
+    The optimizer is replaced by a fresh one, and the target network is synchronised with the
+    online network and made to share its tensors, which ``torch.save`` then stores once (the
+    expert only reads the online network; fine-tuning the loaded model starts as after a target
+    update). Together this makes the zip about a third of what SB3 would write.
+
+    :param model: the trained DQN (changed in place as described)
     :param path: the zip to write
     """
     policy = model.policy
+    for target, online in zip(policy.q_net_target.parameters(), policy.q_net.parameters(), strict=True):
+        target.data = online.data
     policy.optimizer = policy.optimizer_class(  # as DQNPolicy builds it: over the online network only
         policy.q_net.parameters(), lr=model.lr_schedule(1), **policy.optimizer_kwargs
     )
     model.save(path)
 
 
-def run_episodes(env: gym.Env, act: Callable[[Any], int], seeds: Sequence[int]) -> tuple[list[float], list[np.ndarray]]:
-    """Returns of one episode per seed under ``act``, and every observation acted on.
+def run_episodes(
+    env: gym.Env, act: Callable[[Any], int], seeds: Sequence[int]
+) -> tuple[list[float], list[np.ndarray], list[int]]:
+    """Returns of one episode per seed under ``act``, and every observation acted on with its action.
 
     :param env: the env (reset with each seed in turn)
     :param act: ``obs -> action``
     :param seeds: one episode per seed
     """
-    returns, observations = [], []
+    returns, observations, actions = [], [], []
     for seed in seeds:
         obs, _ = env.reset(seed=int(seed))
         total, done = 0.0, False
         while not done:
+            action = act(obs)
             observations.append(np.asarray(obs))
-            obs, reward, terminated, truncated, _ = env.step(act(obs))
+            actions.append(int(action))
+            obs, reward, terminated, truncated, _ = env.step(action)
             total += float(reward)
             done = terminated or truncated
         returns.append(total)
-    return returns, observations
+    return returns, observations, actions
 
 
 def random_policy(action_space: gym.spaces.Discrete, seed: int) -> Callable[[Any], int]:
@@ -144,22 +155,32 @@ def random_policy(action_space: gym.spaces.Discrete, seed: int) -> Callable[[Any
     return lambda obs: int(rng.integers(action_space.n))
 
 
-def gate_threshold(expert: DQNExpert, observations: Sequence[np.ndarray], quantile: float) -> dict[str, Any]:
+def gate_threshold(
+    expert: DQNExpert,
+    observations: Sequence[np.ndarray],
+    quantile: float,
+    random_observations: Sequence[np.ndarray],
+    random_actions: Sequence[int],
+) -> dict[str, Any]:
     """The default gate threshold: a quantile of the expert's cost of its own action on its own states.
 
-    Also reports, on the same states, how often the gate would fire on the expert's own action
-    and on each other action.
+    Also reports how often the gate would fire: on the expert's own states, for its own action
+    and for each other action; and along a random policy's episodes, for the random actions.
 
     :param expert: the expert (``cost = -Q(s, a)``)
     :param observations: states the expert visited
     :param quantile: in ``(0, 1)``
+    :param random_observations: states a random policy visited
+    :param random_actions: the random policy's actions in them
     """
     costs = np.stack([expert.costs(obs) for obs in observations])
+    rows = np.arange(len(costs))
     greedy = costs.argmin(axis=1)
-    own = costs[np.arange(len(costs)), greedy]
+    own = costs[rows, greedy]
     threshold = float(np.quantile(own, quantile))
     others = np.ones_like(costs, dtype=bool)
-    others[np.arange(len(costs)), greedy] = False
+    others[rows, greedy] = False
+    random_costs = np.array([expert.cost(obs, a) for obs, a in zip(random_observations, random_actions, strict=True)])
     return {
         "value": threshold,
         "quantile": quantile,
@@ -167,11 +188,12 @@ def gate_threshold(expert: DQNExpert, observations: Sequence[np.ndarray], quanti
         "n_states": len(costs),
         "rule": (
             f"the {quantile:.0%} quantile of the expert's cost -Q(s, a_E) of its own greedy action a_E over the "
-            f"{len(costs)} states of its evaluation episodes: the gate takes over iff cost(s, a) > threshold, so "
+            f"{len(costs)} states of its evaluation episodes (cost = -Q, higher is worse): the gate takes over iff cost(s, a) > threshold, so "
             f"it fires on the expert's own action in {1 - quantile:.0%} of the expert's own states"
         ),
         "fires_on_expert_action": float(np.mean(own > threshold)),
         "fires_on_other_actions": float(np.mean(costs[others] > threshold)),
+        "fires_on_random_policy": float(np.mean(random_costs > threshold)),
         "cost_quantiles": {f"{q:.2f}": float(np.quantile(own, q)) for q in (0.05, 0.25, 0.5, 0.75, 0.95)},
     }
 
@@ -278,14 +300,16 @@ def main(argv: list[str] | None = None) -> None:
     args.output_dir.mkdir(parents=True, exist_ok=True)
     name = expert_name(args.env)
     zip_path = args.output_dir / f"{name}.zip"
-    save_without_optimizer_state(model, zip_path)
+    save_compact(model, zip_path)
     expert = DQNExpert.load(zip_path)
 
     env = gym.make(args.env)
     seeds = [args.eval_seed + i for i in range(args.eval_episodes)]
-    expert_returns, visited = run_episodes(env, expert.act, seeds)
-    random_returns, _ = run_episodes(env, random_policy(env.action_space, args.eval_seed), seeds)
-    threshold = gate_threshold(expert, visited, args.quantile)
+    expert_returns, visited, _ = run_episodes(env, expert.act, seeds)
+    random_returns, random_visited, random_actions = run_episodes(
+        env, random_policy(env.action_space, args.eval_seed), seeds
+    )
+    threshold = gate_threshold(expert, visited, args.quantile, random_visited, random_actions)
     metadata = {
         "env_id": args.env,
         "env_config": env_config(env),
@@ -295,6 +319,7 @@ def main(argv: list[str] | None = None) -> None:
         "timesteps": timesteps,
         "seed": args.seed,
         "training_wall_time_s": round(wall_time, 1),
+        "hardware": f"{platform.machine()}, {os.cpu_count()} CPU cores, torch on CPU with 1 thread",
         "eval": {
             "episodes": args.eval_episodes,
             "expert": _summary(expert_returns, seeds),
