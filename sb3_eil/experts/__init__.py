@@ -2,12 +2,14 @@
 
 from sb3_eil.experts.base import CallableExpert, Expert, LinearExpert, PolicyExpert
 from sb3_eil.experts.dqn import DQNExpert
+from sb3_eil.experts.features import ExpertFeaturesExtractor
 from sb3_eil.experts.registry import known_experts, make_expert, register_expert
 
 __all__ = [
     "CallableExpert",
     "DQNExpert",
     "Expert",
+    "ExpertFeaturesExtractor",
     "LinearExpert",
     "PolicyExpert",
     "known_experts",

@@ -1,0 +1,69 @@
+"""The DQN experts shipped with the package, registered as the default experts of their envs.
+
+Each expert is a small SB3 DQN zip under ``sb3_eil/experts/zoo/`` with a metadata file of the
+same name (``.json``): how it was trained (``sb3-eil train-expert``), its evaluation against a
+random policy, library versions, and its default gate threshold. ``make_expert(env_id)``
+returns a fresh :class:`DQNExpert` (``cost = -Q(s, a)``) with that threshold set. The
+registration runs on ``import sb3_eil.experts`` (its ``ExpertFeaturesExtractor`` reads
+:data:`SHIPPED`).
+
+``sb3_eil/HighwayPixels-v0`` shares the Kinematics expert of ``sb3_eil/HighwayKinematics-v0``:
+it reads the Kinematics observation, so wrap the pixel env with
+``InterventionWrapper(env, make_expert(env_id), expert_obs=kinematics_observation)``
+(:func:`sb3_eil.envs.highway.kinematics_observation`).
+"""
+
+from __future__ import annotations
+
+import json
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+from sb3_eil.experts.dqn import DQNExpert
+from sb3_eil.experts.registry import register_expert
+
+#: Where the shipped zips and their metadata live.
+ZOO_DIR = Path(__file__).resolve().parent / "zoo"
+
+#: env id -> the file stem of its shipped expert in :data:`ZOO_DIR`.
+SHIPPED: dict[str, str] = {
+    "sb3_eil/CarRacingSteer-v0": "sb3_eil-CarRacingSteer-v0",
+    "sb3_eil/HighwayKinematics-v0": "sb3_eil-HighwayKinematics-v0",
+    "sb3_eil/HighwayPixels-v0": "sb3_eil-HighwayKinematics-v0",
+}
+
+
+def _stem(env_id: str) -> str:
+    if env_id not in SHIPPED:
+        raise KeyError(f"no shipped DQN expert for {env_id!r}; shipped: {', '.join(sorted(SHIPPED))}")
+    return SHIPPED[env_id]
+
+
+def shipped_path(env_id: str) -> Path:
+    """The zip of the DQN expert shipped for ``env_id``.
+
+    :param env_id: one of :data:`SHIPPED`
+    """
+    return ZOO_DIR / f"{_stem(env_id)}.zip"
+
+
+def shipped_metadata(env_id: str) -> dict[str, Any]:
+    """The metadata of the DQN expert shipped for ``env_id`` (training, evaluation, threshold).
+
+    :param env_id: one of :data:`SHIPPED`
+    """
+    return json.loads((ZOO_DIR / f"{_stem(env_id)}.json").read_text())
+
+
+def load_shipped_expert(env_id: str) -> DQNExpert:
+    """The shipped DQN expert of ``env_id`` with its documented ``default_threshold``.
+
+    :param env_id: one of :data:`SHIPPED`
+    """
+    threshold = shipped_metadata(env_id)["default_threshold"]["value"]
+    return DQNExpert.load(shipped_path(env_id), default_threshold=threshold)
+
+
+for _env_id in SHIPPED:
+    register_expert(_env_id, partial(load_shipped_expert, _env_id))

@@ -1,0 +1,137 @@
+"""The shipped DQN experts: they load, are deterministic, beat a random policy; train-expert writes one."""
+
+import json
+import os
+
+os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")  # "dummy" would render black frames
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from stable_baselines3 import DQN
+
+import sb3_eil  # noqa: F401  (registers the envs and experts)
+from sb3_eil.experts import DQNExpert, known_experts, make_expert
+from sb3_eil.experts.shipped import SHIPPED, ZOO_DIR, shipped_metadata, shipped_path
+from sb3_eil.experts.training import main as train_expert
+from sb3_eil.experts.training import random_policy
+from sb3_eil.wrappers import InterventionWrapper
+
+METADATA_KEYS = {
+    "env_id",
+    "env_config",
+    "algorithm",
+    "hyperparameters",
+    "timesteps",
+    "seed",
+    "training_wall_time_s",
+    "eval",
+    "default_threshold",
+    "versions",
+    "command",
+}
+
+
+def rollout_return(env: gym.Env, act, seed: int, max_steps: int) -> float:
+    obs, _ = env.reset(seed=seed)
+    total = 0.0
+    for _ in range(max_steps):
+        obs, reward, terminated, truncated, _ = env.step(act(obs))
+        total += float(reward)
+        if terminated or truncated:
+            break
+    return total
+
+
+@pytest.mark.parametrize("env_id", sorted(SHIPPED))
+def test_make_expert_returns_the_shipped_dqn_with_its_threshold(env_id):
+    assert env_id in known_experts()
+    expert = make_expert(env_id)
+    metadata = shipped_metadata(env_id)
+    assert isinstance(expert, DQNExpert) and expert.cost_kind == "value"
+    assert expert.default_threshold == metadata["default_threshold"]["value"]
+    assert set(metadata) >= METADATA_KEYS
+    evaluation = metadata["eval"]
+    assert evaluation["episodes"] == len(evaluation["expert"]["returns"]) == 20
+    assert evaluation["expert"]["mean"] > evaluation["random"]["mean"] + evaluation["random"]["std"]
+
+
+def test_shipped_files_are_small():
+    files = list(ZOO_DIR.iterdir())
+    assert {path.stem for path in files} == set(SHIPPED.values())
+    assert sum(path.stat().st_size for path in files) < 1_000_000
+
+
+@pytest.mark.parametrize("env_id", ["sb3_eil/CarRacingSteer-v0", "sb3_eil/HighwayKinematics-v0"])
+def test_shipped_experts_are_deterministic(env_id):
+    env = gym.make(env_id)
+    obs, _ = env.reset(seed=0)
+    first, second = make_expert(env_id), make_expert(env_id)
+    np.testing.assert_array_equal(first.costs(obs), second.costs(obs))
+    assert first.act(obs) == first.act(obs) == second.act(obs) == int(np.argmin(first.costs(obs)))
+    env.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("env_id", "seeds", "max_steps"),
+    [("sb3_eil/CarRacingSteer-v0", [0, 1], 200), ("sb3_eil/HighwayKinematics-v0", [0, 1, 2], 30)],
+)
+def test_shipped_expert_beats_a_random_policy(env_id, seeds, max_steps):
+    env = gym.make(env_id)
+    expert = make_expert(env_id)
+    expert_returns = [rollout_return(env, expert.act, seed, max_steps) for seed in seeds]
+    random_returns = [rollout_return(env, random_policy(env.action_space, seed), seed, max_steps) for seed in seeds]
+    env.close()
+    assert np.mean(expert_returns) > np.mean(random_returns)
+
+
+def test_pixel_preset_gets_the_kinematics_expert():
+    from sb3_eil.envs.highway import kinematics_observation
+
+    assert shipped_path("sb3_eil/HighwayPixels-v0") == shipped_path("sb3_eil/HighwayKinematics-v0")
+    env = InterventionWrapper(
+        gym.make("sb3_eil/HighwayPixels-v0", config={"observation": {"stack_size": 1}}),
+        make_expert("sb3_eil/HighwayPixels-v0"),
+        mode="monitor",
+        expert_obs=kinematics_observation,
+    )
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(1)
+    assert np.isfinite(info["expert_cost"]) and 0 <= info["expert_action"] < 5
+    env.close()
+
+
+def test_make_expert_names_the_known_experts_for_an_unknown_env():
+    with pytest.raises(KeyError, match="no default expert for 'CartPole-v1'") as error:
+        make_expert("CartPole-v1")
+    for env_id in SHIPPED:
+        assert env_id in str(error.value)
+
+
+def test_dqn_expert_loads_any_sb3_dqn(tmp_path):
+    model = DQN("MlpPolicy", "CartPole-v1", policy_kwargs={"net_arch": [4]}, buffer_size=100, seed=0)
+    model.save(tmp_path / "dqn")
+    expert = DQNExpert.load(tmp_path / "dqn.zip", default_threshold=1.5)
+    obs = np.array([0.01, -0.2, 0.03, 0.1], dtype=np.float32)
+    q, _ = model.policy.obs_to_tensor(obs)
+    np.testing.assert_allclose(expert.costs(obs), -model.q_net(q)[0].detach().numpy(), rtol=1e-6)
+    assert expert.act(obs) == int(model.predict(obs, deterministic=True)[0]) and expert.default_threshold == 1.5
+
+
+def test_train_expert_writes_a_loadable_expert_and_its_metadata(tmp_path):
+    conf = tmp_path / "experts.yml"
+    conf.write_text(
+        "CartPole-v1:\n  n_timesteps: 200\n  policy: MlpPolicy\n  learning_starts: 50\n"
+        '  policy_kwargs: "dict(net_arch=[8], activation_fn=nn.Tanh)"\n'
+    )
+    out = tmp_path / "out"
+    train_expert(["--env", "CartPole-v1", "--conf", str(conf), "--output-dir", str(out), "--eval-episodes", "2"])
+    metadata = json.loads((out / "CartPole-v1.json").read_text())
+    assert set(metadata) >= METADATA_KEYS and metadata["timesteps"] == 200
+    assert metadata["eval"]["expert"]["seeds"] == metadata["eval"]["random"]["seeds"] == [1000, 1001]
+    assert metadata["command"].startswith("sb3-eil train-expert --env CartPole-v1")
+    expert = DQNExpert.load(out / "CartPole-v1.zip")
+    assert expert.model.policy.q_net.q_net[1].__class__.__name__ == "Tanh"
+    threshold = metadata["default_threshold"]
+    assert threshold["quantile"] == 0.95 and threshold["fires_on_expert_action"] <= 0.5
