@@ -135,3 +135,10 @@ def test_train_expert_writes_a_loadable_expert_and_its_metadata(tmp_path):
     assert expert.model.policy.q_net.q_net[1].__class__.__name__ == "Tanh"
     threshold = metadata["default_threshold"]
     assert threshold["quantile"] == 0.95 and threshold["fires_on_expert_action"] <= 0.5
+
+
+def test_train_expert_refuses_an_env_without_hyperparameters(capsys):
+    with pytest.raises(SystemExit):
+        train_expert(["--env", "CartPole-v1"])
+    err = capsys.readouterr().err
+    assert "has no hyperparameters for 'CartPole-v1'" in err and "sb3_eil/CarRacingSteer-v0" in err

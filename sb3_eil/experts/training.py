@@ -275,14 +275,18 @@ def main(argv: list[str] | None = None) -> None:
 
     :param argv: the arguments (default: ``sys.argv[1:]``)
     """
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     if not args.conf.is_file():
-        raise FileNotFoundError(f"no hyperparameter file at {args.conf}: pass --conf zoo_configs/dqn_experts.yml")
+        parser.error(f"no hyperparameter file at {args.conf}: pass --conf zoo_configs/dqn_experts.yml")
     if not 0.0 < args.quantile < 1.0:
-        raise ValueError(f"--quantile={args.quantile} must be in (0, 1)")
+        parser.error(f"--quantile={args.quantile} must be in (0, 1)")
+    try:
+        hyperparams = load_hyperparams(args.conf, args.env)
+    except KeyError as error:
+        parser.error(error.args[0])
     th.set_num_threads(1)
     os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")  # highway-env: "dummy" renders black frames
-    hyperparams = load_hyperparams(args.conf, args.env)
     timesteps = int(args.timesteps if args.timesteps is not None else hyperparams["n_timesteps"])
     command_args = [
         *("--env", args.env, "--conf", _relative(args.conf), "--timesteps", str(timesteps), "--seed", str(args.seed)),
