@@ -190,4 +190,4 @@ def test_config_overrides_and_checks():
 
 def test_make_expert_lists_known_envs():
     with pytest.raises(KeyError, match="sb3_eil/RightTurn-v0"):
-        make_expert("sb3_eil/CarRacingSteer-v0")
+        make_expert("highway-v0")
