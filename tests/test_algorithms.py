@@ -405,3 +405,11 @@ def test_load_without_env_predicts(tmp_path):
     loaded = EIL.load(tmp_path / "m")
     obs = gym.make(COUNTER).reset(seed=0)[0]
     assert loaded.predict(obs)[0] == model.predict(obs)[0]
+
+
+def test_policy_save_and_load_on_its_own(tmp_path):
+    model = EIL(COUNTER, seed=0)
+    model.policy.save(tmp_path / "policy.pt")
+    policy = ActionFeaturePolicy.load(tmp_path / "policy.pt")
+    obs = gym.make(COUNTER).reset(seed=0)[0]
+    assert policy.predict(obs)[0] == model.predict(obs)[0]

@@ -142,3 +142,11 @@ def test_train_expert_refuses_an_env_without_hyperparameters(capsys):
         train_expert(["--env", "CartPole-v1"])
     err = capsys.readouterr().err
     assert "has no hyperparameters for 'CartPole-v1'" in err and "sb3_eil/CarRacingSteer-v0" in err
+
+
+def test_env_id_of_the_pixel_preset_gives_its_expert_the_kinematics_view():
+    from sb3_eil import EIL
+
+    model = EIL("sb3_eil/HighwayPixels-v0", validation_set=None, seed=0)
+    view = model.get_env().get_attr("expert_obs")[0]
+    assert view is not None and view(model.get_env().envs[0]).shape == (5, 5)

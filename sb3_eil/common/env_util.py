@@ -9,7 +9,7 @@ from gymnasium import spaces
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_eil.experts.registry import known_experts, make_expert
+from sb3_eil.experts.registry import expert_view, known_experts, make_expert
 from sb3_eil.wrappers.intervention import InterventionWrapper
 
 
@@ -33,7 +33,7 @@ def intervention_env(env: Any) -> gym.Env | VecEnv:
     :param env: an env id, a ``gym.Env`` or a ``VecEnv``
     """
     if isinstance(env, str):
-        return InterventionWrapper(gym.make(env), _default_expert(env))
+        return InterventionWrapper(gym.make(env), _default_expert(env), expert_obs=expert_view(env))
     if isinstance(env, VecEnv):
         if not all(env.env_is_wrapped(InterventionWrapper)):
             raise ValueError(
@@ -46,7 +46,7 @@ def intervention_env(env: Any) -> gym.Env | VecEnv:
     spec_id = env.spec.id if env.spec is not None else None
     if spec_id is None:
         raise ValueError(_how_to_wrap(repr(env)))
-    return InterventionWrapper(env, _default_expert(spec_id))
+    return InterventionWrapper(env, _default_expert(spec_id), expert_obs=expert_view(spec_id))
 
 
 def check_action_space(action_space: spaces.Space, algorithm: str) -> None:

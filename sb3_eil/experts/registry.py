@@ -3,15 +3,30 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 from sb3_eil.experts.base import Expert
 
 _EXPERTS: dict[str, Callable[[], Expert]] = {}
+_EXPERT_VIEWS: dict[str, Callable[[Any], Any]] = {}
 
 
-def register_expert(env_id: str, factory: Callable[[], Expert]) -> None:
-    """Make ``factory()`` the default expert of ``env_id`` (used by ``make_expert`` and ``EIL(env_id)``)."""
+def register_expert(env_id: str, factory: Callable[[], Expert], expert_obs: Callable[[Any], Any] | None = None) -> None:
+    """Make ``factory()`` the default expert of ``env_id`` (used by ``make_expert`` and ``EIL(env_id)``).
+
+    :param env_id: the Gymnasium id
+    :param factory: builds the expert
+    :param expert_obs: ``env -> observation`` for the expert where it differs from the learner's
+        (given to the ``InterventionWrapper`` that ``EIL(env_id)`` builds)
+    """
     _EXPERTS[env_id] = factory
+    if expert_obs is not None:
+        _EXPERT_VIEWS[env_id] = expert_obs
+
+
+def expert_view(env_id: str) -> Callable[[Any], Any] | None:
+    """The registered ``expert_obs`` of ``env_id`` (None: the expert sees the learner's observation)."""
+    return _EXPERT_VIEWS.get(env_id)
 
 
 def known_experts() -> list[str]:

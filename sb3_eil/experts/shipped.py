@@ -65,5 +65,13 @@ def load_shipped_expert(env_id: str) -> DQNExpert:
     return DQNExpert.load(shipped_path(env_id), default_threshold=threshold)
 
 
+def _kinematics_view(env: Any) -> Any:
+    """The pixel preset's expert sees the Kinematics observation (imported late: no import cycle)."""
+    from sb3_eil.envs.highway import kinematics_observation
+
+    return kinematics_observation(env)
+
+
 for _env_id in SHIPPED:
-    register_expert(_env_id, partial(load_shipped_expert, _env_id))
+    view = _kinematics_view if _env_id == "sb3_eil/HighwayPixels-v0" else None
+    register_expert(_env_id, partial(load_shipped_expert, _env_id), expert_obs=view)
