@@ -28,6 +28,7 @@ from collections.abc import Callable, Iterator, Sequence
 from functools import partial
 from pathlib import Path
 from typing import Any
+from unittest import mock
 
 import gymnasium as gym
 
@@ -255,16 +256,6 @@ def _zoo_evaluation(objective: str) -> Iterator[None]:
         exp_manager.EvalCallback, exp_manager.TrialEvalCallback = saved
 
 
-@contextlib.contextmanager
-def _argv(argv: list[str]) -> Iterator[None]:
-    saved = sys.argv
-    sys.argv = argv
-    try:
-        yield
-    finally:
-        sys.argv = saved
-
-
 def _has_flag(argv: Sequence[str], *flags: str) -> bool:
     return any(arg in flags or arg.startswith(tuple(f"{flag}=" for flag in flags)) for arg in argv)
 
@@ -311,7 +302,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     else:
         from rl_zoo3.enjoy import enjoy as run
     evaluation = _zoo_evaluation(args.objective) if ours else contextlib.nullcontext()
-    with evaluation, _argv([f"{parser.prog} {args.command}", *rest]):
+    with evaluation, mock.patch.object(sys, "argv", [f"{parser.prog} {args.command}", *rest]):
         try:
             run()
         except ConfigError as error:

@@ -30,10 +30,11 @@ import shlex
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
+from unittest import mock
 
 import gymnasium as gym
 import numpy as np
@@ -67,17 +68,6 @@ def load_hyperparams(conf: str | os.PathLike, env_id: str) -> dict[str, Any]:
     return dict(entries[env_id])
 
 
-@contextlib.contextmanager
-def _argv(argv: list[str]) -> Iterator[None]:
-    """``sys.argv`` set to ``argv`` meanwhile: rl_zoo3's ``train()`` parses it."""
-    saved = sys.argv
-    sys.argv = argv
-    try:
-        yield
-    finally:
-        sys.argv = saved
-
-
 def train_with_zoo(env_id: str, conf: Path, timesteps: int, seed: int, log_folder: Path, verbose: int) -> Path:
     """Train a DQN on ``env_id`` with rl_zoo3's training entry; return the path of its saved zip.
 
@@ -98,7 +88,7 @@ def train_with_zoo(env_id: str, conf: Path, timesteps: int, seed: int, log_folde
         *("-n", str(timesteps), "--seed", str(seed), "--eval-freq", "-1", "--num-threads", "1"),
         *("--device", "cpu", "-f", str(log_folder), "--verbose", str(verbose)),
     ]
-    with _argv(zoo_argv):
+    with mock.patch.object(sys, "argv", zoo_argv):  # rl_zoo3's train() parses sys.argv
         train()
     name = EnvironmentName(env_id)
     run_dir = log_folder / "dqn" / f"{name}_{get_latest_run_id(str(log_folder / 'dqn'), name)}"
