@@ -30,6 +30,7 @@ import gymnasium as gym
 import numpy as np
 
 import sb3_eil  # noqa: F401  (registers the envs)
+from sb3_eil.common.evaluation import episode_infos
 from sb3_eil.envs.driving import DRIVING_ENVS
 from sb3_eil.envs.driving import EXPERT_THETA as DRIVING_EXPERT_THETA
 from sb3_eil.experts import make_expert
@@ -53,17 +54,6 @@ def steps_per_second(env_id: str, n_steps: int, policy: Callable[[object], int] 
     return n_steps / elapsed
 
 
-def episode(env: gym.Env, policy: Callable[[np.ndarray], int], seed: int) -> list[dict]:
-    """The infos of one episode's steps."""
-    obs, _ = env.reset(seed=seed)
-    infos = []
-    while True:
-        obs, _, terminated, truncated, info = env.step(policy(obs))
-        infos.append(info)
-        if terminated or truncated:
-            return infos
-
-
 def expert_alone(env_id: str, n_seeds: int) -> None:
     """The default expert in control: collisions, successes, its own action's highest cost."""
     expert = make_expert(env_id)
@@ -75,7 +65,7 @@ def expert_alone(env_id: str, n_seeds: int) -> None:
         own_costs.append(expert.cost(obs, action))
         return action
 
-    runs = [episode(env, drive, seed) for seed in range(n_seeds)]
+    runs = [episode_infos(env, drive, seed) for seed in range(n_seeds)]
     print(
         f"{env_id}: expert alone over {n_seeds} seeds: {sum(run[-1]['collision'] for run in runs)} collisions, "
         f"{sum(run[-1]['is_success'] for run in runs)} successes, max own cost {max(own_costs):.3f} "
@@ -101,8 +91,8 @@ def expert_report(n_seeds: int) -> None:
         env = gym.make(env_id)
         gated_env = InterventionWrapper(gym.make(env_id), make_expert(env_id))
         for name, policies in learners.items():
-            alone = [episode(env, policy, seed) for policy in policies for seed in range(n_seeds)]
-            gated = [episode(gated_env, policy, seed) for policy in policies for seed in range(n_seeds)]
+            alone = [episode_infos(env, policy, seed) for policy in policies for seed in range(n_seeds)]
+            gated = [episode_infos(gated_env, policy, seed) for policy in policies for seed in range(n_seeds)]
             control = np.mean([info["intervened"] for run in gated for info in run])
             print(
                 f"  {name:13s} alone: {sum(run[-1]['collision'] for run in alone):4d}/{len(alone)} collide | "

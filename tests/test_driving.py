@@ -6,6 +6,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import sb3_eil  # noqa: F401  (registers the envs)
+from sb3_eil.common.evaluation import episode_infos
 from sb3_eil.envs.driving import EXPERT_THETA, EXPERT_THRESHOLD, FEATURE_NAMES, action_features
 from sb3_eil.envs.primitives import build_library
 from sb3_eil.experts import LinearExpert, make_expert
@@ -13,17 +14,6 @@ from sb3_eil.wrappers import InterventionWrapper
 
 DRIVING_IDS = ["sb3_eil/Hallway-v0", "sb3_eil/RightTurn-v0", "sb3_eil/Track-v0"]
 HARDEST_LEFT = 63
-
-
-def drive(env: gym.Env, policy, seed: int) -> list[dict]:
-    """One episode; the infos of every step."""
-    obs, _ = env.reset(seed=seed)
-    infos = []
-    while True:
-        obs, _, terminated, truncated, info = env.step(policy(obs))
-        infos.append(info)
-        if terminated or truncated:
-            return infos
 
 
 @pytest.mark.parametrize("env_id", DRIVING_IDS)
@@ -114,7 +104,7 @@ def test_default_expert_completes_the_scenario(env_id):
         return action
 
     for seed in range(10):
-        infos = drive(env, policy, seed)
+        infos = episode_infos(env, policy, seed)
         assert not any(info["collision"] for info in infos)
         assert infos[-1]["is_success"] and infos[-1]["progress"] == 1.0
         assert 50 <= len(infos) < limit
@@ -124,7 +114,7 @@ def test_default_expert_completes_the_scenario(env_id):
 
 def test_expert_mode_through_the_wrapper():
     env = InterventionWrapper(gym.make("sb3_eil/RightTurn-v0"), make_expert("sb3_eil/RightTurn-v0"), mode="expert")
-    infos = drive(env, lambda obs: 0, seed=0)
+    infos = episode_infos(env, lambda obs: 0, seed=0)
     assert all(info["intervened"] for info in infos)
     assert infos[-1]["is_success"] and not any(info["collision"] for info in infos)
 
@@ -132,7 +122,7 @@ def test_expert_mode_through_the_wrapper():
 def test_same_seed_same_trajectory():
     env = gym.make("sb3_eil/RightTurn-v0")
     expert = make_expert("sb3_eil/RightTurn-v0")
-    poses = [np.array([info["pose"] for info in drive(env, expert.act, seed)]) for seed in (7, 7, 8)]
+    poses = [np.array([info["pose"] for info in episode_infos(env, expert.act, seed)]) for seed in (7, 7, 8)]
     np.testing.assert_array_equal(poses[0], poses[1])
     assert poses[0].shape != poses[2].shape or not np.array_equal(poses[0], poses[2])
 
@@ -151,9 +141,9 @@ BAD_CASES = [(env_id, name) for env_id in DRIVING_IDS for name in ("hardest-left
 @pytest.mark.parametrize(("env_id", "learner"), BAD_CASES)
 def test_bad_learner_crashes_alone_and_is_taken_over(env_id, learner):
     policy = BAD_LEARNERS[learner]
-    assert drive(gym.make(env_id), policy, seed=0)[-1]["collision"]
+    assert episode_infos(gym.make(env_id), policy, seed=0)[-1]["collision"]
     gated = InterventionWrapper(gym.make(env_id), make_expert(env_id))  # the default ThresholdGate
-    infos = drive(gated, policy, seed=0)
+    infos = episode_infos(gated, policy, seed=0)
     assert any(info["takeover"] for info in infos)
     assert not any(info["collision"] for info in infos) and infos[-1]["is_success"]
 
@@ -164,7 +154,7 @@ def test_near_expert_learner_is_left_alone():
     theta[4] = EXPERT_THETA[4]
     for env_id in DRIVING_IDS:
         env = InterventionWrapper(gym.make(env_id), make_expert(env_id))
-        infos = drive(env, lambda obs: int(np.argmin(obs @ theta)), seed=0)
+        infos = episode_infos(env, lambda obs: int(np.argmin(obs @ theta)), seed=0)
         assert np.mean([info["intervened"] for info in infos]) < 0.1
         assert infos[-1]["is_success"]
 
@@ -174,13 +164,13 @@ def test_pose_observation_with_the_experts_view():
     obs, _ = env.reset(seed=0)
     assert obs.shape == (6,) and env.observation_space.contains(obs)
     wrapped = InterventionWrapper(env, make_expert("sb3_eil/Track-v0"), mode="expert", expert_obs=action_features)
-    infos = drive(wrapped, lambda obs: 0, seed=0)
+    infos = episode_infos(wrapped, lambda obs: 0, seed=0)
     assert infos[-1]["is_success"]
 
 
 def test_config_overrides_and_checks():
     env = gym.make("sb3_eil/Hallway-v0", config={"max_steps": 5})
-    infos = drive(env, lambda obs: 32, seed=0)
+    infos = episode_infos(env, lambda obs: 32, seed=0)
     assert len(infos) == 5
     with pytest.raises(KeyError, match="unknown config keys"):
         gym.make("sb3_eil/Hallway-v0", config={"max_step": 5})

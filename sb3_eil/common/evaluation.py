@@ -81,6 +81,22 @@ def collect_validation_set(
     )
 
 
+def episode_infos(env: gym.Env, policy: Callable[[Any], Any], seed: int | None = None) -> list[dict[str, Any]]:
+    """Run one episode with ``policy(obs) -> action`` and return the ``info`` of every step.
+
+    :param env: the env (any Gymnasium env)
+    :param policy: maps an observation to an action
+    :param seed: the reset seed
+    """
+    obs, _ = env.reset(seed=seed)
+    infos = []
+    while True:
+        obs, _, terminated, truncated, info = env.step(policy(obs))
+        infos.append(info)
+        if terminated or truncated:
+            return infos
+
+
 def evaluate_interventions(model: Any, env: gym.Env, n_episodes: int = 5, seed: int = 0) -> dict[str, float]:
     """Run the learner alone (the wrapper in monitor mode) and count the takeovers it would get.
 
