@@ -33,6 +33,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import Figure, Logger, TensorBoardOutputFormat
 from stable_baselines3.common.vec_env import VecEnv, sync_envs_normalization
 
+from sb3_eil.common.env_util import rebuild_env
 from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
 from sb3_eil.wrappers.intervention import InterventionWrapper, has_wrapper_attr
 
@@ -256,19 +257,14 @@ def rollout_figure(rollouts: Sequence[Rollout], title: str, config: dict[str, An
 
 
 def fresh_monitor_env(training_env: VecEnv) -> gym.Env:
-    """A new copy of the training env (rebuilt from its spec) with its expert, in monitor mode.
+    """A new copy of the training env (:func:`~sb3_eil.common.env_util.rebuild_env`) with its
+    expert, in monitor mode.
 
     :param training_env: the model's VecEnv of ``InterventionWrapper`` envs
-    :raises ValueError: when it cannot be rebuilt (no spec, or an expert that cannot be read)
+    :raises ValueError: when it cannot be rebuilt (no spec, or a wrapper that cannot be)
     """
-    spec, expert, gate, expert_obs = (
-        training_env.get_attr(name, [0])[0] for name in ("spec", "expert", "gate", "expert_obs")
-    )
-    if spec is None:
-        raise ValueError("the training env has no spec to rebuild it from")
-    names = [wrapper.name for wrapper in spec.additional_wrappers]
-    inner = names.index(InterventionWrapper.__name__) if InterventionWrapper.__name__ in names else len(names)
-    env = gym.make(dataclasses.replace(spec, additional_wrappers=spec.additional_wrappers[:inner]))
+    expert, gate, expert_obs = (training_env.get_attr(name, [0])[0] for name in ("expert", "gate", "expert_obs"))
+    env = rebuild_env(training_env)
     return InterventionWrapper(env, expert, copy.deepcopy(gate), mode="monitor", expert_obs=expert_obs)
 
 

@@ -1,11 +1,14 @@
-"""How the constructor reads its first argument, and what env it learns on."""
+"""How the constructor reads its first argument, what env it learns on, and fresh copies of it."""
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import gymnasium as gym
 from gymnasium import spaces
+from gymnasium.envs.registration import WrapperSpec, load_env_creator
+from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -47,6 +50,43 @@ def intervention_env(env: Any) -> gym.Env | VecEnv:
     if spec_id is None:
         raise ValueError(_how_to_wrap(repr(env)))
     return InterventionWrapper(env, _default_expert(spec_id), expert_obs=expert_view(spec_id))
+
+
+def rebuild_env(env: gym.Env | VecEnv, index: int = 0) -> gym.Env:
+    """A fresh copy of ``env`` rebuilt from its spec: the env as it was before the ``InterventionWrapper``.
+
+    The spec's wrappers up to the first ``InterventionWrapper`` are re-applied, less SB3's
+    ``Monitor`` (it changes no observation, and cannot be rebuilt from a spec: rl_zoo3 and
+    ``make_vec_env`` put it under the wrapper). Serves the validation set (the expert's rollouts)
+    and :class:`~sb3_eil.common.callbacks.PolicyRolloutCallback` (the learner's).
+
+    :param env: a ``gym.Env`` or a ``VecEnv`` (e.g. a model's training env)
+    :param index: which of a ``VecEnv``'s envs to copy
+    :raises ValueError: the env has no spec (it was not made by ``gym.make``), or a wrapper under
+        the ``InterventionWrapper`` cannot be rebuilt from it
+    """
+    spec = env.get_attr("spec", [index])[0] if isinstance(env, VecEnv) else env.spec
+    if spec is None:
+        raise ValueError(f"{env!r} has no spec to rebuild it from: make its env with gym.make(env_id)")
+    wrappers = spec.additional_wrappers
+    inner = next((k for k, w in enumerate(wrappers) if _is_wrapper(w, InterventionWrapper)), len(wrappers))
+    kept = tuple(w for w in wrappers[:inner] if not _is_wrapper(w, Monitor))
+    try:
+        return gym.make(dataclasses.replace(spec, additional_wrappers=kept))
+    except (ValueError, gym.error.Error) as error:
+        raise ValueError(
+            f"cannot rebuild {spec.id!r} from its spec ({error}): a wrapper applied after gym.make must "
+            "inherit gymnasium.utils.RecordConstructorArgs to be rebuilt"
+        ) from error
+
+
+def _is_wrapper(wrapper: WrapperSpec, cls: type) -> bool:
+    """Whether a spec's wrapper is ``cls`` or a subclass (one that cannot be imported is not)."""
+    try:
+        loaded = load_env_creator(wrapper.entry_point)
+    except (ImportError, AttributeError, ValueError):
+        return False
+    return isinstance(loaded, type) and issubclass(loaded, cls)
 
 
 def check_action_space(action_space: spaces.Space, algorithm: str) -> None:
