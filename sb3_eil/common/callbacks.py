@@ -1,8 +1,9 @@
 """Callbacks: evaluation of the learner alone, and TensorBoard figures of its trajectories.
 
 - :class:`InterventionEvalCallback`: SB3's ``EvalCallback`` on an intervention env in monitor
-  mode; logs ``eval/takeover_rate`` besides ``eval/mean_reward``, and can make minus the takeover
-  rate the objective (best model, Optuna);
+  mode, with action masks where the env has them; logs ``eval/takeover_rate`` besides
+  ``eval/mean_reward``, and can make minus the takeover rate the objective (best model, Optuna;
+  :func:`takeover_objective`);
 - :class:`TrajectoryFigureCallback`: per iteration, the learner's trajectories coloured by label
   (GOOD, BAD, INTERVENTION: the paper's Fig. 3), for envs whose step infos carry a ``pose``;
 - :class:`PolicyRolloutCallback`: every few iterations, rollouts of the current policy alone on
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import os
 import warnings
 from collections.abc import Callable, Sequence
@@ -28,8 +30,9 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure as MplFigure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Rectangle
+from sb3_contrib.common.maskable.evaluation import evaluate_policy
+from sb3_contrib.common.maskable.utils import is_masking_supported
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
-from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import Figure, Logger, TensorBoardOutputFormat
 from stable_baselines3.common.vec_env import VecEnv, sync_envs_normalization
 
@@ -39,6 +42,13 @@ from sb3_eil.wrappers.intervention import InterventionWrapper, has_wrapper_attr
 
 #: What an evaluation may optimise: the mean return, or minus the would-be takeover rate.
 OBJECTIVES = ("reward", "takeover_rate")
+#: Evaluations of up to this many steps each are ordered by their takeover rates first, always
+#: (see :func:`takeover_objective`).
+TIE_BREAK_MAX_STEPS = 100_000
+#: The weight of the cost tie-break: two takeover rates ``a/n != b/m`` of evaluations of ``n`` and
+#: ``m <= TIE_BREAK_MAX_STEPS`` steps differ by at least ``1/(n m) >= 1/TIE_BREAK_MAX_STEPS**2``;
+#: half of that keeps a margin far above float rounding.
+TIE_BREAK_WEIGHT = 0.5 / TIE_BREAK_MAX_STEPS**2
 #: Figures go to TensorBoard only.
 FIGURE_EXCLUDE = ("stdout", "log", "json", "csv")
 
@@ -342,17 +352,52 @@ class PolicyRolloutCallback(BaseCallback):
         return True
 
 
+def squash(value: float) -> float:
+    """An increasing map of the real line onto ``(0, 1)`` (``+-inf`` to 1 and 0, NaN to 1).
+
+    Algebraic rather than logistic tails, so that large costs (a DQN's ``-Q`` of tens) stay apart.
+    """
+    if math.isnan(value):
+        return 1.0
+    ratio = value / (1.0 + abs(value)) if math.isfinite(value) else math.copysign(1.0, value)
+    return 0.5 * (1.0 + ratio)
+
+
+def takeover_objective(takeover_rate: float, mean_cost: float | None) -> float:
+    """The ``"takeover_rate"`` objective, lexicographic: minus the takeover rate, then minus the cost.
+
+    ``-(1 - w) * takeover_rate - w * squash(mean_cost)`` with ``w =`` :data:`TIE_BREAK_WEIGHT`:
+    evaluations with equal takeover rates (often all 0 once the learner is good) are ordered by
+    the expert's mean cost of the learner's actions (lower is better), and a takeover-rate
+    difference is never reversed between evaluations of up to :data:`TIE_BREAK_MAX_STEPS` steps
+    each. The value stays in ``[-1, 0]`` and within ``w`` (5e-11) of minus the takeover rate.
+
+    :param takeover_rate: the share of evaluation steps in which the expert would have been in
+        control, in ``[0, 1]``
+    :param mean_cost: the expert's mean cost of the learner's actions (``None`` when the expert
+        has no cost: then the value is minus the takeover rate)
+    """
+    if mean_cost is None:
+        return -takeover_rate
+    return -(1.0 - TIE_BREAK_WEIGHT) * takeover_rate - TIE_BREAK_WEIGHT * squash(mean_cost)
+
+
 class InterventionEvalCallback(EvalCallback):
     """SB3's ``EvalCallback`` for the learner alone, counting the takeovers it would get.
 
     The eval env's ``InterventionWrapper`` is put in monitor mode (the learner always acts; the
-    gate still runs). Each evaluation logs ``eval/mean_reward``, ``eval/mean_ep_length``,
-    ``eval/takeover_rate`` (of steps, those where the expert would have been in control) and
-    ``eval/would_takeovers`` (per episode), and ``evaluations.npz`` gains ``takeover_rates``.
+    gate still runs). The learner acts greedily over the available actions when the eval env has
+    ``action_masks()`` (sb3-contrib's maskable ``evaluate_policy``), as in training and
+    validation. Each evaluation logs ``eval/mean_reward``, ``eval/mean_ep_length``,
+    ``eval/takeover_rate`` (the share of steps in which the expert would have been in control:
+    would-be intervened steps), ``eval/would_takeovers`` (would-be takeover events per episode)
+    and ``eval/mean_expert_cost`` (the expert's mean cost of the learner's actions, when it has a
+    cost), and ``evaluations.npz`` gains ``takeover_rates``.
 
     :param eval_env: the eval env (or VecEnv) of ``InterventionWrapper`` envs
     :param objective: what ``last_mean_reward`` (which the best model and Optuna follow) is:
-        ``"reward"`` (the mean return, as SB3) or ``"takeover_rate"`` (minus the takeover rate)
+        ``"reward"`` (the mean return, as SB3) or ``"takeover_rate"`` (minus the takeover rate,
+        ties broken by the expert's mean cost: :func:`takeover_objective`)
     :param kwargs: :class:`~stable_baselines3.common.callbacks.EvalCallback`'s arguments
     """
 
@@ -362,9 +407,11 @@ class InterventionEvalCallback(EvalCallback):
         super().__init__(eval_env, *args, **kwargs)
         self.objective = objective
         self.last_takeover_rate: float | None = None
+        self.last_mean_expert_cost: float | None = None
         self.evaluations_takeover_rates: list[float] = []
         self._monitored = False
-        self._steps = self._would_steps = self._would_takeovers = 0
+        self._steps = self._would_steps = self._would_takeovers = self._cost_steps = 0
+        self._cost_sum = 0.0
         self._previous = np.zeros(self.eval_env.num_envs, dtype=bool)
 
     def _init_callback(self) -> None:
@@ -384,6 +431,9 @@ class InterventionEvalCallback(EvalCallback):
         would = bool(info.get("would_intervene", False))
         self._steps += 1
         self._would_steps += would
+        if info.get("expert_cost") is not None:
+            self._cost_sum += float(info["expert_cost"])
+            self._cost_steps += 1
         self._would_takeovers += int(would and not self._previous[i])
         self._previous[i] = would and not locals_["done"]
 
@@ -393,7 +443,8 @@ class InterventionEvalCallback(EvalCallback):
         if self.model.get_vec_normalize_env() is not None:
             sync_envs_normalization(self.training_env, self.eval_env)
         self._is_success_buffer = []
-        self._steps = self._would_steps = self._would_takeovers = 0
+        self._steps = self._would_steps = self._would_takeovers = self._cost_steps = 0
+        self._cost_sum = 0.0
         self._previous[:] = False
         episode_rewards, episode_lengths = evaluate_policy(
             self.model,
@@ -404,10 +455,17 @@ class InterventionEvalCallback(EvalCallback):
             return_episode_rewards=True,
             warn=self.warn,
             callback=self._log_success_callback,
+            use_masking=is_masking_supported(self.eval_env),
         )
         mean_reward, mean_length = float(np.mean(episode_rewards)), float(np.mean(episode_lengths))
         self.last_takeover_rate = self._would_steps / max(self._steps, 1) if self._monitored else None
-        self.last_mean_reward = mean_reward if self.objective == "reward" else -float(self.last_takeover_rate or 0.0)
+        self.last_mean_expert_cost = self._cost_sum / self._cost_steps if self._monitored and self._cost_steps else None
+        if self.objective == "reward":
+            self.last_mean_reward = mean_reward
+        else:
+            self.last_mean_reward = takeover_objective(
+                float(self.last_takeover_rate or 0.0), self.last_mean_expert_cost
+            )
         self._save_evaluation(episode_rewards, episode_lengths)
 
         self.logger.record("eval/mean_reward", mean_reward)
@@ -417,6 +475,8 @@ class InterventionEvalCallback(EvalCallback):
         if self.last_takeover_rate is not None:
             self.logger.record("eval/takeover_rate", self.last_takeover_rate)
             self.logger.record("eval/would_takeovers", self._would_takeovers / max(len(episode_rewards), 1))
+        if self.last_mean_expert_cost is not None:
+            self.logger.record("eval/mean_expert_cost", self.last_mean_expert_cost)
         if self.verbose >= 1:
             rate = "" if self.last_takeover_rate is None else f", takeover rate={self.last_takeover_rate:.1%}"
             print(f"Eval num_timesteps={self.num_timesteps}, episode_reward={mean_reward:.2f}{rate}")
