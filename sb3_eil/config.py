@@ -6,7 +6,7 @@ A file maps env ids to entries (rl-baselines3-zoo's format)::
       n_timesteps: 1500
       policy: ActionFeaturePolicy
       env_wrapper:
-        - sb3_eil.zoo.intervention_wrapper:
+        - sb3_eil.wrappers.intervention_wrapper:
             expert: sb3_eil.envs.driving:default_expert
             threshold: 0.0
       alpha_l: 15
@@ -14,7 +14,8 @@ A file maps env ids to entries (rl-baselines3-zoo's format)::
 The rules, unlike rl_zoo3's own reader (which ``eval``s some strings):
 
 - the file is read with ``yaml.safe_load``: no Python tags, and a file that does not parse is
-  reported with its line and column;
+  reported with its line and column; anchors and ``<<`` merge keys work (the safe loader
+  resolves them), so entries that repeat another write ``<<: *name`` and their differences;
 - objects are named, never evaluated: a string of the form ``package.module:attr`` (``attr`` may
   be dotted, ``DQNExpert.load``) is imported; ``env_wrapper`` and ``callback`` names may also
   use rl-zoo's dotted form ``package.module.attr``;
@@ -31,15 +32,22 @@ import os
 import re
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Any
+from importlib import resources
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import LinearSchedule
 
-from sb3_eil.common.base import InterventionAlgorithm, _init_parameters
+if TYPE_CHECKING:
+    from sb3_eil.common.base import InterventionAlgorithm
 
+#: The shipped hyperparameter files, package data (``<algo>.yml`` per algorithm, ``dqn_experts.yml``),
+#: so an installed wheel has them; the source tree's ``zoo_configs`` is a symlink to this folder.
+#: A path on disk (packages are installed unzipped), since rl_zoo3's ``-conf`` takes a file name.
+CONFIG_DIR = Path(str(resources.files("sb3_eil").joinpath("zoo_configs")))
 #: Keys of an entry that configure the run, not the algorithm.
 RUN_KEYS = ("n_timesteps", "n_envs", "env_kwargs", "env_wrapper", "callback")
 #: Constructor arguments set from the command line, not from a file.
@@ -234,6 +242,9 @@ class RunConfig:
 
 def valid_keys(algorithm: type[InterventionAlgorithm]) -> list[str]:
     """The keys an entry may have for ``algorithm``: its constructor's and :data:`RUN_KEYS`."""
+    # imported here: sb3_eil.wrappers (which the base imports) imports this module for import_object
+    from sb3_eil.common.base import _init_parameters
+
     names = {name for name in _init_parameters(algorithm) if not name.startswith("_")} - set(RESERVED)
     return sorted(names | set(RUN_KEYS))
 

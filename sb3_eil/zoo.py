@@ -6,15 +6,17 @@
 with the remaining arguments: every zoo flag works as in the zoo (``-optimize``, ``--storage``,
 ``--n-jobs``, ``--max-total-trials``, ``-tb``, ...). For these four algorithms only:
 
-- ``-conf`` defaults to ``zoo_configs/<algo>.yml`` and ``enjoy``'s ``--folder`` to ``logs``;
+- ``-conf`` defaults to the shipped ``sb3_eil/zoo_configs/<algo>.yml`` and ``enjoy``'s ``--folder`` to ``logs``;
 - the zoo's ``EvalCallback`` / ``TrialEvalCallback`` are replaced by
   :class:`~sb3_eil.common.callbacks.InterventionEvalCallback` variants: the eval env runs in
   monitor mode (the learner alone, would-be takeovers counted, ``eval/takeover_rate``), and
   ``--objective takeover_rate`` makes minus the would-be takeover rate what the best model and
   Optuna follow instead of the mean return (``--objective reward``, the default).
 
-In the YAML, each env's InterventionWrapper comes from :func:`intervention_wrapper` as the zoo's
-``env_wrapper``. rl_zoo3 evaluates ``policy_kwargs`` strings and reads saved ``config.yml`` files
+In the YAML, each env's InterventionWrapper comes from
+:func:`sb3_eil.wrappers.intervention_wrapper` as the zoo's ``env_wrapper`` (also importable as
+``sb3_eil.zoo.intervention_wrapper``, its former name). rl_zoo3 is the ``zoo`` extra
+(``pip install 'sb3-eil[zoo]'``), imported only when :func:`main` runs. rl_zoo3 evaluates ``policy_kwargs`` strings and reads saved ``config.yml`` files
 with an unsafe loader: use this entry with trusted files only (``sb3-eil train`` reads them
 safely).
 """
@@ -26,98 +28,16 @@ import contextlib
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from functools import partial
-from pathlib import Path
 from typing import Any
 from unittest import mock
 
-import gymnasium as gym
-
 from sb3_eil.cli import ALGOS
 from sb3_eil.common.callbacks import OBJECTIVES, InterventionEvalCallback
-from sb3_eil.config import ConfigError, import_object
-from sb3_eil.experts import DQNExpert, Expert, make_expert
-from sb3_eil.wrappers import Gate, InterventionWrapper, ThresholdGate
+from sb3_eil.config import CONFIG_DIR, ConfigError
+from sb3_eil.extras import require_zoo
 
-#: The shipped hyperparameter files, one per algorithm (in the source tree, next to the package).
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "zoo_configs"
-
-
-def intervention_wrapper(
-    env: gym.Env,
-    expert: str | Expert | Callable[..., Expert] | None = None,
-    expert_kwargs: dict[str, Any] | None = None,
-    threshold: float | None = None,
-    release: float | None = None,
-    gate: str | Gate | Callable[..., Gate] | None = None,
-    gate_kwargs: dict[str, Any] | None = None,
-    expert_obs: str | Callable[[gym.Env], Any] | None = None,
-    mode: str = "monitor",
-) -> gym.Env:
-    """Wrap ``env`` in an :class:`InterventionWrapper`: the zoo's ``env_wrapper`` for our algorithms.
-
-    In YAML: ``env_wrapper: [{sb3_eil.zoo.intervention_wrapper: {threshold: 0.0}}]``. The env
-    starts in monitor mode: the algorithms switch their training env to their own mode when
-    learning starts, and an eval env stays in monitor mode (the learner alone is evaluated).
-
-    :param env: the env (as the zoo passes it)
-    :param expert: the default expert of the env's id when omitted; a ``.zip`` path (a DQN,
-        loaded with ``DQNExpert.load(path, **expert_kwargs)``); a ``package.module:attr`` name or
-        a callable building the expert with ``expert_kwargs``; or an ``Expert``
-    :param expert_kwargs: arguments of the expert's factory
-    :param threshold: gate: ``ThresholdGate(threshold, release)``; default: the expert's
-        ``default_threshold``
-    :param release: the ``ThresholdGate``'s hand-back level (default: ``threshold``)
-    :param gate: another gate instead: a ``package.module:attr`` name or callable built with
-        ``gate_kwargs``, or a ``Gate``
-    :param gate_kwargs: arguments of the gate's factory
-    :param expert_obs: ``env -> observation`` for the expert (a ``package.module:attr`` name or
-        a callable), where it differs from the learner's
-    :param mode: the starting mode
-    """
-    return InterventionWrapper(
-        env,
-        _expert(expert, expert_kwargs, env),
-        _gate(gate, gate_kwargs, threshold, release),
-        mode=mode,
-        expert_obs=import_object(expert_obs) if isinstance(expert_obs, str) else expert_obs,
-    )
-
-
-def _expert(expert: Any, kwargs: dict[str, Any] | None, env: gym.Env) -> Expert:
-    kwargs = kwargs or {}
-    if expert is None:
-        if kwargs:
-            raise ValueError("expert_kwargs are given without an expert: name the expert's factory in 'expert'")
-        if env.spec is None:
-            raise ValueError("the env has no id to find its default expert: name one in 'expert'")
-        return make_expert(env.spec.id)
-    if isinstance(expert, Expert):
-        return expert
-    if isinstance(expert, str) and expert.endswith(".zip"):
-        return DQNExpert.load(expert, **kwargs)
-    factory = import_object(expert) if isinstance(expert, str) else expert
-    built = factory(**kwargs)
-    if not isinstance(built, Expert):
-        raise TypeError(f"expert {expert!r} built {built!r}, not an sb3_eil.experts.Expert")
-    return built
-
-
-def _gate(gate: Any, kwargs: dict[str, Any] | None, threshold: float | None, release: float | None) -> Gate | None:
-    if gate is not None and (threshold is not None or release is not None):
-        raise ValueError("give either a gate or a threshold (and release), not both")
-    if gate is None:
-        if threshold is None:
-            if release is not None:
-                raise ValueError("release is given without a threshold")
-            return None
-        return ThresholdGate(threshold, release)
-    if isinstance(gate, Gate):
-        return gate
-    factory = import_object(gate) if isinstance(gate, str) else gate
-    built = factory(**(kwargs or {}))
-    if not isinstance(built, Gate):
-        raise TypeError(f"gate {gate!r} built {built!r}, not an sb3_eil.wrappers.Gate")
-    return built
+# The YAML env factory's first home: files and saved config.yml records name it here too.
+from sb3_eil.wrappers import intervention_wrapper  # noqa: F401
 
 
 # -- Optuna samplers (rl_zoo3's signature: trial, n_actions, n_envs, additional_args) -------------
@@ -296,6 +216,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     if ours and args.command == "enjoy" and not _has_flag(rest, "-f", "--folder"):
         rest += ["--folder", "logs"]
 
+    require_zoo(parser.prog)
     register_algorithms()
     if args.command == "train":
         from rl_zoo3.train import train as run

@@ -4,17 +4,22 @@ from __future__ import annotations
 
 import contextlib
 import io
+import re
 import sys
 import types
+from importlib.metadata import version
 from pathlib import Path
 
 import pytest
+import torch as th
 import yaml
 from scripted import CONTRACT_SCALARS
+from stable_baselines3.common.callbacks import BaseCallback
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from sb3_eil import cli
-from sb3_eil.config import valid_keys
+import sb3_eil
+from sb3_eil import EIL, cli
+from sb3_eil.config import CONFIG_DIR, load_yaml, valid_keys
 
 HALLWAY = "sb3_eil/Hallway-v0"
 COUNTER = "sb3_eil/CounterExample-v0"
@@ -32,6 +37,8 @@ def trained(tmp_path_factory) -> tuple[Path, str]:
             "0",
             "--eval-freq",
             "150",
+            "--save-freq",
+            "100",
             "--eval-episodes",
             "2",
             "-params",
@@ -49,9 +56,9 @@ def test_train_writes_model_config_record_and_tensorboard_figures(trained):
 
     record = yaml.safe_load((run / "sb3_eil-Hallway-v0" / "config.yml").read_text())
     assert record["n_timesteps"] == 300 and record["gradient_steps"] == 10  # -n and -params applied
-    assert record["alpha_l"] == 15 and record["policy"] == "ActionFeaturePolicy"  # from zoo_configs/eil.yml
+    assert record["alpha_l"] == 15 and record["policy"] == "ActionFeaturePolicy"  # from the shipped eil.yml
     assert record["env_wrapper"] == [
-        {"sb3_eil.zoo.intervention_wrapper": {"expert": "sb3_eil.envs.driving:default_expert", "threshold": 0.0}}
+        {"sb3_eil.wrappers.intervention_wrapper": {"expert": "sb3_eil.envs.driving:default_expert", "threshold": 0.0}}
     ]
     assert yaml.safe_load((run / "sb3_eil-Hallway-v0" / "args.yml").read_text())["seed"] == 0
 
@@ -66,16 +73,73 @@ def test_train_writes_model_config_record_and_tensorboard_figures(trained):
     assert str(model) in printed and str(tensorboard) in printed
 
 
-def test_enjoy_and_eval_run_the_trained_learner_alone(trained, capsys):
+def test_train_keeps_checkpoints_and_the_best_model_as_rl_zoo_names_them(trained):
     logs, _ = trained
-    cli.main(["enjoy", "--algo", "eil", "--env", HALLWAY, "-f", str(logs), "-n", "2"])
-    out = capsys.readouterr().out
-    assert "EIL alone on sb3_eil/Hallway-v0, 2 episodes" in out
-    assert "would-be takeovers" in out and "failures" in out
+    run = logs / "eil" / "sb3_eil-Hallway-v0_1"
+    # --save-freq 100 over 300 steps; --eval-freq 150 keeps the best of its evaluations
+    assert sorted(p.name for p in run.glob("rl_model_*")) == [f"rl_model_{n}_steps.zip" for n in (100, 200, 300)]
+    assert cli.checkpoints(run) == {n: run / f"rl_model_{n}_steps.zip" for n in (100, 200, 300)}
+    assert (run / "best_model.zip").is_file()
 
-    model = logs / "eil" / "sb3_eil-Hallway-v0_1" / "sb3_eil-Hallway-v0.zip"
-    cli.main(["eval", "--algo", "eil", "--env", HALLWAY, "--model", str(model), "-n", "1"])
-    assert "1 episodes" in capsys.readouterr().out
+
+def _alone(out: str) -> tuple[int, int]:
+    """Episodes and steps of enjoy's report."""
+    episodes, steps = re.search(r"alone on \S+, (\d+) episodes \((\d+) steps\)", out).groups()
+    return int(episodes), int(steps)
+
+
+def test_enjoy_counts_timesteps_as_rl_zoo_and_episodes_under_n_episodes(trained, capsys):
+    logs, _ = trained
+    enjoy = ["enjoy", "--algo", "eil", "--env", HALLWAY, "-f", str(logs), "--no-render"]
+    cli.main([*enjoy, "--n-episodes", "2"])
+    out = capsys.readouterr().out
+    assert "would-be takeovers" in out and "failures" in out
+    episodes, two_episodes = _alone(out)
+    cli.main([*enjoy, "--n-episodes", "1"])
+    episodes, first = _alone(capsys.readouterr().out)
+    assert (episodes, first < two_episodes) == (1, True)
+    # -n: whole episodes until that many steps (episode k seeded seed + k, so the same episodes)
+    for n_timesteps, expected in ((1, (1, first)), (first, (1, first)), (first + 1, (2, two_episodes))):
+        cli.main([*enjoy, "-n", str(n_timesteps)])
+        assert _alone(capsys.readouterr().out) == expected
+
+
+def test_enjoy_loads_the_final_or_best_model_or_a_checkpoint(trained, capsys):
+    logs, _ = trained
+    run = logs / "eil" / "sb3_eil-Hallway-v0_1"
+    enjoy = ["enjoy", "--algo", "eil", "--env", HALLWAY, "-f", str(logs), "--n-episodes", "1"]
+    for flags, loaded in (
+        ([], "sb3_eil-Hallway-v0.zip"),
+        (["--load-best"], "best_model.zip"),
+        (["--load-checkpoint", "200"], "rl_model_200_steps.zip"),
+        (["--load-last-checkpoint"], "rl_model_300_steps.zip"),
+        (["--model", str(run / "rl_model_100_steps.zip")], "rl_model_100_steps.zip"),
+    ):
+        cli.main([*enjoy, *flags])
+        assert f"Loading {run / loaded}\n" in capsys.readouterr().out
+    cli.main(["eval", "--algo", "eil", "--env", HALLWAY, "--model", str(run / "sb3_eil-Hallway-v0.zip"), "-n", "1"])
+    assert "EIL alone on sb3_eil/Hallway-v0, 1 episodes" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("flags", "message"),
+    [
+        (["--load-checkpoint", "150"], "no checkpoint of step 150 in {run} (checkpoints: 100, 200, 300)"),
+        (
+            ["--load-best", "--load-last-checkpoint"],
+            "argument --load-last-checkpoint: not allowed with argument --load-best",
+        ),
+        (["-n", "0"], "argument -n/--n-timesteps: expected an integer >= 1, got '0'"),
+    ],
+)
+def test_enjoy_refuses_what_it_cannot_load(trained, capsys, flags, message):
+    logs, _ = trained
+    run = logs / "eil" / "sb3_eil-Hallway-v0_1"
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["enjoy", "--algo", "eil", "--env", HALLWAY, "-f", str(logs), *flags])
+    assert exit_info.value.code == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert message.format(run=run) in line
 
 
 def test_enjoy_without_a_run_says_so(tmp_path, capsys):
@@ -95,7 +159,7 @@ def test_runs_are_numbered_as_rl_zoo_does(tmp_path):
 
 def test_shipped_configs_are_valid_for_their_algorithms():
     for algo, algorithm in cli.ALGOS.items():
-        content = yaml.safe_load((cli.CONFIG_DIR / f"{algo}.yml").read_text())
+        content = load_yaml(CONFIG_DIR / f"{algo}.yml")
         assert {
             HALLWAY,
             "sb3_eil/RightTurn-v0",
@@ -191,8 +255,83 @@ def test_other_subcommands_refuse_unknown_flags(capsys):
     assert "unrecognized arguments: --no-such-flag" in capsys.readouterr().err
 
 
-def test_demo_still_runs(capsys):
-    cli.main(["demo", "--env", COUNTER, "--iterations", "1", "--eval-episodes", "1"])
+def test_demo_explains_its_columns_and_prints_every_iteration(capsys):
+    cli.main(["demo", "--env", COUNTER, "--iterations", "2", "--eval-episodes", "1"])
     out = capsys.readouterr().out
-    assert "EIL on sb3_eil/CounterExample-v0: 1 iterations after 1 expert demonstration(s)" in out
-    assert "would-be takeovers" in out
+    assert out.startswith("EIL on sb3_eil/CounterExample-v0: 1 expert demonstration(s), then 2 iterations")
+    assert (
+        "suboptimality   mean over the validation states" in out and "0 = the learner chooses as the expert does" in out
+    )
+    lines = out.splitlines()
+    header = lines.index("iteration takeovers expert samples total samples suboptimality")
+    assert [line.split()[0] for line in lines[header + 1 : header + 4]] == ["demo", "1", "2"]
+    assert lines[header + 4].startswith("the learner alone on 1 new episodes:")
+
+
+def test_iteration_lines_are_printed_as_the_iterations_finish(capsys):
+    printed_at_start = []
+
+    class Probe(BaseCallback):  # after the printer: what stdout holds when each collection starts
+        def _on_rollout_start(self) -> None:
+            printed_at_start.append(capsys.readouterr().out)
+
+        def _on_step(self) -> bool:
+            return True
+
+    model = EIL(COUNTER, seed=0, gradient_steps=5)
+    model.learn(n_iterations=2, callback=[cli.IterationPrinter(), Probe()])
+    rows = [cli.iteration_row(record) + "\n" for record in model.history]
+    # nothing before the demonstration; then the previous iteration's line, at once
+    assert printed_at_start == ["", rows[0], rows[1]]
+    assert capsys.readouterr().out == rows[2]  # the last one when training ends
+
+
+def test_demo_prints_the_learned_and_the_experts_weights(capsys):
+    cli.main(["demo", "--env", HALLWAY, "--iterations", "0", "--eval-episodes", "1"])
+    out = capsys.readouterr().out
+    assert "theta . f(s, a) over the features (boundary, curvature, proximity, path_distance, bias)" in out
+    assert "  expert:  [10.0, 0.2, 2.0, 1.0, -2.0] (its theta_E)" in out
+    assert re.search(r"^  learner: \[(-?\d+\.\d+(, )?){5}\]$", out, re.MULTILINE)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["demo", "--algo", "ppo"], "sb3-eil demo: error: argument --algo: invalid choice: 'ppo'"),
+        (
+            ["demo", "--env", "sb3_eil/RightTurn-v9"],
+            "--env 'sb3_eil/RightTurn-v9' has no default expert; did you mean 'sb3_eil/RightTurn-v0'?",
+        ),
+        (["demo", "--env", "CartPole-v1"], "--env 'CartPole-v1' has no default expert; demo runs one of: "),
+        (["demo", "--iterations", "-1"], "argument --iterations: expected an integer >= 0, got '-1'"),
+        (["demo", "--eval-episodes", "x"], "argument --eval-episodes: expected an integer >= 1, got 'x'"),
+        (["train", "--env", HALLWAY, "--num-threads", "0"], "--num-threads: expected a positive integer or -1"),
+        (["nothing"], "sb3-eil: error: argument command: invalid choice: 'nothing'"),
+    ],
+)
+def test_usage_errors_are_one_line_messages_with_status_2(argv, message, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(argv)
+    assert exit_info.value.code == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert message in line
+
+
+@pytest.mark.parametrize(
+    ("flags", "threads"), [([], [1]), (["--num-threads", "3"], [3]), (["--num-threads", "-1"], [])]
+)
+@pytest.mark.parametrize("command", ["demo", "train", "enjoy"])
+def test_one_torch_thread_unless_num_threads_says_otherwise(command, flags, threads, monkeypatch):
+    calls = []
+    monkeypatch.setattr(th, "set_num_threads", calls.append)
+    monkeypatch.setitem(cli.COMMANDS, command, lambda args: None)
+    cli.main([command, "--env", HALLWAY, *flags])
+    assert calls == threads
+
+
+def test_version_is_the_packages(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["--version"])
+    assert exit_info.value.code == 0
+    assert capsys.readouterr().out == f"sb3-eil {sb3_eil.__version__}\n"
+    assert sb3_eil.__version__ == version("sb3-eil")

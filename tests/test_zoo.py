@@ -1,76 +1,25 @@
-"""rl_zoo3 integration: the env wrapper, registration, samplers, and real zoo runs."""
+"""rl_zoo3 integration (the zoo extra): registration, samplers, and real zoo runs.
+
+The env factory of the YAML files, which needs no rl_zoo3, is tested in test_factory.py.
+"""
 
 from __future__ import annotations
 
 import subprocess
 import sys
 
-import gymnasium as gym
 import numpy as np
 import optuna
 import pytest
 from stable_baselines3 import DQN
-from stable_baselines3.common.env_util import make_vec_env
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from sb3_eil import EIL, zoo
+from sb3_eil import zoo
 from sb3_eil.cli import ALGOS
-from sb3_eil.config import ConfigError, valid_keys
-from sb3_eil.experts import DQNExpert, LinearExpert
-from sb3_eil.wrappers import InterventionWrapper, MinTakeoverGate, ThresholdGate
+from sb3_eil.config import valid_keys
 
 HALLWAY = "sb3_eil/Hallway-v0"
 COUNTER = "sb3_eil/CounterExample-v0"
-
-
-# -- the env wrapper ---------------------------------------------------------------------------------
-def test_wrapper_defaults_to_the_envs_expert_in_monitor_mode():
-    env = zoo.intervention_wrapper(gym.make(HALLWAY))
-    assert isinstance(env, InterventionWrapper) and env.mode == "monitor"
-    assert isinstance(env.expert, LinearExpert) and isinstance(env.gate, ThresholdGate)
-    assert env.gate.threshold == env.expert.default_threshold
-
-
-def test_validation_set_is_rebuilt_through_the_zoos_monitor():
-    # as rl_zoo3 builds its envs: Monitor first, then env_wrapper
-    env = make_vec_env(lambda: gym.make(HALLWAY), n_envs=1, seed=0, wrapper_class=zoo.intervention_wrapper)
-    model = EIL(env, seed=0, gradient_steps=1, validation_set=1)
-    model.learn(n_iterations=0)  # the demonstration only
-    assert model.validation_suboptimality() is not None
-
-
-def test_wrapper_builds_the_named_expert_and_gate(tmp_path):
-    env = zoo.intervention_wrapper(
-        gym.make(COUNTER), expert="sb3_eil.envs.counter_example:counter_example_expert", threshold=5.0, release=1.0
-    )
-    assert (env.gate.threshold, env.gate.release) == (5.0, 1.0)
-    env = zoo.intervention_wrapper(
-        gym.make(COUNTER),
-        gate="sb3_eil.wrappers:MinTakeoverGate",
-        gate_kwargs={"gate": ThresholdGate(9.0), "min_steps": 2},
-        mode="gated",
-    )
-    assert isinstance(env.gate, MinTakeoverGate) and env.mode == "gated"
-
-    path = tmp_path / "dqn.zip"
-    DQN("MlpPolicy", gym.make(COUNTER), buffer_size=10, learning_starts=0).save(path)
-    env = zoo.intervention_wrapper(gym.make(COUNTER), expert=str(path), expert_kwargs={"default_threshold": 0.5})
-    assert isinstance(env.expert, DQNExpert) and env.gate.threshold == 0.5
-
-
-@pytest.mark.parametrize(
-    ("kwargs", "error", "message"),
-    [
-        ({"gate": "sb3_eil.wrappers:ThresholdGate", "threshold": 1.0}, ValueError, "either a gate or a threshold"),
-        ({"release": 1.0}, ValueError, "release is given without a threshold"),
-        ({"expert_kwargs": {"theta": [1.0]}}, ValueError, "expert_kwargs are given without an expert"),
-        ({"expert": "numpy:zeros", "expert_kwargs": {"shape": 2}}, TypeError, "not an sb3_eil.experts.Expert"),
-        ({"expert": "sb3_eil.nowhere:expert"}, ConfigError, "cannot import module 'sb3_eil.nowhere'"),
-    ],
-)
-def test_wrapper_refuses_inconsistent_settings(kwargs, error, message):
-    with pytest.raises(error, match=message):
-        zoo.intervention_wrapper(gym.make(COUNTER), **kwargs)
 
 
 # -- registration and samplers ----------------------------------------------------------------------

@@ -1,8 +1,10 @@
 """``sb3-eil train-expert``: train a DQN expert the rl-zoo way and write it with its metadata.
 
 The DQN is trained by rl_zoo3's own training entry (``rl_zoo3.train.train``) with the
-hyperparameters of ``zoo_configs/dqn_experts.yml`` (rl-zoo format, one entry per env id); the
-env ids are registered by the zoo's ``--gym-packages sb3_eil``. The trained model is then
+hyperparameters of the shipped ``sb3_eil/zoo_configs/dqn_experts.yml`` (rl-zoo format, one entry
+per env id); the env ids are registered by the zoo's ``--gym-packages sb3_eil``. rl_zoo3 is the
+``zoo`` extra, imported only when training starts; without it the command says how to install
+it. The trained model is then
 
 - re-saved as ``<output-dir>/<name>.zip`` (``name`` is the env id with ``/`` replaced by ``-``)
   holding each weight once (:func:`save_compact`);
@@ -42,10 +44,12 @@ import torch as th
 import yaml
 from stable_baselines3 import DQN
 
+from sb3_eil.config import CONFIG_DIR
 from sb3_eil.experts.dqn import DQNExpert
+from sb3_eil.extras import require_zoo
 
-#: The rl-zoo hyperparameter file of the shipped experts (in the source tree, next to the package).
-DEFAULT_CONF = Path(__file__).resolve().parents[2] / "zoo_configs" / "dqn_experts.yml"
+#: The rl-zoo hyperparameter file of the shipped experts.
+DEFAULT_CONF = CONFIG_DIR / "dqn_experts.yml"
 #: The libraries whose versions go into the metadata.
 LIBRARIES = ("sb3_eil", "stable_baselines3", "rl_zoo3", "torch", "gymnasium", "highway_env", "numpy")
 
@@ -268,13 +272,14 @@ def main(argv: list[str] | None = None) -> None:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not args.conf.is_file():
-        parser.error(f"no hyperparameter file at {args.conf}: pass --conf zoo_configs/dqn_experts.yml")
+        parser.error(f"no hyperparameter file at {args.conf}: pass --conf {DEFAULT_CONF}")
     if not 0.0 < args.quantile < 1.0:
         parser.error(f"--quantile={args.quantile} must be in (0, 1)")
     try:
         hyperparams = load_hyperparams(args.conf, args.env)
     except KeyError as error:
         parser.error(error.args[0])
+    require_zoo(parser.prog)
     th.set_num_threads(1)
     os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")  # highway-env: "dummy" renders black frames
     timesteps = int(args.timesteps if args.timesteps is not None else hyperparams["n_timesteps"])

@@ -1,5 +1,6 @@
-"""Wrappers: the expert gate and the observation/action wrappers of the tasks."""
+"""Wrappers: the expert gate, the observation/action wrappers of the tasks, and the YAML env factory."""
 
+from sb3_eil.wrappers.factory import intervention_wrapper
 from sb3_eil.wrappers.gates import DelayedGate, Gate, GateWrapper, HumanGate, MinTakeoverGate, NoisyGate, ThresholdGate
 from sb3_eil.wrappers.intervention import MODES, InterventionWrapper
 
@@ -13,4 +14,5 @@ __all__ = [
     "MinTakeoverGate",
     "NoisyGate",
     "ThresholdGate",
+    "intervention_wrapper",
 ]

@@ -1,0 +1,98 @@
+"""The env factory of the YAML configs: an env in an :class:`InterventionWrapper`, built from names.
+
+Both readers of the shipped configs use it as an ``env_wrapper`` (rl-zoo's hook, a callable
+``env -> env`` with keyword arguments from the file): ``sb3-eil train`` and
+``python -m sb3_eil.zoo``. It needs neither rl_zoo3 nor any other optional dependency; the old
+name ``sb3_eil.zoo.intervention_wrapper`` stays valid for existing files and saved
+``config.yml`` records.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+
+from sb3_eil.config import import_object
+from sb3_eil.experts import DQNExpert, Expert, make_expert
+from sb3_eil.wrappers.gates import Gate, ThresholdGate
+from sb3_eil.wrappers.intervention import InterventionWrapper
+
+
+def intervention_wrapper(
+    env: gym.Env,
+    expert: str | Expert | Callable[..., Expert] | None = None,
+    expert_kwargs: dict[str, Any] | None = None,
+    threshold: float | None = None,
+    release: float | None = None,
+    gate: str | Gate | Callable[..., Gate] | None = None,
+    gate_kwargs: dict[str, Any] | None = None,
+    expert_obs: str | Callable[[gym.Env], Any] | None = None,
+    mode: str = "monitor",
+) -> gym.Env:
+    """Wrap ``env`` in an :class:`InterventionWrapper`: the ``env_wrapper`` of our algorithms' configs.
+
+    In YAML: ``env_wrapper: [{sb3_eil.wrappers.intervention_wrapper: {threshold: 0.0}}]``. The
+    env starts in monitor mode: the algorithms switch their training env to their own mode when
+    learning starts, and an eval env stays in monitor mode (the learner alone is evaluated).
+
+    :param env: the env (as the zoo passes it)
+    :param expert: the default expert of the env's id when omitted; a ``.zip`` path (a DQN,
+        loaded with ``DQNExpert.load(path, **expert_kwargs)``); a ``package.module:attr`` name or
+        a callable building the expert with ``expert_kwargs``; or an ``Expert``
+    :param expert_kwargs: arguments of the expert's factory
+    :param threshold: gate: ``ThresholdGate(threshold, release)``; default: the expert's
+        ``default_threshold``
+    :param release: the ``ThresholdGate``'s hand-back level (default: ``threshold``)
+    :param gate: another gate instead: a ``package.module:attr`` name or callable built with
+        ``gate_kwargs``, or a ``Gate``
+    :param gate_kwargs: arguments of the gate's factory
+    :param expert_obs: ``env -> observation`` for the expert (a ``package.module:attr`` name or
+        a callable), where it differs from the learner's
+    :param mode: the starting mode
+    """
+    return InterventionWrapper(
+        env,
+        _expert(expert, expert_kwargs, env),
+        _gate(gate, gate_kwargs, threshold, release),
+        mode=mode,
+        expert_obs=import_object(expert_obs) if isinstance(expert_obs, str) else expert_obs,
+    )
+
+
+def _expert(expert: Any, kwargs: dict[str, Any] | None, env: gym.Env) -> Expert:
+    kwargs = kwargs or {}
+    if expert is None:
+        if kwargs:
+            raise ValueError("expert_kwargs are given without an expert: name the expert's factory in 'expert'")
+        if env.spec is None:
+            raise ValueError("the env has no id to find its default expert: name one in 'expert'")
+        return make_expert(env.spec.id)
+    if isinstance(expert, Expert):
+        return expert
+    if isinstance(expert, str) and expert.endswith(".zip"):
+        return DQNExpert.load(expert, **kwargs)
+    factory = import_object(expert) if isinstance(expert, str) else expert
+    built = factory(**kwargs)
+    if not isinstance(built, Expert):
+        raise TypeError(f"expert {expert!r} built {built!r}, not an sb3_eil.experts.Expert")
+    return built
+
+
+def _gate(gate: Any, kwargs: dict[str, Any] | None, threshold: float | None, release: float | None) -> Gate | None:
+    if gate is not None and (threshold is not None or release is not None):
+        raise ValueError("give either a gate or a threshold (and release), not both")
+    if gate is None:
+        if threshold is None:
+            if release is not None:
+                raise ValueError("release is given without a threshold")
+            return None
+        return ThresholdGate(threshold, release)
+    if isinstance(gate, Gate):
+        return gate
+    factory = import_object(gate) if isinstance(gate, str) else gate
+    built = factory(**(kwargs or {}))
+    if not isinstance(built, Gate):
+        raise TypeError(f"gate {gate!r} built {built!r}, not an sb3_eil.wrappers.Gate")
+    return built
