@@ -135,14 +135,14 @@ def describe_weights(model: Any, env: gym.Env, expert: Any) -> str | None:
         return None
     theta = policy.q_net[0].weight.detach().view(-1).tolist()
     driving = isinstance(env.unwrapped, PrimitiveDrivingEnv)
-    features = f"the features ({', '.join(FEATURE_NAMES)}) of" if driving else "the features f(s, a) of"
-    lines = [
-        f"learned weights theta of the cost Q(s, a) = theta . f(s, a) over {features} each action "
-        "(the learner takes the action of least cost; only the direction of theta matters):",
-        f"  learner: {[round(w, 3) for w in theta]}",
-    ]
+    features = f"the features ({', '.join(FEATURE_NAMES)})" if driving else "the env's features"
+    lines = [f"cost weights theta over {features}:", f"  learner: {[round(w, 3) for w in theta]}"]
     if isinstance(expert, LinearExpert) and len(expert.theta) == len(theta):
-        lines.append(f"  expert:  {[round(float(w), 3) for w in expert.theta]} (its theta_E)")
+        lines.append(f"  expert:  {[round(float(w), 3) for w in expert.theta]}")
+    lines.append(
+        "  the cost of action a in state s is Q(s, a) = theta . f(s, a), f(s, a) its features; the action of\n"
+        "  least cost is taken, so only the direction of theta matters"
+    )
     return "\n".join(lines)
 
 
@@ -166,7 +166,7 @@ def demo(algo: str, env_id: str, iterations: int, seed: int, eval_episodes: int)
     model = ALGOS[algo](env_id, seed=seed)
     print(
         f"{type(model).__name__} on {env_id}: {model.n_demo_episodes} expert demonstration(s), then {iterations} "
-        "iterations; each line is printed when its iteration's refit and validation are done",
+        "iterations, each line printed as its iteration ends (refit and validation done)",
         COLUMN_HELP,
         " ".join(f"{title:>{width}}" for title, width in COLUMNS),
         sep="\n",

@@ -289,8 +289,10 @@ def test_iteration_lines_are_printed_as_the_iterations_finish(capsys):
 def test_demo_prints_the_learned_and_the_experts_weights(capsys):
     cli.main(["demo", "--env", HALLWAY, "--iterations", "0", "--eval-episodes", "1"])
     out = capsys.readouterr().out
-    assert "theta . f(s, a) over the features (boundary, curvature, proximity, path_distance, bias)" in out
-    assert "  expert:  [10.0, 0.2, 2.0, 1.0, -2.0] (its theta_E)" in out
+    assert "cost weights theta over the features (boundary, curvature, proximity, path_distance, bias):\n" in out
+    assert (
+        "  expert:  [10.0, 0.2, 2.0, 1.0, -2.0]\n  the cost of action a in state s is Q(s, a) = theta . f(s, a)" in out
+    )
     assert re.search(r"^  learner: \[(-?\d+\.\d+(, )?){5}\]$", out, re.MULTILINE)
 
 
