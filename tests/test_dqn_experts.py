@@ -11,7 +11,10 @@ import pytest
 from stable_baselines3 import DQN
 
 import sb3_eil  # noqa: F401  (registers the envs and experts)
-from sb3_eil.experts import DQNExpert, known_experts, make_expert
+from sb3_eil import EIL
+from sb3_eil.common.evaluation import collect_validation_set
+from sb3_eil.envs.highway import kinematics_observation
+from sb3_eil.experts import DQNExpert, known_experts, make_expert, register_expert, registry
 from sb3_eil.experts.shipped import SHIPPED, ZOO_DIR, shipped_metadata, shipped_path
 from sb3_eil.experts.training import main as train_expert
 from sb3_eil.experts.training import random_policy
@@ -150,3 +153,58 @@ def test_env_id_of_the_pixel_preset_gives_its_expert_the_kinematics_view():
     model = EIL("sb3_eil/HighwayPixels-v0", validation_set=None, seed=0)
     view = model.get_env().get_attr("expert_obs")[0]
     assert view is not None and view(model.get_env().envs[0]).shape == (5, 5)
+
+
+def test_shipped_highway_expert_acts_among_the_available_meta_actions():
+    env = InterventionWrapper(
+        gym.make("sb3_eil/HighwayKinematics-v0"), make_expert("sb3_eil/HighwayKinematics-v0"), mode="expert"
+    )
+    obs, _ = env.reset(seed=0)
+    unmasked, infos = [], []
+    for _ in range(3):
+        unmasked.append(int(np.argmax(env.expert.q_values(obs))))
+        obs, _, _, _, info = env.step(1)
+        infos.append(info)
+    masks = [info["action_mask"] for info in infos]
+    # in this episode the DQN's own argmax is an unavailable meta-action at steps 1 and 2 ...
+    assert [bool(mask[a]) for a, mask in zip(unmasked, masks, strict=True)] == [True, False, False]
+    # ... and the expert acts among the available ones
+    assert all(info["intervened"] and mask[info["executed_action"]] for info, mask in zip(infos, masks, strict=True))
+
+
+def test_validation_set_holds_available_expert_actions_on_highway():
+    expert = make_expert("sb3_eil/HighwayKinematics-v0")
+    validation = collect_validation_set(gym.make("sb3_eil/HighwayKinematics-v0"), expert, n_episodes=1, seed=0)
+    rows = np.arange(len(validation.expert_actions))
+    assert validation.action_masks[rows, validation.expert_actions].all()
+    assert not validation.action_masks[rows, validation.costs.argmin(axis=1)].all()  # unmasked, some were not
+
+
+def test_highway_fast_gets_the_kinematics_expert_and_eil_learns_on_it():
+    expert = make_expert("highway-fast-v0")
+    threshold = shipped_metadata("sb3_eil/HighwayKinematics-v0")["default_threshold"]["value"]
+    assert isinstance(expert, DQNExpert) and expert.default_threshold == threshold
+
+    model = EIL("highway-fast-v0", seed=0, n_demo_episodes=0, validation_set=None, gradient_steps=1)
+    venv = model.get_env()
+    assert venv.get_attr("spec")[0].id == "highway-fast-v0"
+    obs = venv.reset()
+    # the expert's view is the preset's Kinematics observation, here the learner's too
+    np.testing.assert_allclose(venv.get_attr("expert_obs")[0](venv.envs[0]), obs[0])
+    np.testing.assert_allclose(kinematics_observation(venv.envs[0]), obs[0])
+    model.learn(total_timesteps=3)
+    assert model.num_timesteps == 3
+
+
+def test_make_env_imports_the_package_that_registers_an_id(tmp_path, monkeypatch):
+    (tmp_path / "eil_test_envs.py").write_text(
+        "import gymnasium as gym\n"
+        'gym.register("EilTestCartPole-v0", entry_point="gymnasium.envs.classic_control:CartPoleEnv")\n'
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(registry, "_EXPERTS", dict(registry._EXPERTS))
+    monkeypatch.setattr(registry, "_GYM_PACKAGES", dict(registry._GYM_PACKAGES))
+    register_expert("EilTestCartPole-v0", lambda: None, gym_package="eil_test_envs")
+    assert "EilTestCartPole-v0" not in gym.registry
+    env = registry.make_env("EilTestCartPole-v0")
+    assert env.spec.id == "EilTestCartPole-v0" and env.action_space == gym.spaces.Discrete(2)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.wrappers import ClipReward, RescaleObservation
+from gymnasium.wrappers import ClipReward, OrderEnforcing, PassiveEnvChecker, RescaleObservation, TimeLimit
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.monitor import Monitor
 
@@ -22,12 +22,12 @@ class Unrecorded(gym.Wrapper):
     """A wrapper that does not record its arguments, so a spec cannot rebuild it."""
 
 
-def wrappers_of(env: gym.Env) -> list[str]:
-    names = []
+def wrappers_of(env: gym.Env) -> list[type]:
+    types = []
     while isinstance(env, gym.Wrapper):
-        names.append(type(env).__name__)
+        types.append(type(env))
         env = env.env
-    return names
+    return types
 
 
 def wrapped(inner: gym.Env) -> gym.Env:
@@ -40,14 +40,10 @@ def test_rebuild_keeps_the_wrappers_under_the_intervention_wrapper_less_monitor(
     env = wrapped(gym.make(COUNTER))
     fresh = rebuild_env(env)
     # gym.make's own wrappers, then ClipReward(-1, 1) and RescaleObservation: no Monitor, no
-    # InterventionWrapper, nor the ClipReward outside it
-    assert wrappers_of(fresh) == [
-        "RescaleObservation",
-        "ClipReward",
-        "TimeLimit",
-        "OrderEnforcing",
-        "PassiveEnvChecker",
-    ]
+    # InterventionWrapper, nor the ClipReward outside it (rl_zoo3, once imported, patches TimeLimit)
+    types = wrappers_of(fresh)
+    assert types[:2] == [RescaleObservation, ClipReward] and issubclass(types[2], TimeLimit)
+    assert types[3:] == [OrderEnforcing, PassiveEnvChecker]
     assert [(w.name, w.kwargs) for w in fresh.spec.additional_wrappers] == [
         ("ClipReward", {"min_reward": -1.0, "max_reward": 1.0}),
         ("RescaleObservation", {"min_obs": 0.0, "max_obs": 2.0}),
@@ -62,8 +58,9 @@ def test_rebuild_reads_a_vec_envs_env_as_rl_zoo3_builds_it():
     # Monitor first, then the env wrapper: what the zoo and make_vec_env do
     venv = make_vec_env(COUNTER, n_envs=2, wrapper_class=lambda env: InterventionWrapper(env, make_expert(COUNTER)))
     fresh = rebuild_env(venv, index=1)
-    assert wrappers_of(fresh) == ["TimeLimit", "OrderEnforcing", "PassiveEnvChecker"]
-    assert fresh.spec.id == COUNTER and fresh.spec.max_episode_steps == 10
+    types = wrappers_of(fresh)
+    assert issubclass(types[0], TimeLimit) and types[1:] == [OrderEnforcing, PassiveEnvChecker]
+    assert fresh.spec.id == COUNTER and fresh.spec.max_episode_steps == 10 and fresh.spec.additional_wrappers == ()
 
 
 def test_rebuild_refuses_an_env_without_spec_or_with_an_unrecorded_wrapper():

@@ -12,7 +12,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_eil.experts.registry import expert_view, known_experts, make_expert
+from sb3_eil.experts.registry import expert_view, known_experts, make_env, make_expert
 from sb3_eil.wrappers.intervention import InterventionWrapper
 
 
@@ -36,7 +36,7 @@ def intervention_env(env: Any) -> gym.Env | VecEnv:
     :param env: an env id, a ``gym.Env`` or a ``VecEnv``
     """
     if isinstance(env, str):
-        return InterventionWrapper(gym.make(env), _default_expert(env), expert_obs=expert_view(env))
+        return InterventionWrapper(make_env(env), _default_expert(env), expert_obs=expert_view(env))
     if isinstance(env, VecEnv):
         if not all(env.env_is_wrapped(InterventionWrapper)):
             raise ValueError(

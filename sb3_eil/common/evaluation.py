@@ -52,7 +52,8 @@ def collect_validation_set(
     """Roll out the expert for ``n_episodes`` seeded episodes and record ``D_T``.
 
     :param env: a bare env (not an ``InterventionWrapper``): the expert acts directly
-    :param expert: an expert with a cost
+    :param expert: an expert with a cost; where the env has ``action_masks()`` it acts through
+        ``act_masked`` with the current state's mask
     :param n_episodes: number of episodes; episode ``k`` is reset with ``seed + k``
     :param seed: first seed
     :param expert_obs: the expert's own view of the env, where it differs from the observation
@@ -65,12 +66,13 @@ def collect_validation_set(
         done = False
         while not done:
             view = expert_obs(env) if expert_obs is not None else obs
-            action = int(expert.act(view))
+            mask = np.asarray(env.get_wrapper_attr("action_masks")(), dtype=bool) if has_masks else None
+            action = int(expert.act_masked(view, mask))
             observations.append(obs)
             costs.append(expert.costs(view, n_actions))
             actions.append(action)
-            if has_masks:
-                masks.append(np.asarray(env.get_wrapper_attr("action_masks")(), dtype=bool))
+            if mask is not None:
+                masks.append(mask)
             obs, _, terminated, truncated, _ = env.step(action)
             done = terminated or truncated
     return ValidationSet(

@@ -1,8 +1,10 @@
 """CarRacing as in the paper (section 5.3, footnote 3): three steering actions, an 8x8 road mask.
 
-Three composable wrappers over Gymnasium's ``CarRacing-v3`` (continuous actions) and the
-registered ``sb3_eil/CarRacingSteer-v0`` that stacks them:
+Composable wrappers over Gymnasium's ``CarRacing-v3`` (continuous actions) and the registered
+``sb3_eil/CarRacingSteer-v0`` that stacks them:
 
+- :class:`LapSuccess`: ``info["is_success"]`` is true when the lap is finished, so a finished lap
+  ends the episode as a success, not as a failure;
 - :class:`SkipZoomFrames`: on reset, steps through the camera's zoom-in (the first second, 50
   frames) with a no-op action, so the first observation is the steady view;
 - :class:`SteeringActions`: ``Discrete(3)`` steering ``[-1, 0, 1]`` at a low constant gas and no
@@ -14,7 +16,7 @@ registered ``sb3_eil/CarRacingSteer-v0`` that stacks them:
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, SupportsFloat
 
 import cv2
 import gymnasium as gym
@@ -88,6 +90,22 @@ class SteeringActions(gym.ActionWrapper):
         return np.array([self.steering[int(action)], self.gas, 0.0], dtype=np.float32)
 
 
+class LapSuccess(gym.Wrapper):
+    """Every step's ``info["is_success"]``: CarRacing's ``info["lap_finished"]`` (false when absent).
+
+    CarRacing terminates on a finished lap and on leaving the playfield alike; the loop counts a
+    termination without ``is_success`` as a failure (its last ``alpha_l`` steps BAD), so the lap
+    must say it succeeded.
+
+    :param env: a CarRacing env (or any env that reports ``lap_finished``)
+    """
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info["is_success"] = bool(info.get("lap_finished", False))
+        return obs, reward, terminated, truncated, info
+
+
 class SkipZoomFrames(gym.Wrapper):
     """On reset, take ``n_frames`` no-op steps, so the episode starts after CarRacing's zoom-in.
 
@@ -124,7 +142,8 @@ def make_car_racing_steer(
 
     Three steering actions ``[-1, 0, 1]`` at constant ``gas`` with no brake; the observation is
     the 64-value grass mask; the zoom-in frames are skipped. ``CarRacing-v3``'s limit of 1000
-    steps includes the skipped frames.
+    steps includes the skipped frames (a truncation). A finished lap terminates with
+    ``info["is_success"]`` true; leaving the playfield terminates without it (a failure).
 
     :param gas: the constant gas
     :param skip_frames: zoom-in frames skipped on reset
@@ -133,7 +152,7 @@ def make_car_racing_steer(
         ``domain_randomize``; ``continuous`` is always true underneath)
     """
     env = gym.make("CarRacing-v3", continuous=True, render_mode=render_mode, **car_racing_kwargs)
-    return GrassMaskObservation(SteeringActions(SkipZoomFrames(env, skip_frames), gas=gas))
+    return GrassMaskObservation(SteeringActions(SkipZoomFrames(LapSuccess(env), skip_frames), gas=gas))
 
 
 gym.register(id="sb3_eil/CarRacingSteer-v0", entry_point="sb3_eil.envs.car_racing:make_car_racing_steer")

@@ -8,12 +8,32 @@ from typing import Any
 import numpy as np
 
 
+def masked_argmin(costs: np.ndarray, action_mask: np.ndarray | None) -> int:
+    """The first action of least cost among the available ones (all of them when ``action_mask`` is None).
+
+    :param costs: one cost per discrete action, shape ``(n_actions,)``
+    :param action_mask: which actions are available (sb3-contrib's ``action_masks()``), or None
+    """
+    if action_mask is None:
+        return int(np.argmin(costs))
+    mask = np.asarray(action_mask, dtype=bool)
+    if mask.shape != np.shape(costs):
+        raise ValueError(f"the action mask has shape {mask.shape}, the expert scores {np.shape(costs)} actions")
+    if not mask.any():
+        raise ValueError("the action mask marks no action as available: action_masks() must allow at least one")
+    return int(np.flatnonzero(mask)[np.argmin(np.asarray(costs)[mask])])
+
+
 class Expert:
     """An expert: a policy ``act(obs)`` and, optionally, a score ``cost(obs, action)``.
 
     Higher cost is worse. Experts without a score (a human, a bare policy) raise
     ``NotImplementedError`` from :meth:`cost` and report ``has_cost = False``; gates that need a
     cost (``ThresholdGate``) refuse them when the wrapper is built.
+
+    Where the env has action masks, the wrapper and the validation set ask the expert through
+    :meth:`act_masked`, which defaults to :meth:`act`: an expert that knows its action values
+    (``LinearExpert``, ``DQNExpert``) overrides it to choose among the available actions only.
 
     :param default_threshold: the cost above which this expert takes over by default
         (``None`` where unknown)
@@ -30,6 +50,18 @@ class Expert:
     def act(self, obs: Any) -> Any:
         """The expert's action for one (unbatched) observation."""
         raise NotImplementedError(f"{type(self).__name__} does not implement act(obs)")
+
+    def act_masked(self, obs: Any, action_mask: np.ndarray | None) -> Any:
+        """The expert's action where only the actions with ``action_mask`` true are available.
+
+        The default is :meth:`act` (``action_mask`` unused), so experts that define ``act(obs)``
+        alone keep working; override it to respect the mask.
+
+        :param obs: one (unbatched) observation, the expert's view
+        :param action_mask: which actions are available in the current state (bool, one per
+            action), or None when the env has no ``action_masks()``
+        """
+        return self.act(obs)
 
     def cost(self, obs: Any, action: Any) -> float:
         """How bad ``action`` is in ``obs`` according to the expert (higher is worse)."""
@@ -124,7 +156,10 @@ class LinearExpert(Expert):
         return features @ self.theta
 
     def act(self, obs: Any) -> int:
-        return int(np.argmin(self.costs(obs)))
+        return self.act_masked(obs, None)
+
+    def act_masked(self, obs: Any, action_mask: np.ndarray | None) -> int:
+        return masked_argmin(self.costs(obs), action_mask)
 
     def cost(self, obs: Any, action: Any) -> float:
         return float(self.costs(obs)[int(action)])

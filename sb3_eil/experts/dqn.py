@@ -9,13 +9,13 @@ import numpy as np
 import torch as th
 from stable_baselines3 import DQN
 
-from sb3_eil.experts.base import Expert
+from sb3_eil.experts.base import Expert, masked_argmin
 
 CostKind = Literal["value", "advantage"]
 
 
 class DQNExpert(Expert):
-    """A DQN expert: ``act = argmax_a Q(s, a)``.
+    """A DQN expert: ``act = argmax_a Q(s, a)``, over the available actions where the env has masks.
 
     ``cost="value"`` (default) scores ``-Q(s, a)``, an absolute score like the paper's
     ``Q_E(s, a) > B_E``. ``cost="advantage"`` scores the gap ``max_a' Q(s, a') - Q(s, a)``; it is
@@ -54,7 +54,11 @@ class DQNExpert(Expert):
         return q.max() - q if self.cost_kind == "advantage" else -q
 
     def act(self, obs: Any) -> int:
-        return int(np.argmax(self.q_values(obs)))
+        return self.act_masked(obs, None)
+
+    def act_masked(self, obs: Any, action_mask: np.ndarray | None) -> int:
+        """``argmax Q(s, a)`` over the available actions (all when ``action_mask`` is None)."""
+        return masked_argmin(-self.q_values(obs), action_mask)
 
     def cost(self, obs: Any, action: Any) -> float:
         return float(self.costs(obs)[int(action)])

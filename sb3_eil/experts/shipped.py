@@ -7,10 +7,12 @@ returns a fresh :class:`DQNExpert` (``cost = -Q(s, a)``) with that threshold set
 registration runs on ``import sb3_eil.experts`` (its ``ExpertFeaturesExtractor`` reads
 :data:`SHIPPED`).
 
-``sb3_eil/HighwayPixels-v0`` shares the Kinematics expert of ``sb3_eil/HighwayKinematics-v0``:
-it reads the Kinematics observation, so wrap the pixel env with
-``InterventionWrapper(env, make_expert(env_id), expert_obs=kinematics_observation)``
-(:func:`sb3_eil.envs.highway.kinematics_observation`).
+``sb3_eil/HighwayPixels-v0`` and highway-env's own ``highway-fast-v0`` share the Kinematics
+expert of ``sb3_eil/HighwayKinematics-v0``. It reads the preset's Kinematics observation, so both
+ids register :func:`sb3_eil.envs.highway.kinematics_observation` as its view (the
+``expert_obs`` that ``EIL(env_id)`` gives the wrapper): the pixel learner's expert sees
+Kinematics, and on ``highway-fast-v0`` the expert sees the preset's observation whatever
+observation the env's ``config`` gives the learner.
 """
 
 from __future__ import annotations
@@ -31,7 +33,12 @@ SHIPPED: dict[str, str] = {
     "sb3_eil/CarRacingSteer-v0": "sb3_eil-CarRacingSteer-v0",
     "sb3_eil/HighwayKinematics-v0": "sb3_eil-HighwayKinematics-v0",
     "sb3_eil/HighwayPixels-v0": "sb3_eil-HighwayKinematics-v0",
+    "highway-fast-v0": "sb3_eil-HighwayKinematics-v0",
 }
+#: The ids whose expert sees the Kinematics observation rather than the learner's.
+KINEMATICS_VIEW = ("sb3_eil/HighwayPixels-v0", "highway-fast-v0")
+#: Another package's ids -> the module that registers them (imported only when one is made).
+GYM_PACKAGES: dict[str, str] = {"highway-fast-v0": "highway_env"}
 
 
 def _stem(env_id: str) -> str:
@@ -66,12 +73,14 @@ def load_shipped_expert(env_id: str) -> DQNExpert:
 
 
 def _kinematics_view(env: Any) -> Any:
-    """The pixel preset's expert sees the Kinematics observation (imported late: no import cycle)."""
+    """The Kinematics observation for the expert (imported late: no import cycle)."""
     from sb3_eil.envs.highway import kinematics_observation
 
     return kinematics_observation(env)
 
 
 for _env_id in SHIPPED:
-    view = _kinematics_view if _env_id == "sb3_eil/HighwayPixels-v0" else None
-    register_expert(_env_id, partial(load_shipped_expert, _env_id), expert_obs=view)
+    view = _kinematics_view if _env_id in KINEMATICS_VIEW else None
+    register_expert(
+        _env_id, partial(load_shipped_expert, _env_id), expert_obs=view, gym_package=GYM_PACKAGES.get(_env_id)
+    )
