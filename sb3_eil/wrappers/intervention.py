@@ -143,7 +143,7 @@ class InterventionWrapper(gym.Wrapper):
         learner_action = self._normalise(action)
         mask = np.asarray(self.env.get_wrapper_attr("action_masks")(), dtype=bool) if self._has_masks else None
         view = self.expert_obs(self.env) if self.expert_obs is not None else self._obs
-        expert_action = self._expert_action(view)
+        expert_action = self._expert_action(view, mask)
         cost = self.expert.cost(view, learner_action) if self.expert.has_cost else None
 
         was_in_control = self._in_control
@@ -189,8 +189,8 @@ class InterventionWrapper(gym.Wrapper):
                 return int(arr.reshape(()))
         return action
 
-    def _expert_action(self, view: Any) -> Any:
-        raw = self.expert.act(view)
+    def _expert_action(self, view: Any, mask: np.ndarray | None) -> Any:
+        raw = self.expert.act_masked(view, mask)  # act(view) for experts that ignore masks
         action = self._normalise(raw)
         if not self.action_space.contains(action):
             raise ValueError(
