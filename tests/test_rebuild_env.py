@@ -64,7 +64,9 @@ def test_rebuild_reads_a_vec_envs_env_as_rl_zoo3_builds_it():
 
 
 def test_rebuild_refuses_an_env_without_spec_or_with_an_unrecorded_wrapper():
-    with pytest.raises(ValueError, match="has no spec to rebuild it from: make its env with gym.make"):
+    with pytest.raises(
+        ValueError, match=r"the env has no spec to rebuild a fresh copy from: make it with gym.make\(env_id\)"
+    ):
         rebuild_env(InterventionWrapper(CounterExampleEnv(), make_expert(COUNTER)))
     with pytest.raises(ValueError, match="Unrecorded wrapper does not inherit from .*RecordConstructorArgs"):
         rebuild_env(InterventionWrapper(Unrecorded(gym.make(COUNTER)), make_expert(COUNTER)))

@@ -67,7 +67,7 @@ def rebuild_env(env: gym.Env | VecEnv, index: int = 0) -> gym.Env:
     """
     spec = env.get_attr("spec", [index])[0] if isinstance(env, VecEnv) else env.spec
     if spec is None:
-        raise ValueError(f"{env!r} has no spec to rebuild it from: make its env with gym.make(env_id)")
+        raise ValueError("the env has no spec to rebuild a fresh copy from: make it with gym.make(env_id)")
     wrappers = spec.additional_wrappers
     inner = next((k for k, w in enumerate(wrappers) if _is_wrapper(w, InterventionWrapper)), len(wrappers))
     kept = tuple(w for w in wrappers[:inner] if not _is_wrapper(w, Monitor))
