@@ -42,6 +42,7 @@ from stable_baselines3.common.env_util import make_vec_env
 import sb3_eil
 from sb3_eil import BC, EIL, DAgger, HGDAgger
 from sb3_eil.common.callbacks import InterventionEvalCallback
+from sb3_eil.common.env_util import intervention_env
 from sb3_eil.common.evaluation import evaluate_interventions
 from sb3_eil.common.policies import ActionFeaturePolicy
 from sb3_eil.config import (
@@ -173,13 +174,13 @@ def demo(algo: str, env_id: str, iterations: int, seed: int, eval_episodes: int)
         flush=True,
     )
     model.learn(n_iterations=iterations, callback=IterationPrinter())
-    env, expert = gym.make(env_id), make_expert(env_id)
-    result = evaluate_interventions(model, InterventionWrapper(env, expert), eval_episodes, seed=1000)
+    env = intervention_env(env_id)  # wrapped as the model's own: the default expert, with its view
+    result = evaluate_interventions(model, env, eval_episodes, seed=1000)
     print(
         f"the learner alone on {eval_episodes} new episodes: {result['takeovers']:.0f} would-be takeovers, "
         f"{result['failures']:.0f} failures, {result['takeover_rate']:.1%} of steps the expert would have driven"
     )
-    weights = describe_weights(model, env, expert)
+    weights = describe_weights(model, env, env.expert)
     if weights is not None:
         print(weights)
     env.close()

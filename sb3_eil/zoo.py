@@ -6,7 +6,8 @@
 with the remaining arguments: every zoo flag works as in the zoo (``-optimize``, ``--storage``,
 ``--n-jobs``, ``--max-total-trials``, ``-tb``, ...). For these four algorithms only:
 
-- ``-conf`` defaults to the shipped ``sb3_eil/zoo_configs/<algo>.yml`` and ``enjoy``'s ``--folder`` to ``logs``;
+- ``-conf`` defaults to the shipped ``sb3_eil/zoo_configs/<algo>.yml`` and ``enjoy``'s
+  ``--folder`` to ``logs``;
 - the zoo's ``EvalCallback`` / ``TrialEvalCallback`` are replaced by
   :class:`~sb3_eil.common.callbacks.InterventionEvalCallback` variants: the eval env runs in
   monitor mode (the learner alone, would-be takeovers counted, ``eval/takeover_rate``), and
@@ -16,9 +17,9 @@ with the remaining arguments: every zoo flag works as in the zoo (``-optimize``,
 In the YAML, each env's InterventionWrapper comes from
 :func:`sb3_eil.wrappers.intervention_wrapper` as the zoo's ``env_wrapper`` (also importable as
 ``sb3_eil.zoo.intervention_wrapper``, its former name). rl_zoo3 is the ``zoo`` extra
-(``pip install 'sb3-eil[zoo]'``), imported only when :func:`main` runs. rl_zoo3 evaluates ``policy_kwargs`` strings and reads saved ``config.yml`` files
-with an unsafe loader: use this entry with trusted files only (``sb3-eil train`` reads them
-safely).
+(``pip install 'sb3-eil[zoo]'``), imported only when :func:`main` runs, which says so when it is
+missing. rl_zoo3 evaluates ``policy_kwargs`` strings and reads saved ``config.yml`` files with an
+unsafe loader: use this entry with trusted files only (``sb3-eil train`` reads them safely).
 """
 
 from __future__ import annotations

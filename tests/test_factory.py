@@ -9,7 +9,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_eil import EIL
 from sb3_eil.config import ConfigError, import_object, wrapper_chain
-from sb3_eil.experts import DQNExpert, LinearExpert
+from sb3_eil.experts import DQNExpert, LinearExpert, registry
 from sb3_eil.wrappers import InterventionWrapper, MinTakeoverGate, ThresholdGate, intervention_wrapper
 
 HALLWAY = "sb3_eil/Hallway-v0"
@@ -31,6 +31,17 @@ def test_wrapper_defaults_to_the_envs_expert_in_monitor_mode():
     assert isinstance(env, InterventionWrapper) and env.mode == "monitor"
     assert isinstance(env.expert, LinearExpert) and isinstance(env.gate, ThresholdGate)
     assert env.gate.threshold == env.expert.default_threshold
+
+
+def test_the_default_expert_gets_its_registered_view(monkeypatch):
+    def view(env):
+        return env.unwrapped.state
+
+    monkeypatch.setitem(registry._EXPERT_VIEWS, COUNTER, view)  # as HighwayPixels' Kinematics expert
+    assert intervention_wrapper(gym.make(COUNTER)).expert_obs is view
+    named = intervention_wrapper(gym.make(COUNTER), expert="sb3_eil.envs.counter_example:counter_example_expert")
+    assert named.expert_obs is None  # a named expert sees the learner's observation unless told otherwise
+    assert intervention_wrapper(gym.make(HALLWAY)).expert_obs is None  # no registered view
 
 
 def test_validation_set_is_rebuilt_through_the_zoos_monitor():

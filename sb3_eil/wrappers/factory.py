@@ -16,6 +16,7 @@ import gymnasium as gym
 
 from sb3_eil.config import import_object
 from sb3_eil.experts import DQNExpert, Expert, make_expert
+from sb3_eil.experts.registry import expert_view
 from sb3_eil.wrappers.gates import Gate, ThresholdGate
 from sb3_eil.wrappers.intervention import InterventionWrapper
 
@@ -49,16 +50,16 @@ def intervention_wrapper(
         ``gate_kwargs``, or a ``Gate``
     :param gate_kwargs: arguments of the gate's factory
     :param expert_obs: ``env -> observation`` for the expert (a ``package.module:attr`` name or
-        a callable), where it differs from the learner's
+        a callable), where it differs from the learner's; default: with the default expert, its
+        registered view (as ``EIL(env_id)`` wraps the env), else the learner's observation
     :param mode: the starting mode
     """
-    return InterventionWrapper(
-        env,
-        _expert(expert, expert_kwargs, env),
-        _gate(gate, gate_kwargs, threshold, release),
-        mode=mode,
-        expert_obs=import_object(expert_obs) if isinstance(expert_obs, str) else expert_obs,
-    )
+    if isinstance(expert_obs, str):
+        expert_obs = import_object(expert_obs)
+    elif expert_obs is None and expert is None and env.spec is not None:
+        expert_obs = expert_view(env.spec.id)
+    expert_, gate_ = _expert(expert, expert_kwargs, env), _gate(gate, gate_kwargs, threshold, release)
+    return InterventionWrapper(env, expert_, gate_, mode=mode, expert_obs=expert_obs)
 
 
 def _expert(expert: Any, kwargs: dict[str, Any] | None, env: gym.Env) -> Expert:
