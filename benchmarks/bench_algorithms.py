@@ -2,19 +2,26 @@
 
 1. ``EIL.learn`` time per env step against SB3 ``DQN.learn`` with the same network ([64, 64]),
    env (CartPole-v1), batch size and number of gradient steps (one per env step).
-2. One refit (default settings: 100 gradient steps of 256, then the exact loss on all rows) on
-   1e4 and 1e5 aggregated samples with a linear head over (64, 5) per-action features, as on the
-   driving tasks (median of 5 refits).
-3. Memory held per stored sample against the size of its arrays.
+2. One refit (default settings: 100 gradient steps of 256) on 1e4 and 1e5 aggregated samples
+   with a linear head over (64, 5) per-action features, as on the driving tasks (median of 5).
+3. Online EIL (a refit after every env step, fixed gradient steps) at 1e3 and 1e4 aggregated
+   rows: the time per step must not grow with the data.
+4. On 1e3 .. 1e6 aggregated rows: time and peak traced memory (tracemalloc, as a ratio to the
+   stored rows' bytes) of appending an episode, the memory held after filling, a refit, the exact objective and
+   ``save_replay_buffer``.
 
-Run: ``python benchmarks/bench_algorithms.py [--steps 5000] [--seeds 3]``
+Run: ``python benchmarks/bench_algorithms.py [--steps 5000] [--seeds 3] [--rows 1000 ... 1000000]``
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
 import tracemalloc
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -72,34 +79,81 @@ def time_per_step(steps: int, seed: int) -> tuple[float, float]:
     return dqn_time, eil_time
 
 
-def refit_seconds(n_samples: int, seed: int = 0, repeats: int = 5) -> float:
-    """Median wall time of one default refit on ``n_samples`` aggregated rows of (64, 5) features."""
+FEATURES = gym.spaces.Box(0.0, 1.0, shape=(64, 5), dtype=np.float32)  # the driving tasks' observation
+
+
+def synthetic_episodes(n: int = 50, length: int = 60, seed: int = 0) -> list[tuple[np.ndarray, ...]]:
+    """A pool of labelled episodes of (64, 5) features, reused to fill buffers quickly."""
     rng = np.random.default_rng(seed)
-    env = gym.make("sb3_eil/CounterExample-v0")  # any env: the data below is synthetic
-    model = EIL(
-        "ActionFeaturePolicy",
-        InterventionWrapper(env, CallableExpert(lambda o: 0, lambda o, a: 0.0), ThresholdGate(1.0)),
-        validation_set=None,
-        seed=seed,
-        device="cpu",
-        _init_setup_model=False,
-    )
-    model.observation_space = gym.spaces.Box(-1.0, 1.0, shape=(64, 5), dtype=np.float32)
-    model.action_space = gym.spaces.Discrete(64)
-    model._setup_model()
-    episode = 60
-    for _ in range(n_samples // episode):
-        intervened = np.zeros(episode, dtype=bool)
+    pool = []
+    for _ in range(n):
+        intervened = np.zeros(length, dtype=bool)
         intervened[rng.integers(10, 50) :][:8] = True
-        model.replay_buffer.add_episode(
-            rng.random((episode, 64, 5), dtype=np.float32),
-            rng.integers(0, 64, episode),
-            rng.integers(0, 64, episode),
-            rng.integers(0, 64, episode),
-            label_episode(intervened, 15),
-            iteration=0,
-        )
-    model.train(model.gradient_steps, model.batch_size)  # warm-up (consolidates the chunks)
+        actions = [rng.integers(0, 64, length) for _ in range(3)]
+        pool.append((rng.random((length, 64, 5), dtype=np.float32), *actions, label_episode(intervened, 15)))
+    return pool
+
+
+def synthetic_model(env_id: str = "sb3_eil/RightTurn-v0", **kwargs: Any) -> EIL:
+    """EIL with the driving tasks' linear class (64 actions, (64, 5) features), no validation set."""
+    return EIL(env_id, validation_set=None, seed=0, device="cpu", **kwargs)
+
+
+def fill(model: EIL, n_rows: int, pool: list[tuple[np.ndarray, ...]]) -> None:
+    buffer = model.replay_buffer
+    for k in range(n_rows // len(pool[0][0])):
+        buffer.add_episode(*pool[k % len(pool)], iteration=0)
+
+
+def traced_peak(operation: Callable[[], Any]) -> int:
+    """Peak bytes traced by tracemalloc while ``operation`` runs (the stored rows included)."""
+    tracemalloc.reset_peak()
+    operation()
+    return tracemalloc.get_traced_memory()[1]
+
+
+def storage(n_rows: int, pool: list[tuple[np.ndarray, ...]], folder: Path) -> dict[str, float]:
+    """On ``n_rows`` aggregated rows: the time and traced peak of appending one episode, of the
+    default refit that follows it (100 gradient steps of 256), of the exact objective on all rows
+    and of ``save_replay_buffer``; peaks as a ratio to the stored rows' bytes. Times are taken
+    under tracemalloc, which slows Python code (compare them with each other, not with the
+    refit figures above)."""
+    model = synthetic_model()
+    tracemalloc.start()
+    fill(model, n_rows, pool)
+    stored = model.replay_buffer.nbytes()
+    result: dict[str, float] = {"rows": float(model.replay_buffer.size())}
+    result["held"] = tracemalloc.get_traced_memory()[0] / stored
+
+    def append() -> None:
+        model.replay_buffer.add_episode(*pool[0], iteration=0)
+
+    model.train(model.gradient_steps, model.batch_size)  # warm-up
+    start = time.perf_counter()
+    result["append_peak"] = traced_peak(append) / stored
+    result["append_ms"] = (time.perf_counter() - start) * 1e3
+    stored = model.replay_buffer.nbytes()
+    # the refit right after an append: where a buffer that consolidates on read would copy
+    start = time.perf_counter()
+    result["refit_peak"] = traced_peak(lambda: model.train(model.gradient_steps, model.batch_size)) / stored
+    result["refit_ms"] = (time.perf_counter() - start) * 1e3
+    start = time.perf_counter()
+    result["objective_peak"] = traced_peak(model.evaluate_objective) / stored
+    result["objective_ms"] = (time.perf_counter() - start) * 1e3
+    path = folder / f"buffer_{n_rows}.pkl"
+    start = time.perf_counter()
+    result["save_peak"] = traced_peak(lambda: model.save_replay_buffer(path)) / stored
+    result["save_ms"] = (time.perf_counter() - start) * 1e3
+    path.unlink()
+    tracemalloc.stop()
+    return result
+
+
+def refit_seconds(n_samples: int, pool: list[tuple[np.ndarray, ...]], repeats: int = 5) -> float:
+    """Median wall time of one default refit on ``n_samples`` aggregated rows of (64, 5) features."""
+    model = synthetic_model()
+    fill(model, n_samples, pool)
+    model.train(model.gradient_steps, model.batch_size)  # warm-up
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
@@ -108,29 +162,22 @@ def refit_seconds(n_samples: int, seed: int = 0, repeats: int = 5) -> float:
     return float(np.median(times))
 
 
-def memory_ratio(n_samples: int = 20_000) -> tuple[float, float]:
-    """(bytes the buffer reports, bytes traced by tracemalloc) per row over the row's array size."""
-    model = EIL(cartpole_env(), validation_set=None, seed=0, device="cpu")
-    buffer = model.replay_buffer
-    row = 4 * 4 + 3 * 8 + 1 + 4  # obs float32 x4, three int64 actions, label, iteration (CartPole has no masks)
-    tracemalloc.start()
-    before = tracemalloc.get_traced_memory()[0]
-    for _ in range(n_samples // 500):
-        buffer.add_episode(
-            np.zeros((500, 4), np.float32), np.zeros(500), np.zeros(500), np.zeros(500), np.ones(500, np.uint8), 0
-        )
-    for name in buffer.fields:
-        buffer.array(name)
-    traced = tracemalloc.get_traced_memory()[0] - before
-    tracemalloc.stop()
-    n = buffer.size()
-    return buffer.nbytes() / (n * row), traced / (n * row)
+def online_step_seconds(n_rows: int, pool: list[tuple[np.ndarray, ...]], steps: int = 300) -> float:
+    """Seconds per env step of online EIL (a refit of 10 gradient steps after every step) on
+    RightTurn with ``n_rows`` rows already aggregated."""
+    model = synthetic_model(online=True, gradient_steps=10, n_demo_episodes=0)
+    fill(model, n_rows, pool)
+    model.learn(total_timesteps=20)  # warm-up (and the first refit on the filled rows)
+    start = time.perf_counter()
+    model.learn(total_timesteps=steps, reset_num_timesteps=False)
+    return (time.perf_counter() - start) / steps
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--rows", type=int, nargs="+", default=[1_000, 10_000, 100_000, 1_000_000])
     args = parser.parse_args()
     th.set_num_threads(1)
 
@@ -143,14 +190,29 @@ def main() -> None:
         )
     print(f"EIL/DQN time per env step: median {np.median(ratios):.2f} (target <= 1.2) over {args.seeds} seeds")
 
+    pool = synthetic_episodes()
     for n, target in ((10_000, 0.1), (100_000, 1.0)):
-        seconds = refit_seconds(n)
+        seconds = refit_seconds(n, pool)
         print(
             f"refit on {n:>7} samples: {seconds * 1e3:.1f} ms (target <= {target * 1e3:.0f} ms, ratio {seconds / target:.2f})"
         )
 
-    reported, traced = memory_ratio()
-    print(f"memory per stored sample / its arrays' size: reported {reported:.2f}, traced {traced:.2f} (target <= 1.0)")
+    online = {n: online_step_seconds(n, pool) for n in (1_000, 10_000)}
+    print(
+        f"online step at 1e3 rows {online[1_000] * 1e3:.2f} ms, at 1e4 rows {online[10_000] * 1e3:.2f} ms: "
+        f"ratio {online[10_000] / online[1_000]:.2f} (target <= 1.5)"
+    )
+
+    print("memory as a multiple of the stored rows' bytes (target <= 1.5), times in ms")
+    print("     rows  held   append (peak)    refit (peak)  objective (peak)     save (peak)")
+    with tempfile.TemporaryDirectory() as folder:
+        for n in args.rows:
+            r = storage(n, pool, Path(folder))
+            print(
+                f"{int(r['rows']):>9}  {r['held']:.2f}  {r['append_ms']:7.2f} ({r['append_peak']:.2f})"
+                f"  {r['refit_ms']:7.1f} ({r['refit_peak']:.2f})  {r['objective_ms']:9.1f} ({r['objective_peak']:.2f})"
+                f"  {r['save_ms']:7.1f} ({r['save_peak']:.2f})"
+            )
 
 
 if __name__ == "__main__":

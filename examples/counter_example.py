@@ -25,7 +25,7 @@ for algorithm in (EIL, HGDAgger):
     kwargs = {"alpha_l": 1, "alpha_e": 1} if algorithm is EIL else {}
     model = algorithm(ENV, n_demo_episodes=0, initial_parameters=TRAP, seed=0, **kwargs)
     model.learn(n_iterations=6)
-    takeovers = [h["interventions"] for h in model.history]
+    takeovers = [h["takeovers"] for h in model.history]
     print(f"{algorithm.__name__:>9}: takeovers per iteration {takeovers}, policy {tabular(model)}")
 
 env = InterventionWrapper(gym.make(ENV), counter_example_expert())

@@ -8,6 +8,7 @@ import torch as th
 from scripted import CONTRACT_SCALARS, LANE_THETA_E, LANE_THRESHOLD, CounterEnv, LaneEnv
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_eil import BC, EIL, DAgger, HGDAgger
 from sb3_eil.common.evaluation import evaluate_interventions
@@ -41,7 +42,7 @@ def lane_env():
     [((LEFT, LEFT), 2, 0), ((LEFT, RIGHT), 2, 1), ((RIGHT, LEFT), 0, 0), ((RIGHT, RIGHT), 0, 0)],
 )
 def test_counter_example_policies_have_the_appendix_losses(policy, l_b, l_c):
-    env = InterventionWrapper(gym.make(COUNTER), counter_example_expert())
+    env = InterventionWrapper(gym.make(COUNTER), counter_example_expert(), mode="gated")
     env.reset(seed=0)
     intervened, misclassified, done = [], 0, False
     while not done:
@@ -60,14 +61,14 @@ def test_counter_example_policies_have_the_appendix_losses(policy, l_b, l_c):
 def test_eil_stops_being_intervened_on_and_hg_dagger_does_not(seed):
     eil = EIL(COUNTER, alpha_l=1, alpha_e=1, n_demo_episodes=0, initial_parameters=TRAP, seed=seed)
     eil.learn(n_iterations=8)
-    interventions = [h["interventions"] for h in eil.history]
+    interventions = [h["takeovers"] for h in eil.history]
     assert interventions[0] == 1  # started in the trap
     assert interventions[3:] == [0] * 5  # free of interventions within three iterations, and stays so
     assert eil.predict(gym.make(COUNTER).reset()[0])[0] == RIGHT
 
     hg = HGDAgger(COUNTER, n_demo_episodes=0, initial_parameters=TRAP, seed=seed)
     hg.learn(n_iterations=8)
-    assert [h["interventions"] for h in hg.history] == [1] * 8
+    assert [h["takeovers"] for h in hg.history] == [1] * 8
     # it did learn the recovery: Left at s1
     s1 = np.zeros((2, 8), dtype=np.float32)
     s1[[0, 1], [2 * S1, 2 * S1 + 1]] = 1
@@ -84,7 +85,7 @@ def test_counter_example_labels_in_the_buffer():
     assert buffer.array("expert_actions").tolist()[:2] == [RIGHT, LEFT]
     assert buffer.array("learner_actions").tolist()[0] == LEFT
     assert model.expert_samples == 1 and model.num_timesteps == 3
-    assert model.history[0]["interventions"] == 1
+    assert model.history[0]["takeovers"] == 1
     (episode,) = model.closed_episodes
     assert episode.labels.tolist() == [B, B | I, G] and not episode.failed
     assert [info["state"] for info in episode.infos] == [S0, S1, 3]
@@ -132,19 +133,33 @@ def test_eil_needs_fewer_expert_samples_than_dagger_and_bc(seed):
 def test_lam_zero_learns_from_implicit_feedback_only():
     model = EIL(COUNTER, alpha_l=1, alpha_e=1, lam=0.0, n_demo_episodes=0, initial_parameters=TRAP, seed=0)
     model.learn(n_iterations=6)
-    assert model.history[-1]["interventions"] == 0
+    assert model.history[-1]["takeovers"] == 0
     assert model.logger.name_to_value.get("train/loss_classification", 0.0) >= 0.0
 
 
 # -- what each algorithm keeps -------------------------------------------------------------------
 
 
+class RecordMode(BaseCallback):
+    """Records the training env's wrapper mode at every step."""
+
+    def _on_training_start(self) -> None:
+        self.modes: set[str] = set()
+
+    def _on_step(self) -> bool:
+        self.modes |= set(self.training_env.get_attr("mode"))
+        return True
+
+
 def test_each_algorithm_sets_its_wrapper_mode_and_keeps_its_rows():
     env = InterventionWrapper(gym.make(COUNTER), counter_example_expert())
+    assert env.mode == "monitor"  # the default: evaluation scores the learner alone
     for cls, mode in ((BC, "expert"), (DAgger, "label"), (HGDAgger, "gated"), (EIL, "gated")):
         model = cls(env, n_demo_episodes=0, initial_parameters=TRAP, seed=0)
-        model.learn(n_iterations=1)
-        assert env.mode == mode
+        record = RecordMode()
+        model.learn(n_iterations=1, callback=record)
+        assert record.modes == {mode}
+        assert env.mode == "monitor"  # restored when learn() returns
         labels = model.replay_buffer.array("labels").tolist()
         if cls in (BC, DAgger):  # every visited state labelled by the expert
             assert labels == [I] * model.num_timesteps
@@ -241,13 +256,65 @@ def test_two_env_vec_env_with_step_iterations():
     assert model.expert_samples == sum(buffer.array("labels") & INTERVENTION > 0)
 
 
-def test_online_refits_after_every_step():
+def test_online_refits_once_after_every_step_and_scores_once_per_episode(monkeypatch):
     model = EIL(lane_env(), alpha_l=3, online=True, gradient_steps=2, validation_set=None, n_demo_episodes=0, seed=0)
-    model.learn(total_timesteps=40)
-    assert model.num_timesteps == 40
-    assert model.n_refits >= 40  # one per step (plus the iteration's own)
-    # settled rows were aggregated while the episode ran; the episode closed at 40 steps
-    assert model.replay_buffer.size() == 40
+    sizes, exact = [], []
+    train = model.train
+    monkeypatch.setattr(model, "train", lambda *a, **k: (sizes.append(model.replay_buffer.size()), train(*a, **k)))
+    evaluate = model.evaluate_objective
+    monkeypatch.setattr(model, "evaluate_objective", lambda *a, **k: (exact.append(1), evaluate(*a, **k))[1])
+    model.learn(total_timesteps=80)
+    assert model.num_timesteps == 80
+    # one refit of 2 gradient steps per env step (none while no row is settled yet)
+    assert model.n_refits == len(sizes) == 80
+    assert model._n_updates == 2 * sum(size > 0 for size in sizes)
+    assert len(model.history) == 2 and len(exact) == 2  # the exact objective once per episode (iteration)
+    # settled rows were aggregated while the episode ran; it closed at step 40
+    assert sizes[0] == 0 and 0 < sizes[20] < 20 and sizes[40] == 40 and sizes == sorted(sizes)
+    assert model.replay_buffer.size() == 80
+
+
+def lane_vec_env(lengths):
+    expert = LinearExpert(LANE_THETA_E, default_threshold=LANE_THRESHOLD)
+    return DummyVecEnv([lambda n=n: InterventionWrapper(LaneEnv(n), expert) for n in lengths])
+
+
+class RecordModes(BaseCallback):
+    """Each env's wrapper mode at every step."""
+
+    def _on_training_start(self) -> None:
+        self.modes: list[list[str]] = []
+
+    def _on_step(self) -> bool:
+        self.modes.append(self.training_env.get_attr("mode"))
+        return True
+
+
+def test_demonstration_runs_only_the_first_envs_in_expert_mode():
+    record = RecordModes()
+    model = EIL(lane_vec_env([40, 25, 25, 25]), alpha_l=3, validation_set=None, seed=0)
+    model.learn(total_timesteps=2000, callback=record)
+    demo = model.history[0]
+    assert demo["demonstration"] and demo["steps"] == 4 * 40  # until env 0's expert episode closed
+    assert all(modes == ["expert", "gated", "gated", "gated"] for modes in record.modes[:40])
+    assert all(modes == ["gated"] * 4 for modes in record.modes[40:])
+    # the demonstration counts toward the budget, and learning went on after it
+    assert model.num_timesteps == 2000 and len(model.history) > 2
+    assert not any(h["demonstration"] for h in model.history[1:])
+    # the other envs' steps were ordinary data: GOOD / BAD labels besides the expert's
+    assert np.count_nonzero(model.replay_buffer.array("labels") & GOOD) > 0
+
+
+def test_several_demonstrations_and_a_budget_that_ends_during_one():
+    record = RecordModes()
+    model = EIL(lane_vec_env([40, 30]), alpha_l=3, validation_set=None, n_demo_episodes=3, seed=0)
+    model.learn(total_timesteps=20, callback=record)
+    # both envs start a demonstration; the first to close one (env 1, at 30) starts the third
+    assert [m[1] for m in record.modes] == ["expert"] * 60
+    assert [m[0] for m in record.modes] == ["expert"] * 40 + ["gated"] * 20
+    # the budget ended during the demonstration: it stopped after it
+    assert len(model.history) == 1 and model.history[0]["demonstration"]
+    assert model.num_timesteps == 2 * 60 and model.expert_samples >= 40 + 60  # plus env 0's takeovers
 
 
 def test_aggregate_false_fits_the_newest_iteration_only():

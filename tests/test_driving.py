@@ -142,7 +142,7 @@ BAD_CASES = [(env_id, name) for env_id in DRIVING_IDS for name in ("hardest-left
 def test_bad_learner_crashes_alone_and_is_taken_over(env_id, learner):
     policy = BAD_LEARNERS[learner]
     assert episode_infos(gym.make(env_id), policy, seed=0)[-1]["collision"]
-    gated = InterventionWrapper(gym.make(env_id), make_expert(env_id))  # the default ThresholdGate
+    gated = InterventionWrapper(gym.make(env_id), make_expert(env_id), mode="gated")  # the default ThresholdGate
     infos = episode_infos(gated, policy, seed=0)
     assert any(info["takeover"] for info in infos)
     assert not any(info["collision"] for info in infos) and infos[-1]["is_success"]
@@ -153,7 +153,7 @@ def test_near_expert_learner_is_left_alone():
     theta = np.asarray(EXPERT_THETA) * np.exp(0.5 * rng.standard_normal(5))
     theta[4] = EXPERT_THETA[4]
     for env_id in DRIVING_IDS:
-        env = InterventionWrapper(gym.make(env_id), make_expert(env_id))
+        env = InterventionWrapper(gym.make(env_id), make_expert(env_id), mode="gated")
         infos = episode_infos(env, lambda obs: int(np.argmin(obs @ theta)), seed=0)
         assert np.mean([info["intervened"] for info in infos]) < 0.1
         assert infos[-1]["is_success"]

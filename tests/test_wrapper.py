@@ -49,7 +49,7 @@ def test_threshold_gate_hysteresis_step_by_step():
 
 
 def test_threshold_gate_through_wrapper_counts_and_labels():
-    env = InterventionWrapper(CounterEnv(), scripted_expert(), ThresholdGate(2.0, release=1.0))
+    env = InterventionWrapper(CounterEnv(), scripted_expert(), ThresholdGate(2.0, release=1.0), mode="gated")
     infos = run(env)
     assert [i["intervened"] for i in infos] == [False, False, True, True, False, True, False, False, True, False]
     assert env.unwrapped.executed == [0, 0, 1, 1, 0, 1, 0, 0, 1, 0]
@@ -113,7 +113,9 @@ def test_noisy_gate_jitter_shifts_threshold():
 
 def test_human_gate_reads_the_key():
     pressed = [False, True, True, False]
-    env = InterventionWrapper(CounterEnv(4), CallableExpert(lambda o: 2), HumanGate(iter(pressed).__next__))
+    env = InterventionWrapper(
+        CounterEnv(4), CallableExpert(lambda o: 2), HumanGate(iter(pressed).__next__), mode="gated"
+    )
     infos = run(env)
     assert [i["intervened"] for i in infos] == pressed
     assert [i["expert_cost"] for i in infos] == [None] * 4
@@ -270,11 +272,26 @@ def test_cost_gate_with_costless_expert_is_refused_at_construction():
 
 def test_gated_mode_without_any_gate_is_refused():
     with pytest.raises(ValueError, match=r"mode='gated' needs a gate.*HumanGate"):
-        InterventionWrapper(CounterEnv(), CallableExpert(lambda o: 0))
-    # fine in expert mode, refused when switched to monitor
+        InterventionWrapper(CounterEnv(), CallableExpert(lambda o: 0), mode="gated")
+    # fine in expert mode, refused when switched to gated mode
     env = InterventionWrapper(CounterEnv(), CallableExpert(lambda o: 0), mode="expert")
-    with pytest.raises(ValueError, match=r"mode='monitor' needs a gate"):
-        env.set_mode("monitor")
+    with pytest.raises(ValueError, match=r"mode='gated' needs a gate"):
+        env.set_mode("gated")
+
+
+def test_monitor_mode_is_the_default_and_needs_no_gate():
+    # a cost-less expert (BC, DAgger) wraps in monitor mode: the learner acts, nothing is counted
+    env = InterventionWrapper(CounterEnv(), CallableExpert(lambda o: 1))
+    assert env.mode == "monitor" and env.gate is None
+    infos = run(env)
+    assert env.unwrapped.executed == [0] * 10
+    assert not any(i["intervened"] or i["would_intervene"] for i in infos)
+    assert env.counters() == {"total_steps": 10, "expert_samples": 0, "takeovers": 0, "would_takeovers": 0}
+    # with a gate, monitor mode counts the takeovers it would make but never makes one
+    gated = InterventionWrapper(CounterEnv(), scripted_expert(), ThresholdGate(2.0, release=1.0))
+    infos = run(gated)
+    assert gated.unwrapped.executed == [0] * 10 and not any(i["intervened"] for i in infos)
+    assert gated.would_takeovers > 0
 
 
 def test_default_gate_from_expert_threshold():

@@ -16,20 +16,19 @@ the objective, so that comparisons between them are fair::
 from __future__ import annotations
 
 import copy
-import dataclasses
 import inspect
 import os
 import pickle
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from difflib import get_close_matches
+from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
 import gymnasium as gym
 import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.type_aliases import (
     GymEnv,
@@ -42,40 +41,20 @@ from stable_baselines3.common.type_aliases import (
 from stable_baselines3.common.utils import configure_logger, should_collect_more_steps
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_eil.common.buffers import InterventionBuffer, InterventionSamples, atomic_pickle, stack_obs
-from sb3_eil.common.env_util import check_action_space, default_policy, intervention_env, split_policy_and_env
+from sb3_eil.common.buffers import ClosedEpisode, InterventionBuffer, InterventionSamples, atomic_pickle
+from sb3_eil.common.env_util import (
+    check_action_space,
+    default_policy,
+    intervention_env,
+    rebuild_env,
+    split_policy_and_env,
+)
 from sb3_eil.common.evaluation import ValidationSet, collect_validation_set
-from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION, label_all
+from sb3_eil.common.labeling import label_all
 from sb3_eil.common.losses import ClassificationLoss, Objective, objective
 from sb3_eil.common.policies import ActionFeaturePolicy, CnnPolicy, LinearPolicy, MlpPolicy, MultiInputPolicy, QPolicy
-from sb3_eil.wrappers.intervention import InterventionWrapper
 
 SelfInterventionAlgorithm = TypeVar("SelfInterventionAlgorithm", bound="InterventionAlgorithm")
-
-
-@dataclass
-class OpenEpisode:
-    """One env's episode in progress: its steps wait here until their labels are settled."""
-
-    observations: list[Any] = field(default_factory=list)
-    actions: list[int] = field(default_factory=list)
-    learner_actions: list[int] = field(default_factory=list)
-    expert_actions: list[int] = field(default_factory=list)
-    intervened: list[bool] = field(default_factory=list)
-    demonstration: list[bool] = field(default_factory=list)
-    action_masks: list[np.ndarray] = field(default_factory=list)
-    infos: list[dict[str, Any]] = field(default_factory=list)
-    written: int = 0
-
-
-@dataclass
-class ClosedEpisode:
-    """An episode closed in the current iteration, for callbacks and figures (e.g. Fig. 3)."""
-
-    env_index: int
-    labels: np.ndarray
-    infos: list[dict[str, Any]]
-    failed: bool
 
 
 @dataclass
@@ -84,7 +63,7 @@ class IterationStats:
 
     steps: int = 0
     expert_samples: int = 0
-    interventions: int = 0
+    takeovers: int = 0
     intervened_steps: int = 0
     episodes: int = 0
 
@@ -110,7 +89,8 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
     :param reinit: refit from ``initial_parameters`` (or the first weights) each time instead of
         warm-starting from the current ones
     :param online: refit after every env step, on the data whose labels are settled (the
-        paper's fully online setting); implies ``train_freq=(1, "step")``
+        paper's fully online setting); iterations (validation, logs, history) stay as
+        ``train_freq`` says
     :param aggregate: fit on all aggregated data (Follow-the-Leader); ``False``: on the newest
         iteration only (online gradient descent). All data is kept either way
     :param margin: the hinge margin ``m``
@@ -195,9 +175,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
             policy = default_policy(env.observation_space, metadata or {})
         if classification_loss not in ("hinge", "cross_entropy"):
             raise ValueError(f"classification_loss={classification_loss!r} is unknown: use 'hinge' or 'cross_entropy'")
-        if online:
-            train_freq = (1, "step")
-        elif isinstance(train_freq, int):
+        if isinstance(train_freq, int):
             train_freq = (train_freq, "episode")
         super().__init__(
             policy,
@@ -218,6 +196,8 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
             sde_support=False,
             supported_action_spaces=(gym.spaces.Discrete,),
         )
+        if self.env is not None:
+            self._check_mode(self.env)
         self.n_epochs = n_epochs
         self.n_demo_episodes = n_demo_episodes
         self.initial_parameters = initial_parameters
@@ -240,8 +220,6 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         # run-time state, not saved
         self._validation: ValidationSet | None = validation_set if isinstance(validation_set, ValidationSet) else None
         self._best: tuple[float, dict[str, th.Tensor]] | None = None
-        self._open: list[OpenEpisode] = []
-        self._demonstrating = False
         self._stats = IterationStats()
         #: the episodes closed in the current iteration (labels and step infos), for callbacks
         self.closed_episodes: list[ClosedEpisode] = []
@@ -257,7 +235,8 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
                 print(f"resumed {resumed} labelled rows from {self.data_dir}")
         if self.initial_parameters is not None:
             self._set_weights(self.initial_parameters)
-        self._first_weights = copy.deepcopy(self.policy.state_dict())
+        #: the first weights, which ``reinit`` returns to (a flat tensor: SB3 saves and restores it)
+        self._first_weights = th.nn.utils.parameters_to_vector(self.policy.parameters()).detach().clone()
 
     def _set_weights(self, weights: dict[str, th.Tensor] | np.ndarray | list[float]) -> None:
         if isinstance(weights, dict):
@@ -290,11 +269,37 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
             "initial_parameters",
             "_validation",
             "_best",
-            "_open",
-            "_first_weights",
             "_stats",
             "closed_episodes",
         ]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        # the optimizer's state and the first weights too: a loaded model refits as the saved one
+        return ["policy", "policy.optimizer"], ["_first_weights"]
+
+    # -- the env -------------------------------------------------------------------------------------
+    @staticmethod
+    def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
+        # what the constructor accepts, set_env and load(env=...) accept: an env id or a bare env
+        # with a default expert is wrapped the same way, anything else is refused
+        return OffPolicyAlgorithm._wrap_env(intervention_env(env), verbose, monitor_wrapper)
+
+    def set_env(self, env: GymEnv | str, force_reset: bool = True) -> None:  # type: ignore[override]
+        """Set the env to learn on: an intervention env (or VecEnv of them), or an env id / bare env
+        with a default expert, as the constructor accepts.
+
+        :param env: the env
+        :param force_reset: reset the env before the next ``learn`` (SB3's default)
+        """
+        super().set_env(env, force_reset)  # type: ignore[arg-type]
+        self._check_mode(self.env)
+
+    def _check_mode(self, env: VecEnv) -> None:
+        """The env's wrappers can run in this algorithm's mode (e.g. gated mode needs a gate)."""
+        env.env_method("check_mode", self.wrapper_mode)
+
+    def _set_mode(self, mode: str, indices: list[int] | None = None) -> None:
+        self.env.env_method("set_mode", mode, indices=indices)
 
     # -- the labels each algorithm keeps (overridden by EIL and HG-DAgger) ---------------------------
     def label_steps(self, intervened: np.ndarray, failed: bool) -> np.ndarray:
@@ -324,8 +329,11 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
     ) -> SelfInterventionAlgorithm:
         """Run Algorithm 1.
 
-        :param total_timesteps: env steps to learn for (all envs together); with neither budget
-            given, ``default_iterations`` (24) iterations are run
+        The training env runs in this algorithm's mode while ``learn`` runs and is put back in
+        monitor mode when it returns or raises, so evaluating it scores the learner alone.
+
+        :param total_timesteps: env steps to learn for (all envs together, the demonstration
+            included); with neither budget given, ``default_iterations`` (24) iterations are run
         :param callback: SB3 callback(s), called at every env step
         :param log_interval: dump the logs every this many iterations
         :param tb_log_name: TensorBoard run name (default: the algorithm's name)
@@ -334,58 +342,76 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         :param n_iterations: iterations to run (after the demonstration)
         :return: the trained model
         """
+        if self.env is None:
+            name = type(self).__name__
+            raise ValueError(
+                f"this {name} has no env to learn on (it was loaded without one): "
+                f"pass it, {name}.load(path, env=env), or call model.set_env(env)"
+            )
         if total_timesteps is None and n_iterations is None:
             n_iterations = self.default_iterations
         budget = total_timesteps if total_timesteps is not None else self._estimated_steps(n_iterations or 0)
-        if reset_num_timesteps or not self._open:
-            # the env is about to be reset: keep what the unfinished episodes hold, as truncated
-            for episode in self._open:
-                self._flush(episode, final=True)
-            self._open = [OpenEpisode() for _ in range(self.env.num_envs)]
+        if reset_num_timesteps or self._last_obs is None or not self.replay_buffer.episodes:
+            # the env is about to be reset: episodes still open are kept, as truncated
+            self.replay_buffer.start_episodes(self.env.num_envs, (self.label_steps, self.settled_steps), self.n_refits)
         total_timesteps, callback = self._setup_learn(
             budget, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
         )
         callback.on_training_start(locals(), globals())
-
-        self._validation = self._validation or self._collect_validation_set()
-        self._validate()  # theta_1 is a candidate too
-        if self.n_refits == 0 and self.replay_buffer.size() > 0:  # resumed data: fit it first
-            self.train(self.gradient_steps if self.gradient_steps >= 0 else self.replay_buffer.size(), self.batch_size)
-            self._validate()
-        demonstrate = self.n_refits == 0 and self.n_demo_episodes > 0
-        if demonstrate and not self._iterate(callback, self._demo_freq(), log_interval, demonstration=True):
-            return self._finish(callback)
-
-        iterations = 0
-        while (self.num_timesteps < total_timesteps) if n_iterations is None else (iterations < n_iterations):
-            step_budget = total_timesteps if n_iterations is None else None
-            if not self._iterate(callback, self.train_freq, log_interval, total_timesteps=step_budget):
-                break
-            iterations += 1
-        return self._finish(callback)
+        try:
+            self._validation = self._validation or self._collect_validation_set()
+            self._validate()  # theta_1 is a candidate too
+            if self.n_refits == 0 and self.replay_buffer.size() > 0:  # resumed data: fit it first
+                self.train(self._gradient_steps(self.replay_buffer.size()), self.batch_size)
+                self._validate()
+            demonstrate = self.n_refits == 0 and self.n_demo_episodes > 0
+            if not demonstrate or self._iterate(callback, log_interval, demonstration=True):
+                iterations = 0
+                while (self.num_timesteps < total_timesteps) if n_iterations is None else (iterations < n_iterations):
+                    step_budget = total_timesteps if n_iterations is None else None
+                    if not self._iterate(callback, log_interval, total_timesteps=step_budget):
+                        break
+                    iterations += 1
+        finally:
+            self._set_mode("monitor")
+        if self.keep_best and self._best is not None:
+            self.policy.load_state_dict(self._best[1])
+        callback.on_training_end()
+        return self
 
     def _iterate(
         self,
         callback: BaseCallback,
-        train_freq: TrainFreq,
         log_interval: int,
         demonstration: bool = False,
         total_timesteps: int | None = None,
     ) -> bool:
-        """One iteration: collect, label and aggregate, refit, validate, log. False to stop."""
-        self._demonstrating = demonstration
-        self.env.env_method("set_mode", "expert" if demonstration else self.wrapper_mode)
-        if not demonstration:
-            self._on_iteration_start()
+        """One iteration: collect, label and aggregate, refit, validate, log. False to stop.
+
+        The demonstration runs the first ``n_demo_episodes`` envs in expert mode (the others
+        collect ordinary data in the algorithm's mode) until that many expert episodes closed.
+        """
+        self._set_mode(self.wrapper_mode)
+        self._on_iteration_start()
         rollout = self.collect_rollouts(
-            self.env, callback, train_freq, self.replay_buffer, total_timesteps=total_timesteps
+            self.env,
+            callback,
+            self._demo_freq() if demonstration else self.train_freq,
+            self.replay_buffer,
+            total_timesteps=total_timesteps,
+            demonstration=demonstration,
         )
         if not rollout.continue_training:
             return False
-        self.train(self.gradient_steps if self.gradient_steps >= 0 else rollout.episode_timesteps, self.batch_size)
+        if demonstration or not self.online:  # online: refitted after every step already
+            self.train(self._gradient_steps(rollout.episode_timesteps), self.batch_size)
         suboptimality = self._validate()
         self._log_iteration(suboptimality, demonstration, log_interval)
         return True
+
+    def _gradient_steps(self, collected: int) -> int:
+        """``gradient_steps``, or (``-1``) as many as env steps collected, as SB3's off-policy algorithms."""
+        return self.gradient_steps if self.gradient_steps >= 0 else max(collected, 1)
 
     def collect_rollouts(  # type: ignore[override]
         self,
@@ -397,53 +423,77 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         learning_starts: int = 0,
         log_interval: int | None = None,
         total_timesteps: int | None = None,
+        demonstration: bool = False,
     ) -> RolloutReturn:
         """Execute the greedy learner (the expert may take over), label closed episodes, aggregate.
 
         :param env: the VecEnv of ``InterventionWrapper`` envs
         :param callback: called at every step
-        :param train_freq: how many episodes (counted across envs) or steps to collect
+        :param train_freq: how many episodes (counted across envs) or steps to collect; in a
+            demonstration, how many expert episodes
         :param replay_buffer: where the labelled rows go
         :param action_noise: unused (the learner is greedy)
         :param learning_starts: unused (no random warm-up)
         :param log_interval: unused (logs are dumped per iteration)
         :param total_timesteps: stop early when the step budget is reached
+        :param demonstration: run the first ``train_freq.frequency`` episodes' envs in expert mode
         """
         self.policy.set_training_mode(False)
         self._stats = stats = IterationStats()
         self.closed_episodes = []
+        n_envs = env.num_envs
+        # which env's current episode is an expert demonstration, and how many more to start
+        demonstrating = np.zeros(n_envs, dtype=bool)
+        to_demonstrate = train_freq.frequency if demonstration else 0
+        for i in range(min(to_demonstrate, n_envs)):
+            demonstrating[i] = True
+        to_demonstrate -= int(demonstrating.sum())
+        if demonstrating.any():
+            self._set_mode("expert", np.flatnonzero(demonstrating).tolist())
+        demonstrated = 0
         masked = env.has_attr("action_masks")
-        settle_each_step = train_freq.unit == TrainFrequencyUnit.STEP
+        settle_each_step = self.online or train_freq.unit == TrainFrequencyUnit.STEP
         callback.on_rollout_start()
-        while should_collect_more_steps(train_freq, stats.steps // env.num_envs, stats.episodes):
+        while (
+            demonstrated < train_freq.frequency
+            if demonstration
+            else should_collect_more_steps(train_freq, stats.steps // n_envs, stats.episodes)
+        ):
             masks = np.stack(env.env_method("action_masks")) if masked else None
             actions, _ = self.predict(self._last_obs, deterministic=True, action_masks=masks)
             new_obs, _, dones, infos = env.step(actions)
-            self.num_timesteps += env.num_envs
-            stats.steps += env.num_envs
+            self.num_timesteps += n_envs
+            stats.steps += n_envs
             callback.update_locals(locals())
             if not callback.on_step():
                 return RolloutReturn(stats.steps, stats.episodes, continue_training=False)
             self._update_info_buffer(infos, dones)
             self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
             for i, info in enumerate(infos):
-                self._record_step(i, self._obs_of(i), info, None if masks is None else masks[i])
+                self._count_step(info)
+                replay_buffer.add_step(
+                    i, self._obs_of(i), info, None if masks is None else masks[i], bool(demonstrating[i])
+                )
                 if dones[i]:
                     failed = (
                         self.label_failures
                         and not info.get("TimeLimit.truncated", False)
                         and not info.get("is_success", False)
                     )
-                    labels = self._flush(self._open[i], final=True, failed=failed)
-                    self.closed_episodes.append(ClosedEpisode(i, labels, self._open[i].infos, failed))
-                    self._open[i] = OpenEpisode()
+                    self.closed_episodes.append(replay_buffer.close_episode(i, failed, self.n_refits))
                     stats.episodes += 1
                     self._episode_num += 1
+                    if demonstrating[i]:
+                        demonstrated += 1
+                        demonstrating[i] = to_demonstrate > 0
+                        to_demonstrate -= int(demonstrating[i])
+                        if not demonstrating[i]:
+                            self._set_mode(self.wrapper_mode, [i])
                 elif settle_each_step:
-                    self._flush(self._open[i], final=False)
+                    replay_buffer.settle(i, self.n_refits)
             self._last_obs = new_obs  # type: ignore[assignment]
-            if self.online and not self._demonstrating:
-                self.train(max(self.gradient_steps, 1), self.batch_size)
+            if self.online and not demonstration:
+                self.train(self._gradient_steps(1), self.batch_size)
             if total_timesteps is not None and self.num_timesteps >= total_timesteps:
                 break
         callback.on_rollout_end()
@@ -454,45 +504,12 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
             return {key: value[i] for key, value in self._last_obs.items()}
         return self._last_obs[i]  # type: ignore[index]
 
-    def _record_step(self, i: int, obs: Any, info: dict[str, Any], mask: np.ndarray | None) -> None:
-        episode = self._open[i]
-        episode.observations.append(obs)
-        episode.actions.append(int(info["executed_action"]))
-        episode.learner_actions.append(int(info["learner_action"]))
-        episode.expert_actions.append(int(info["expert_action"]))
-        episode.intervened.append(bool(info["intervened"]))
-        episode.demonstration.append(self._demonstrating)
-        episode.infos.append(info)
-        if mask is not None:
-            episode.action_masks.append(mask)
+    def _count_step(self, info: dict[str, Any]) -> None:
         stats = self._stats
         stats.expert_samples += int(info["expert_sample"])
-        stats.interventions += int(info["takeover"])
+        stats.takeovers += int(info["takeover"])
         stats.intervened_steps += int(info["intervened"])
         self.expert_samples += int(info["expert_sample"])
-
-    def _flush(self, episode: OpenEpisode, final: bool, failed: bool = False) -> np.ndarray:
-        """Label an episode and aggregate its rows not yet written (all of them when it closed,
-        else those whose labels are settled). Returns the episode's labels."""
-        intervened = np.asarray(episode.intervened, dtype=bool)
-        end = len(intervened) if final else self.settled_steps(intervened)
-        labels = self.label_steps(intervened, failed)
-        # demonstrations are expert data only: no state in them was judged bad
-        labels[np.asarray(episode.demonstration, dtype=bool)] = INTERVENTION
-        if end <= episode.written:
-            return labels
-        rows = slice(episode.written, end)
-        self.replay_buffer.add_episode(
-            stack_obs(episode.observations[rows]),
-            np.asarray(episode.actions[rows]),
-            np.asarray(episode.learner_actions[rows]),
-            np.asarray(episode.expert_actions[rows]),
-            labels[rows],
-            iteration=self.n_refits,
-            action_masks=np.stack(episode.action_masks[rows]) if episode.action_masks else None,
-        )
-        episode.written = end
-        return labels
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         """Refit (Follow-the-Leader): minimise eq. (14) on all aggregated data, or on the newest
@@ -504,17 +521,18 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         if not hasattr(self, "_logger"):  # a refit outside learn(), e.g. on loaded data
             self.set_logger(configure_logger(self.verbose, None, "", reset_num_timesteps=False))
         buffer = self.replay_buffer
-        rows = buffer.rows(None if self.aggregate else self.n_refits)
+        iteration = None if self.aggregate else self.n_refits
         if self.reinit:
-            self.policy.load_state_dict(self._first_weights)
+            # a copy: the parameters become views of the vector, which the refit then changes
+            th.nn.utils.vector_to_parameters(self._first_weights.clone(), self.policy.parameters())
             self.policy.optimizer = self.policy.optimizer_class(
                 self.policy.parameters(), lr=self.lr_schedule(1), **self.policy.optimizer_kwargs
             )
         self._update_learning_rate(self.policy.optimizer)
-        counts = self._label_counts(rows)
+        counts = buffer.label_counts(iteration)
         self.policy.set_training_mode(True)
         n_updates = 0
-        for batch, scale in self._minibatches(rows, gradient_steps, batch_size):
+        for batch, scale in buffer.minibatches(iteration, gradient_steps, batch_size, self.n_epochs):
             result = self._objective(batch, counts, scale)
             loss = (
                 result.loss + self.l2 * sum((p**2).sum() for p in self.trainable_parameters())
@@ -525,48 +543,10 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
             loss.backward()
             self.policy.optimizer.step()
             n_updates += 1
+            del batch, result, loss  # one minibatch in memory at a time
         self.policy.set_training_mode(False)
         self.n_refits += 1
         self._n_updates += n_updates
-
-        final = self.evaluate_objective(rows)
-        self.logger.record("train/loss", final.loss.item())
-        self.logger.record("train/loss_bounds", final.bounds.item())
-        self.logger.record("train/loss_classification", final.classification.item())
-        self.logger.record("train/n_good", counts["good"])
-        self.logger.record("train/n_bad", counts["bad"])
-        self.logger.record("train/n_intervention", counts["intervention"])
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-
-    def _minibatches(self, rows: np.ndarray, gradient_steps: int, batch_size: int):
-        """Yield ``(samples, N / len(batch))``: epochs of shuffled batches, or random batches."""
-        n = len(rows)
-        if n == 0:
-            return
-        buffer = self.replay_buffer
-        if n <= batch_size:  # full-batch descent: the exact objective at every step
-            everything = buffer.samples(rows)
-            steps = self.n_epochs if self.n_epochs is not None else gradient_steps
-            for _ in range(steps):
-                yield everything, 1.0
-            return
-        if self.n_epochs is not None:
-            for _ in range(self.n_epochs):
-                order = rows[np.random.permutation(n)]
-                for start in range(0, n, batch_size):
-                    batch = order[start : start + batch_size]
-                    yield buffer.samples(batch), n / len(batch)
-            return
-        for _ in range(gradient_steps):
-            yield buffer.samples(rows[np.random.randint(0, n, size=batch_size)]), n / batch_size
-
-    def _label_counts(self, rows: np.ndarray) -> dict[str, int]:
-        labels = self.replay_buffer.array("labels")[rows]
-        return {
-            "good": int(np.count_nonzero(labels & GOOD)),
-            "bad": int(np.count_nonzero(labels & BAD)),
-            "intervention": int(np.count_nonzero(labels & INTERVENTION)),
-        }
 
     def _objective(self, batch: InterventionSamples, counts: dict[str, int], scale: float) -> Objective:
         return objective(
@@ -584,18 +564,22 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
             scale=scale,
         )
 
-    def evaluate_objective(self, rows: np.ndarray | None = None, chunk: int = 8192) -> Objective:
-        """The exact value of eq. (14) on the given rows (default: all aggregated data)."""
-        rows = self.replay_buffer.rows() if rows is None else rows
-        counts = self._label_counts(rows)
+    def evaluate_objective(self, iteration: int | None = None) -> Objective:
+        """The exact value of eq. (14) on all aggregated data, or on one iteration's rows.
+
+        :param iteration: ``None`` for all rows, or the iteration whose rows to score
+        """
+        buffer = self.replay_buffer
+        counts = buffer.label_counts(iteration)
+        rows = None if iteration is None else buffer.rows(iteration)
+        n = buffer.size() if rows is None else len(rows)
+        chunk = min(8192, max(256, n // 8))  # rows scored at a time: an eighth of the data at most
         total = Objective(th.zeros(()), th.zeros(()), th.zeros(()))
-        contiguous = len(rows) > 0 and rows[-1] - rows[0] + 1 == len(rows)
         with th.no_grad():
-            for start in range(0, len(rows), chunk):
-                part_rows = rows[start : start + chunk]
-                index = slice(part_rows[0], part_rows[-1] + 1) if contiguous else part_rows
-                part = self._objective(self.replay_buffer.samples(index), counts, 1.0)
-                total = Objective(*(a + b.cpu() for a, b in zip(total, part, strict=True)))
+            for start in range(0, n, chunk):
+                part = slice(start, min(start + chunk, n)) if rows is None else rows[start : start + chunk]
+                value = self._objective(buffer.samples(part), counts, 1.0)
+                total = Objective(*(a + b.cpu() for a, b in zip(total, value, strict=True)))
         return total
 
     # -- validation ----------------------------------------------------------------------------------
@@ -604,26 +588,16 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         if not isinstance(self.validation_set, int) or self.validation_set <= 0:
             return None
         try:
-            expert, expert_obs, spec = (
-                self.env.get_attr(name, indices=[0])[0] for name in ("expert", "expert_obs", "spec")
-            )
+            expert, expert_obs = (self.env.get_attr(name, indices=[0])[0] for name in ("expert", "expert_obs"))
         except (AttributeError, TypeError, pickle.PicklingError) as error:  # a subprocess env's expert may not pickle
             warnings.warn(f"no validation set: cannot read the env's expert ({error}); pass validation_set=...")
             return None
         if not expert.has_cost:
             return None
-        if spec is None:
-            warnings.warn("no validation set: the env has no spec to build a fresh copy from; pass validation_set=...")
-            return None
-        # the env as it was before the InterventionWrapper, less SB3's Monitor (it changes no
-        # observation, and cannot be rebuilt from a spec)
-        names = [w.name for w in spec.additional_wrappers]
-        inner = names.index(InterventionWrapper.__name__) if InterventionWrapper.__name__ in names else len(names)
-        wrappers = tuple(w for w in spec.additional_wrappers[:inner] if w.name != Monitor.__name__)
         try:
-            fresh = gym.make(dataclasses.replace(spec, additional_wrappers=wrappers))
-        except (ValueError, gym.error.Error) as error:
-            warnings.warn(f"no validation set: cannot rebuild the env from its spec ({error}); pass validation_set=...")
+            fresh = rebuild_env(self.env)
+        except ValueError as error:
+            warnings.warn(f"no validation set: {error}; pass validation_set=...")
             return None
         try:
             return collect_validation_set(fresh, expert, self.validation_set, self.validation_seed, expert_obs)
@@ -644,12 +618,6 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
             self._best = (suboptimality, copy.deepcopy(self.policy.state_dict()))
         return suboptimality
 
-    def _finish(self: SelfInterventionAlgorithm, callback: BaseCallback) -> SelfInterventionAlgorithm:
-        if self.keep_best and self._best is not None:
-            self.policy.load_state_dict(self._best[1])
-        callback.on_training_end()
-        return self
-
     # -- logging -------------------------------------------------------------------------------------
     def _log_iteration(self, suboptimality: float | None, demonstration: bool, log_interval: int) -> None:
         stats = self._stats
@@ -659,19 +627,30 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
             "steps": stats.steps,
             "expert_samples": self.expert_samples,
             "total_samples": self.num_timesteps,
-            "interventions": stats.interventions,
+            "takeovers": stats.takeovers,
             "intervention_rate": stats.intervened_steps / max(stats.steps, 1),
             "suboptimality": suboptimality,
         }
         self.history.append(record)
+        # the exact objective on the data of the last refit, once per iteration
+        fitted = None if self.aggregate else self.n_refits - 1
+        final = self.evaluate_objective(fitted)
+        counts = self.replay_buffer.label_counts(fitted)
+        self.logger.record("train/loss", final.loss.item())
+        self.logger.record("train/loss_bounds", final.bounds.item())
+        self.logger.record("train/loss_classification", final.classification.item())
+        self.logger.record("train/n_good", counts["good"])
+        self.logger.record("train/n_bad", counts["bad"])
+        self.logger.record("train/n_intervention", counts["intervention"])
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("rollout/expert_samples", self.expert_samples)
         self.logger.record("rollout/total_samples", self.num_timesteps)
-        self.logger.record("rollout/interventions", stats.interventions)
+        self.logger.record("rollout/interventions", stats.takeovers)
         self.logger.record("rollout/intervention_rate", record["intervention_rate"])
-        self.logger.record("time/iterations", self.n_refits, exclude="tensorboard")
+        self.logger.record("time/iterations", len(self.history), exclude="tensorboard")
         if suboptimality is not None:
             self.logger.record("eval/suboptimality", suboptimality)
-        if log_interval and self.n_refits % log_interval == 0:
+        if log_interval and len(self.history) % log_interval == 0:
             self.dump_logs()
 
     def _estimated_steps(self, n_iterations: int) -> int:
@@ -709,6 +688,17 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
     def save_replay_buffer(self, path: str | os.PathLike) -> None:  # type: ignore[override]
         """Save the aggregated, labelled data (only the filled rows), atomically."""
         atomic_pickle(self.replay_buffer, path)
+
+    def load_replay_buffer(self, path: str | os.PathLike, truncate_last_traj: bool = True) -> None:
+        """Load aggregated data saved by ``save_replay_buffer``. It never writes into the saving
+        model's ``data_dir``; with a ``data_dir`` of this model's, new episodes go there.
+
+        :param path: the ``.pkl`` file
+        :param truncate_last_traj: unused (episodes are stored closed)
+        """
+        super().load_replay_buffer(path, truncate_last_traj)
+        if self.data_dir is not None:
+            self.replay_buffer.directory = Path(self.data_dir)
 
 
 def _init_parameters(cls: type) -> set[str]:

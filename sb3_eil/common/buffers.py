@@ -1,17 +1,25 @@
-"""``InterventionBuffer``: the aggregated, labelled data of Algorithm 1.
+"""``InterventionBuffer``: the aggregated, labelled data of Algorithm 1, and the episodes in progress.
 
 Rows are flat (one per labelled step, across envs), appended episode by episode and never
-overwritten. Storage grows on demand: closed episodes are appended as chunks and consolidated
-into one contiguous array per field when the data is read, so the memory held per sample is the
-size of its arrays (no preallocated capacity, no ``next_observations``, no per-env padding).
+overwritten. They are stored in blocks of :data:`BLOCK_ROWS` rows per field: every block but
+the last is full, the last grows in place (``realloc``) by an eighth as rows arrive, so an append
+costs the rows added (never a copy of what is stored) and the memory held stays within an eighth
+of the rows' own bytes. Reads gather across blocks. There is no preallocated capacity to outgrow,
+no ``next_observations`` and no per-env padding.
+
+The buffer also owns each env's open episode (as SB3's ``HerReplayBuffer`` owns its per-env
+episodes): steps wait there until their labels are settled, then are labelled by the
+algorithm's ``label_steps`` and aggregated.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import pickle
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO, NamedTuple
 
@@ -21,7 +29,14 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.preprocessing import get_obs_shape
 
+from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
+
 FIELDS = ("actions", "learner_actions", "expert_actions", "labels", "iterations")
+#: rows per storage block (the last block grows up to this size)
+BLOCK_ROWS = 65_536
+#: the last block's capacity grows by this factor (bounds the memory held beyond the rows' bytes)
+GROWTH = 1.125
+_LABEL_BITS = {"good": GOOD, "bad": BAD, "intervention": INTERVENTION}
 
 
 def stack_obs(observations: list[Any]) -> np.ndarray | dict[str, np.ndarray]:
@@ -37,6 +52,34 @@ class InterventionSamples(NamedTuple):
     expert_actions: th.Tensor
     labels: th.Tensor
     action_masks: th.Tensor | None
+
+
+@dataclass
+class OpenEpisode:
+    """One env's episode in progress: its steps wait here until their labels are settled."""
+
+    observations: list[Any] = field(default_factory=list)
+    actions: list[int] = field(default_factory=list)
+    learner_actions: list[int] = field(default_factory=list)
+    expert_actions: list[int] = field(default_factory=list)
+    intervened: list[bool] = field(default_factory=list)
+    demonstration: list[bool] = field(default_factory=list)
+    action_masks: list[np.ndarray] = field(default_factory=list)
+    infos: list[dict[str, Any]] = field(default_factory=list)
+    written: int = 0
+
+
+@dataclass
+class ClosedEpisode:
+    """An episode closed in the current iteration, for callbacks and figures (e.g. Fig. 3)."""
+
+    labels: np.ndarray
+    infos: list[dict[str, Any]]
+    failed: bool
+
+
+#: ``label_steps(intervened, failed) -> label bits`` and ``settled_steps(intervened) -> n``
+Labeler = tuple[Callable[[np.ndarray, bool], np.ndarray], Callable[[np.ndarray], int]]
 
 
 class InterventionBuffer(ReplayBuffer):
@@ -72,11 +115,97 @@ class InterventionBuffer(ReplayBuffer):
             self.obs_fields = {"observations": observation_space}
         #: whether rows carry action masks: decided by the first episode (envs with action_masks())
         self.masked: bool | None = None
-        self._chunks: dict[str, list[np.ndarray]] = {name: [] for name in (*self.obs_fields, *FIELDS, "action_masks")}
-        self._arrays: dict[str, np.ndarray] = {}
+        #: per field, the storage blocks (all full but the last)
+        self._blocks: dict[str, list[np.ndarray]] = {}
+        #: per iteration, its row ranges ``[start, stop)`` and its label counts
+        self._iteration_rows: dict[int, list[list[int]]] = {}
+        self._iteration_counts: dict[int, np.ndarray] = {}
+        self._counts = np.zeros(3, dtype=np.int64)
         self.n_chunks = 0
         self.directory: Path | None = None
         self.pos = 0
+        # run-time state (not pickled): the open episodes and the algorithm's labelling
+        self.episodes: list[OpenEpisode] = []
+        self._labeler: Labeler | None = None
+
+    # -- the episodes in progress ------------------------------------------------------------------
+    def start_episodes(self, n_envs: int, labeler: Labeler, iteration: int) -> None:
+        """Open one episode per env, labelled with ``labeler = (label_steps, settled_steps)``.
+
+        Episodes still open (from an earlier ``learn``) are closed as truncated first: the env is
+        about to be reset, and what they hold is kept.
+
+        :param n_envs: number of envs
+        :param labeler: the algorithm's ``label_steps`` and ``settled_steps``
+        :param iteration: the iteration number stored with the rows of the episodes closed here
+        """
+        self._labeler = labeler
+        for i in range(len(self.episodes)):
+            self.close_episode(i, failed=False, iteration=iteration)
+        self.episodes = [OpenEpisode() for _ in range(n_envs)]
+
+    def add_step(
+        self, env_index: int, obs: Any, info: dict[str, Any], action_mask: np.ndarray | None, demonstration: bool
+    ) -> None:
+        """Record one step of env ``env_index`` from the ``InterventionWrapper``'s ``info``.
+
+        :param env_index: the env
+        :param obs: the observation the action was taken in
+        :param info: the step's info (``executed_action``, ``learner_action``, ``expert_action``, ``intervened``)
+        :param action_mask: the available actions in that state, or ``None``
+        :param demonstration: the step belongs to an expert demonstration
+        """
+        episode = self.episodes[env_index]
+        episode.observations.append(obs)
+        episode.actions.append(int(info["executed_action"]))
+        episode.learner_actions.append(int(info["learner_action"]))
+        episode.expert_actions.append(int(info["expert_action"]))
+        episode.intervened.append(bool(info["intervened"]))
+        episode.demonstration.append(demonstration)
+        episode.infos.append(info)
+        if action_mask is not None:
+            episode.action_masks.append(action_mask)
+
+    def settle(self, env_index: int, iteration: int) -> None:
+        """Aggregate the rows of env ``env_index``'s open episode whose labels are settled."""
+        self._write(self.episodes[env_index], final=False, failed=False, iteration=iteration)
+
+    def close_episode(self, env_index: int, failed: bool, iteration: int) -> ClosedEpisode:
+        """Label env ``env_index``'s episode as closed, aggregate its remaining rows, open a new one.
+
+        :param env_index: the env
+        :param failed: it ended in a failure (the last learner steps are BAD)
+        :param iteration: the iteration number stored with the rows
+        """
+        episode = self.episodes[env_index]
+        labels = self._write(episode, final=True, failed=failed, iteration=iteration)
+        self.episodes[env_index] = OpenEpisode()
+        return ClosedEpisode(labels, episode.infos, failed)
+
+    def _write(self, episode: OpenEpisode, final: bool, failed: bool, iteration: int) -> np.ndarray:
+        """Label an episode and aggregate its rows not yet written (all of them when it closed,
+        else those whose labels are settled). Returns the episode's labels."""
+        if self._labeler is None:
+            raise RuntimeError("InterventionBuffer.start_episodes(...) must be called before steps are added")
+        label_steps, settled_steps = self._labeler
+        intervened = np.asarray(episode.intervened, dtype=bool)
+        end = len(intervened) if final else settled_steps(intervened)
+        labels = label_steps(intervened, failed)
+        # demonstrations are expert data only: no state in them was judged bad
+        labels[np.asarray(episode.demonstration, dtype=bool)] = INTERVENTION
+        if end > episode.written:
+            rows = slice(episode.written, end)
+            self.add_episode(
+                stack_obs(episode.observations[rows]),
+                np.asarray(episode.actions[rows]),
+                np.asarray(episode.learner_actions[rows]),
+                np.asarray(episode.expert_actions[rows]),
+                labels[rows],
+                iteration=iteration,
+                action_masks=np.stack(episode.action_masks[rows]) if episode.action_masks else None,
+            )
+            episode.written = end
+        return labels
 
     # -- writing -----------------------------------------------------------------------------------
     def add(self, *args: Any, **kwargs: Any) -> None:
@@ -125,9 +254,48 @@ class InterventionBuffer(ReplayBuffer):
             self.masked = masked
         if self.masked != masked:
             raise ValueError("every episode of one buffer must come with action masks, or none")
-        for name, value in rows.items():
-            self._chunks[name].append(value)
-        self.pos += len(rows["labels"])
+        n = len(rows["labels"])
+        for name, values in rows.items():
+            self._append_field(name, values)
+        self._count(rows["iterations"], rows["labels"], self.pos)
+        self.pos += n
+
+    def _append_field(self, name: str, values: np.ndarray) -> None:
+        blocks = self._blocks.setdefault(name, [])
+        done = 0
+        while done < len(values):
+            filled = self.pos + done - (len(blocks) - 1) * BLOCK_ROWS  # rows in the last block
+            if not blocks or filled == BLOCK_ROWS:
+                blocks.append(np.empty((0, *values.shape[1:]), dtype=values.dtype))
+                filled = 0
+            last = blocks[-1]
+            take = min(len(values) - done, BLOCK_ROWS - filled)
+            if filled + take > len(last):
+                capacity = min(BLOCK_ROWS, max(filled + take, math.ceil(len(last) * GROWTH), 64))
+                if last.flags.owndata and last.size:
+                    # in place: realloc never holds the old and the new block at once
+                    last.resize((capacity, *last.shape[1:]), refcheck=False)
+                else:  # an empty block, or one backed by an unpickled buffer
+                    grown = np.empty((capacity, *last.shape[1:]), dtype=last.dtype)
+                    grown[:filled] = last[:filled]
+                    blocks[-1] = last = grown
+            last[filled : filled + take] = values[done : done + take]
+            done += take
+
+    def _count(self, iterations: np.ndarray, labels: np.ndarray, start: int) -> None:
+        """Keep each iteration's row ranges and label counts as rows arrive (never recounted)."""
+        for iteration in np.unique(iterations):
+            where = np.flatnonzero(iterations == iteration)
+            counts = np.array([np.count_nonzero(labels[where] & bit) for bit in _LABEL_BITS.values()])
+            self._iteration_counts[int(iteration)] = self._iteration_counts.get(int(iteration), 0) + counts
+            self._counts += counts
+            ranges = self._iteration_rows.setdefault(int(iteration), [])
+            for run in np.split(where, np.flatnonzero(np.diff(where) != 1) + 1):
+                first, stop = start + int(run[0]), start + int(run[-1]) + 1
+                if ranges and ranges[-1][1] == first:
+                    ranges[-1][1] = stop
+                else:
+                    ranges.append([first, stop])
 
     def attach(self, directory: str | os.PathLike) -> int:
         """Persist every chunk added from now on to ``directory`` (one ``.npz`` per closed episode,
@@ -157,33 +325,62 @@ class InterventionBuffer(ReplayBuffer):
         self.__init__(0, self.observation_space, self.action_space, self.device)  # type: ignore[misc]
 
     # -- reading -----------------------------------------------------------------------------------
+    def _empty(self, name: str) -> np.ndarray:
+        if name in self.obs_fields:
+            space = self.obs_fields[name]
+            return np.zeros((0, *get_obs_shape(space)), dtype=space.dtype)  # type: ignore[misc]
+        shape = (self.n_actions,) if name == "action_masks" else ()
+        dtype = {"labels": np.uint8, "action_masks": bool, "iterations": np.int32}.get(name, np.int64)
+        return np.zeros((0, *shape), dtype=dtype)
+
+    def _filled_blocks(self, name: str) -> list[np.ndarray]:
+        """Views of one field's blocks, the last cut to its filled rows."""
+        blocks = self._blocks.get(name, [])
+        if not blocks:
+            return []
+        tail = self.pos - (len(blocks) - 1) * BLOCK_ROWS
+        return [*blocks[:-1], blocks[-1][:tail]]
+
     def array(self, name: str) -> np.ndarray:
-        """One field as a contiguous array over all rows (consolidating new chunks once)."""
-        if self._chunks[name]:
-            parts = ([self._arrays[name]] if name in self._arrays else []) + self._chunks[name]
-            self._arrays[name] = np.concatenate(parts)
-            self._chunks[name] = []
-        if name not in self._arrays:
-            if name in self.obs_fields:
-                space = self.obs_fields[name]
-                return np.zeros((0, *get_obs_shape(space)), dtype=space.dtype)  # type: ignore[misc]
-            shape = (self.n_actions,) if name == "action_masks" else ()
-            dtype = {"labels": np.uint8, "action_masks": bool, "iterations": np.int32}.get(name, np.int64)
-            return np.zeros((0, *shape), dtype=dtype)
-        return self._arrays[name]
+        """One field over all rows, as a new contiguous array (a copy: for inspection and tests)."""
+        blocks = self._filled_blocks(name)
+        return np.concatenate(blocks) if blocks else self._empty(name)
+
+    def gather(self, name: str, indices: np.ndarray | slice) -> np.ndarray:
+        """One field's rows at ``indices`` (an index array, or a slice of rows), as a new array."""
+        if isinstance(indices, slice):
+            start, stop, _ = indices.indices(self.pos)
+            indices = np.arange(start, stop)
+        indices = np.asarray(indices, dtype=np.int64)
+        blocks = self._blocks.get(name)
+        if not blocks:
+            return self._empty(name)[indices]
+        block, offset = np.divmod(indices, BLOCK_ROWS)
+        if len(blocks) == 1:
+            return blocks[0][offset]
+        out = np.empty((len(indices), *blocks[0].shape[1:]), dtype=blocks[0].dtype)
+        for b in np.unique(block):
+            where = block == b
+            out[where] = blocks[b][offset[where]]
+        return out
 
     def rows(self, iteration: int | None = None) -> np.ndarray:
         """Indices of the rows to train on: all of them, or those of one iteration."""
         if iteration is None:
             return np.arange(self.pos)
-        return np.flatnonzero(self.array("iterations") == iteration)
+        ranges = self._iteration_rows.get(iteration, [])
+        return np.concatenate([np.arange(a, b) for a, b in ranges]) if ranges else np.zeros(0, dtype=np.int64)
+
+    def label_counts(self, iteration: int | None = None) -> dict[str, int]:
+        """GOOD, BAD and INTERVENTION rows: in all, or in one iteration (kept as rows arrive)."""
+        counts = self._counts if iteration is None else self._iteration_counts.get(iteration, np.zeros(3))
+        return {name: int(n) for name, n in zip(_LABEL_BITS, counts, strict=True)}
 
     def samples(self, indices: np.ndarray | slice) -> InterventionSamples:
-        """The rows at ``indices`` (an index array, or a slice: no copy on CPU) as torch tensors."""
-        idx = indices if isinstance(indices, slice) else np.asarray(indices, dtype=np.int64)
+        """The rows at ``indices`` (an index array or a slice) as torch tensors."""
 
         def get(name: str) -> th.Tensor:
-            return th.from_numpy(self.array(name)[idx]).to(self.device)
+            return th.from_numpy(self.gather(name, indices)).to(self.device)
 
         if "observations" in self.obs_fields:
             observations: th.Tensor | dict[str, th.Tensor] = get("observations")
@@ -196,19 +393,62 @@ class InterventionBuffer(ReplayBuffer):
         """A uniform minibatch of rows (with replacement, as SB3's buffers)."""
         return self.samples(np.random.randint(0, self.pos, size=batch_size))
 
+    def minibatches(
+        self, iteration: int | None, gradient_steps: int, batch_size: int, n_epochs: int | None = None
+    ) -> Iterator[tuple[InterventionSamples, float]]:
+        """Yield ``(samples, N / len(batch))`` from all rows (or one iteration's), as SB3's
+        ``RolloutBuffer.get(batch_size)``: ``n_epochs`` passes of shuffled batches, else
+        ``gradient_steps`` uniform batches; when all rows fit in one batch, full-batch descent
+        (the exact objective at every step).
+
+        :param iteration: ``None`` for all rows, or the iteration whose rows to use
+        :param gradient_steps: uniform minibatches to draw (without ``n_epochs``)
+        :param batch_size: minibatch size
+        :param n_epochs: passes over the rows instead of ``gradient_steps``
+        """
+        everything = iteration is None
+        rows = None if everything else self.rows(iteration)
+        n = self.pos if everything else len(rows)  # type: ignore[arg-type]
+        if n == 0:
+            return
+        if n <= batch_size:
+            batch = self.samples(slice(0, n) if everything else rows)  # type: ignore[arg-type]
+            for _ in range(n_epochs if n_epochs is not None else gradient_steps):
+                yield batch, 1.0
+            return
+        if n_epochs is not None:
+            for _ in range(n_epochs):
+                order = np.random.permutation(n)
+                for start in range(0, n, batch_size):
+                    batch_rows = order[start : start + batch_size]
+                    yield self.samples(batch_rows if everything else rows[batch_rows]), n / len(batch_rows)  # type: ignore[index]
+            return
+        for _ in range(gradient_steps):
+            draw = np.random.randint(0, n, size=batch_size)
+            yield self.samples(draw if everything else rows[draw]), n / batch_size  # type: ignore[index]
+
     def nbytes(self) -> int:
-        """Bytes held by the stored rows."""
-        return sum(self.array(name).nbytes for name in self.fields)
+        """Bytes of the stored rows (the rows' own size, without the last block's spare capacity)."""
+        return sum(_row_bytes(self._blocks[name]) * self.pos for name in self.fields if name in self._blocks)
 
     # -- persistence ---------------------------------------------------------------------------------
     def __getstate__(self) -> dict[str, Any]:
-        for name in self.fields:
-            self.array(name)
-        return self.__dict__.copy()
+        state = self.__dict__.copy()
+        # only the filled rows are written (views: pickling copies nothing more)
+        state["_blocks"] = {name: self._filled_blocks(name) for name in self._blocks}
+        # a saved buffer is detached: a model that loads it never writes into this data_dir
+        state["directory"] = None
+        state["episodes"] = []
+        state["_labeler"] = None
+        return state
 
     def save(self, path: str | os.PathLike) -> Path:
         """Pickle to ``path`` atomically (temporary file, then rename): a crash never leaves half a file."""
         return atomic_pickle(self, path)
+
+
+def _row_bytes(blocks: list[np.ndarray]) -> int:
+    return blocks[0].itemsize * int(np.prod(blocks[0].shape[1:], dtype=np.int64)) if blocks else 0
 
 
 def atomic_write(path: Path, write: Callable[[BinaryIO], Any]) -> Path:

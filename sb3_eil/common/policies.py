@@ -116,8 +116,18 @@ class QPolicy(BasePolicy):
         return (actions if vectorized else actions.squeeze(axis=0)), state
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
+        # everything the constructor was given, so that ``Policy.load(path)`` rebuilds the same
+        # network for every alias (a custom features extractor included) before loading its weights
         data = super()._get_constructor_parameters()
-        data.update(net_arch=self.net_arch, activation_fn=self.activation_fn, lr_schedule=self._dummy_schedule)
+        data.update(
+            net_arch=self.net_arch,
+            activation_fn=self.activation_fn,
+            lr_schedule=self._dummy_schedule,
+            features_extractor_class=self.features_extractor_class,
+            features_extractor_kwargs=self.features_extractor_kwargs,
+            optimizer_class=self.optimizer_class,
+            optimizer_kwargs=self.optimizer_kwargs,
+        )
         return data
 
 

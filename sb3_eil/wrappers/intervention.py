@@ -31,8 +31,11 @@ class InterventionWrapper(gym.Wrapper):
     - ``"label"`` (DAgger): the learner acts; the expert labels every step and its action is
       executed instead with probability ``beta``;
     - ``"expert"`` (BC): the expert always acts;
-    - ``"monitor"`` (evaluation): the learner always acts; the gate still runs, and the
-      takeovers it would make are counted in ``would_takeovers``.
+    - ``"monitor"`` (the default: evaluation): the learner always acts; the gate, when there
+      is one, still runs, and the takeovers it would make are counted in ``would_takeovers``.
+      So a wrapped env handed to SB3's ``evaluate_policy`` or ``EvalCallback`` scores the
+      learner alone; each algorithm switches its training env to the mode it learns in for the
+      duration of ``learn()``.
 
     Every step's ``info`` has ``intervened`` (the expert's action was executed),
     ``expert_sample`` (the step's action label came from the expert), ``takeover`` (a takeover
@@ -45,7 +48,7 @@ class InterventionWrapper(gym.Wrapper):
     :param expert: the expert (see :class:`sb3_eil.experts.Expert`)
     :param gate: decides takeovers in gated and monitor modes; default
         ``ThresholdGate(expert.default_threshold)`` when the expert has a cost and a threshold
-    :param mode: one of ``"gated"``, ``"label"``, ``"expert"``, ``"monitor"`` (settable later,
+    :param mode: one of ``"monitor"`` (default), ``"gated"``, ``"label"``, ``"expert"`` (settable later,
         also through ``VecEnv.env_method("set_mode", mode)``)
     :param expert_obs: ``env -> observation`` for the expert, where it differs from the
         learner's (a pixel learner and a state-based expert); called before each step
@@ -57,7 +60,7 @@ class InterventionWrapper(gym.Wrapper):
         env: gym.Env,
         expert: Expert,
         gate: Gate | None = None,
-        mode: str = "gated",
+        mode: str = "monitor",
         expert_obs: Callable[[gym.Env], Any] | None = None,
         beta: float = 0.0,
     ) -> None:
@@ -77,7 +80,7 @@ class InterventionWrapper(gym.Wrapper):
             )
         self.gate = gate
         self.expert_obs = expert_obs
-        self._mode = "gated"
+        self._mode = "monitor"
         self.set_mode(mode)
         self.beta = check_probability(beta, "beta")
         self._rng = np.random.default_rng()
@@ -100,17 +103,22 @@ class InterventionWrapper(gym.Wrapper):
 
     def set_mode(self, mode: str) -> None:
         """Switch mode (``"gated"``, ``"label"``, ``"expert"`` or ``"monitor"``)."""
+        self.check_mode(mode)
+        if mode != self._mode:
+            self._in_control = False
+        self._mode = mode
+
+    def check_mode(self, mode: str) -> None:
+        """Raise unless this wrapper can run in ``mode`` (gated mode needs a gate)."""
         if mode not in MODES:
             raise ValueError(f"mode={mode!r} is unknown: use one of {', '.join(map(repr, MODES))}")
-        if mode in ("gated", "monitor") and self.gate is None:
+        # monitor mode without a gate counts nothing: a cost-less expert (BC, DAgger) still wraps
+        if mode == "gated" and self.gate is None:
             hint = "ThresholdGate(threshold)" if self.expert.has_cost else "HumanGate(pressed)"
             raise ValueError(
                 f"mode={mode!r} needs a gate and none could be derived from {self.expert!r}: "
                 f"pass gate={hint} to InterventionWrapper"
             )
-        if mode != self._mode:
-            self._in_control = False
-        self._mode = mode
 
     def set_beta(self, beta: float) -> None:
         """Set label mode's probability of executing the expert's action."""
@@ -147,8 +155,8 @@ class InterventionWrapper(gym.Wrapper):
         cost = self.expert.cost(view, learner_action) if self.expert.has_cost else None
 
         was_in_control = self._in_control
-        if self._mode in ("gated", "monitor"):
-            self._in_control = self.gate(was_in_control, cost)  # type: ignore[misc]
+        if self._mode in ("gated", "monitor") and self.gate is not None:
+            self._in_control = self.gate(was_in_control, cost)
         intervened = {
             "gated": self._in_control,
             "monitor": False,
