@@ -428,7 +428,7 @@ def test_data_dir_keeps_every_closed_episode_through_a_crash(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         model.learn(n_iterations=5, callback=Crash())
     # the demonstration and one learner episode closed (40 steps each); the open one is lost
-    files = sorted((tmp_path / "data").iterdir())
+    files = sorted((tmp_path / "data").glob("chunk_*.npz"))
     assert [f.name for f in files] == ["chunk_00000000.npz", "chunk_00000001.npz"]
     resumed = EIL(lane_env(), alpha_l=3, validation_set=None, data_dir=str(tmp_path / "data"), seed=0)
     assert resumed.replay_buffer.size() == 80
@@ -436,7 +436,7 @@ def test_data_dir_keeps_every_closed_episode_through_a_crash(tmp_path):
         assert np.array_equal(resumed.replay_buffer.array(name), model.replay_buffer.array(name))
     resumed.learn(n_iterations=1)
     assert not resumed.history[0]["demonstration"]  # fitted on the resumed data instead
-    assert resumed.replay_buffer.size() == 120 and len(list((tmp_path / "data").iterdir())) == 3
+    assert resumed.replay_buffer.size() == 120 and len(list((tmp_path / "data").glob("chunk_*.npz"))) == 3
 
 
 @pytest.mark.parametrize(("as_dict", "policy_cls"), [(False, "CnnPolicy"), (True, "MultiInputPolicy")])

@@ -81,9 +81,16 @@ def test_the_wrapper_and_the_validation_set_hand_the_expert_the_current_mask():
 
 
 @pytest.mark.parametrize("expert", [CallableExpert(lambda obs: 0, name="obs_only"), ObsOnlyExpert()])
-def test_experts_with_act_obs_alone_keep_working_where_the_env_has_masks(expert):
+def test_experts_with_act_obs_alone_keep_working_and_never_execute_a_masked_action(expert):
     assert expert.act_masked(FEATURES, np.array([False, True, True])) == 0  # the default: act(obs)
     env = InterventionWrapper(FirstActionUnavailable(), expert, mode="expert")
     env.reset(seed=0)
-    info = env.step(1)[-1]
-    assert info["expert_action"] == info["executed_action"] == 0
+    # its act(obs) chooses action 0, which this env marks unavailable: refused, naming the step
+    with pytest.raises(
+        ValueError,
+        match=r"step 0: expert .* chose action 0, which the env's action_masks\(\) marks unavailable.*act_masked",
+    ):
+        env.step(1)
+    available = InterventionWrapper(FirstActionUnavailable(), CallableExpert(lambda obs: 2), mode="expert")
+    available.reset(seed=0)
+    assert available.step(1)[-1]["executed_action"] == 2

@@ -17,9 +17,11 @@ from __future__ import annotations
 
 import copy
 import inspect
+import io
 import os
 import pickle
 import warnings
+from collections.abc import Iterable
 from dataclasses import dataclass
 from difflib import get_close_matches
 from pathlib import Path
@@ -41,7 +43,9 @@ from stable_baselines3.common.type_aliases import (
 from stable_baselines3.common.utils import configure_logger, should_collect_more_steps
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_eil.common.buffers import ClosedEpisode, InterventionBuffer, InterventionSamples, atomic_pickle
+from sb3_eil.common.buffers import ClosedEpisode, InterventionBuffer, InterventionSamples
+from sb3_eil.common.checks import check_budget, check_saved_class
+from sb3_eil.common.data_dir import DataDir, describe_space
 from sb3_eil.common.env_util import (
     check_action_space,
     default_policy,
@@ -50,6 +54,7 @@ from sb3_eil.common.env_util import (
     split_policy_and_env,
 )
 from sb3_eil.common.evaluation import ValidationSet, collect_validation_set
+from sb3_eil.common.files import atomic_pickle, atomic_write
 from sb3_eil.common.labeling import label_all
 from sb3_eil.common.losses import ClassificationLoss, Objective, objective
 from sb3_eil.common.policies import ActionFeaturePolicy, CnnPolicy, LinearPolicy, MlpPolicy, MultiInputPolicy, QPolicy
@@ -104,8 +109,10 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
     :param label_failures: a termination that is not a success labels the last ``alpha_l``
         learner steps BAD, as if the expert had taken over
     :param data_dir: a folder where every closed episode's labelled rows are written as they
-        close (atomically); the rows already there are loaded, so a killed run resumes with
-        everything it had closed
+        close (atomically, one writer at a time); the rows already there are loaded, so a killed
+        run resumes with everything it had closed (see :mod:`sb3_eil.common.data_dir`)
+    :param skip_corrupt_data: skip corrupt chunks in ``data_dir`` (with a warning, counted in
+        ``data/skipped_chunks``) instead of refusing them
     :param policy_kwargs: keyword arguments of the policy
     :param tensorboard_log: TensorBoard log folder
     :param verbose: 0 silent, 1 iteration summaries, 2 debug
@@ -154,6 +161,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         validation_seed: int = 10_000,
         label_failures: bool = True,
         data_dir: str | None = None,
+        skip_corrupt_data: bool = False,
         policy_kwargs: dict[str, Any] | None = None,
         tensorboard_log: str | None = None,
         verbose: int = 0,
@@ -213,9 +221,14 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         self.validation_seed = validation_seed
         self.label_failures = label_failures
         self.data_dir = data_dir
+        self.skip_corrupt_data = skip_corrupt_data
+        #: the class that saved a zip (``load`` checks it)
+        self.algorithm_name = type(self).__name__
         # progress, saved with the model
         self.expert_samples = 0
         self.n_refits = 0
+        #: rows are numbered by iteration from here (past the iterations of resumed rows)
+        self.iteration_offset = 0
         self.history: list[dict[str, Any]] = []
         # run-time state, not saved
         self._validation: ValidationSet | None = validation_set if isinstance(validation_set, ValidationSet) else None
@@ -230,13 +243,25 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
     def _setup_model(self) -> None:
         super()._setup_model()
         if self.data_dir is not None:
-            resumed = self.replay_buffer.attach(self.data_dir)
+            data = DataDir(
+                self.data_dir, self.observation_space, self.action_space, type(self).__name__, self.skip_corrupt_data
+            )
+            resumed = self.replay_buffer.attach(data)
+            # the first refit of a fresh model fits the newest resumed rows (aggregate=False)
+            self.iteration_offset = max(self.iteration_offset, self.replay_buffer.max_iteration() - self.n_refits)
             if resumed and self.verbose:
                 print(f"resumed {resumed} labelled rows from {self.data_dir}")
+            if data.skipped:
+                print(f"skipped {len(data.skipped)} corrupt chunk(s) in {self.data_dir}")
         if self.initial_parameters is not None:
             self._set_weights(self.initial_parameters)
         #: the first weights, which ``reinit`` returns to (a flat tensor: SB3 saves and restores it)
         self._first_weights = th.nn.utils.parameters_to_vector(self.policy.parameters()).detach().clone()
+
+    @property
+    def _row_iteration(self) -> int:
+        """The iteration number stored with the rows collected now (the refit they first feed)."""
+        return self.n_refits + self.iteration_offset
 
     def _set_weights(self, weights: dict[str, th.Tensor] | np.ndarray | list[float]) -> None:
         if isinstance(weights, dict):
@@ -348,36 +373,57 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
                 f"this {name} has no env to learn on (it was loaded without one): "
                 f"pass it, {name}.load(path, env=env), or call model.set_env(env)"
             )
+        total_timesteps, n_iterations = check_budget(total_timesteps, n_iterations)
         if total_timesteps is None and n_iterations is None:
             n_iterations = self.default_iterations
         budget = total_timesteps if total_timesteps is not None else self._estimated_steps(n_iterations or 0)
-        if reset_num_timesteps or self._last_obs is None or not self.replay_buffer.episodes:
-            # the env is about to be reset: episodes still open are kept, as truncated
-            self.replay_buffer.start_episodes(self.env.num_envs, (self.label_steps, self.settled_steps), self.n_refits)
-        total_timesteps, callback = self._setup_learn(
-            budget, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
-        )
-        callback.on_training_start(locals(), globals())
+        data = self.replay_buffer.data
+        if data is not None:
+            data.lock()  # one writer per data_dir, from before the first step to the end of learn()
         try:
-            self._validation = self._validation or self._collect_validation_set()
-            self._validate()  # theta_1 is a candidate too
-            if self.n_refits == 0 and self.replay_buffer.size() > 0:  # resumed data: fit it first
-                self.train(self._gradient_steps(self.replay_buffer.size()), self.batch_size)
-                self._validate()
-            demonstrate = self.n_refits == 0 and self.n_demo_episodes > 0
-            if not demonstrate or self._iterate(callback, log_interval, demonstration=True):
-                iterations = 0
-                while (self.num_timesteps < total_timesteps) if n_iterations is None else (iterations < n_iterations):
-                    step_budget = total_timesteps if n_iterations is None else None
-                    if not self._iterate(callback, log_interval, total_timesteps=step_budget):
-                        break
-                    iterations += 1
+            if reset_num_timesteps or self._last_obs is None or not self.replay_buffer.episodes:
+                # the env is about to be reset: episodes still open are kept, as truncated
+                labeler = (self.label_steps, self.settled_steps)
+                self.replay_buffer.start_episodes(self.env.num_envs, labeler, self._row_iteration)
+            total_timesteps, callback = self._setup_learn(
+                budget, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
+            )
+            callback.on_training_start(locals(), globals())
+            self._algorithm_1(callback, log_interval, total_timesteps, n_iterations)
         finally:
             self._set_mode("monitor")
+            self.close()
         if self.keep_best and self._best is not None:
             self.policy.load_state_dict(self._best[1])
         callback.on_training_end()
         return self
+
+    def _algorithm_1(
+        self, callback: BaseCallback, log_interval: int, total_timesteps: int, n_iterations: int | None
+    ) -> None:
+        """Demonstrate, then iterate (collect, label, aggregate, refit, validate) until the budget ends."""
+        data = self.replay_buffer.data
+        if data is not None and data.skipped:
+            self.logger.record("data/skipped_chunks", len(data.skipped))
+        self._validation = self._validation or self._collect_validation_set()
+        self._validate()  # theta_1 is a candidate too
+        if self.n_refits == 0 and self.replay_buffer.size() > 0:  # resumed data: fit it first
+            self.train(self._gradient_steps(self.replay_buffer.size()), self.batch_size)
+            self._validate()
+        demonstrate = self.n_refits == 0 and self.n_demo_episodes > 0
+        if demonstrate and not self._iterate(callback, log_interval, demonstration=True):
+            return
+        iterations = 0
+        while (self.num_timesteps < total_timesteps) if n_iterations is None else (iterations < n_iterations):
+            step_budget = total_timesteps if n_iterations is None else None
+            if not self._iterate(callback, log_interval, total_timesteps=step_budget):
+                return
+            iterations += 1
+
+    def close(self) -> None:
+        """Release the ``data_dir`` writer lock (``learn()`` does when it returns or raises)."""
+        if self.replay_buffer is not None and self.replay_buffer.data is not None:
+            self.replay_buffer.data.unlock()
 
     def _iterate(
         self,
@@ -480,7 +526,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
                         and not info.get("TimeLimit.truncated", False)
                         and not info.get("is_success", False)
                     )
-                    self.closed_episodes.append(replay_buffer.close_episode(i, failed, self.n_refits))
+                    self.closed_episodes.append(replay_buffer.close_episode(i, failed, self._row_iteration))
                     stats.episodes += 1
                     self._episode_num += 1
                     if demonstrating[i]:
@@ -490,7 +536,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
                         if not demonstrating[i]:
                             self._set_mode(self.wrapper_mode, [i])
                 elif settle_each_step:
-                    replay_buffer.settle(i, self.n_refits)
+                    replay_buffer.settle(i, self._row_iteration)
             self._last_obs = new_obs  # type: ignore[assignment]
             if self.online and not demonstration:
                 self.train(self._gradient_steps(1), self.batch_size)
@@ -521,7 +567,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         if not hasattr(self, "_logger"):  # a refit outside learn(), e.g. on loaded data
             self.set_logger(configure_logger(self.verbose, None, "", reset_num_timesteps=False))
         buffer = self.replay_buffer
-        iteration = None if self.aggregate else self.n_refits
+        iteration = None if self.aggregate else self._row_iteration
         if self.reinit:
             # a copy: the parameters become views of the vector, which the refit then changes
             th.nn.utils.vector_to_parameters(self._first_weights.clone(), self.policy.parameters())
@@ -633,7 +679,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         }
         self.history.append(record)
         # the exact objective on the data of the last refit, once per iteration
-        fitted = None if self.aggregate else self.n_refits - 1
+        fitted = None if self.aggregate else self._row_iteration - 1
         final = self.evaluate_objective(fitted)
         counts = self.replay_buffer.label_counts(fitted)
         self.logger.record("train/loss", final.loss.item())
@@ -685,6 +731,52 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         """
         return self.policy.predict(observation, state, episode_start, deterministic, action_masks=action_masks)
 
+    def save(
+        self,
+        path: str | os.PathLike | io.BufferedIOBase,
+        exclude: Iterable[str] | None = None,
+        include: Iterable[str] | None = None,
+    ) -> None:
+        """SB3's ``save``, atomically: a crash (even SIGKILL) leaves the old zip or the new one.
+
+        Model zips hold pickled objects: load them only from sources you trust.
+
+        :param path: the file (``.zip`` added when it has no suffix, as SB3 does) or a binary file object
+        :param exclude: attributes to leave out besides the default ones
+        :param include: attributes to save although excluded by default
+        """
+        if isinstance(path, io.BufferedIOBase):
+            super().save(path, exclude, include)
+            return
+        target = Path(path)
+        if not target.suffix:
+            target = target.with_suffix(".zip")
+        atomic_write(target, lambda f: super(InterventionAlgorithm, self).save(f, exclude, include))
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfInterventionAlgorithm],
+        path: str | os.PathLike | io.BufferedIOBase,
+        env: GymEnv | str | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfInterventionAlgorithm:
+        """SB3's ``load``, refusing a zip saved by another class (naming it and the ``load`` to use).
+
+        :param path: the model's zip (a pickle: load only from sources you trust)
+        :param env: the env to learn on, as the constructor accepts it (None: predict only)
+        :param device: torch device
+        :param custom_objects: objects to use instead of the saved ones (SB3's)
+        :param print_system_info: print the saving and the current system's info
+        :param force_reset: reset the env before the next ``learn``
+        :param kwargs: attributes to change after loading
+        """
+        check_saved_class(path, cls)
+        return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)  # type: ignore[arg-type]
+
     def save_replay_buffer(self, path: str | os.PathLike) -> None:  # type: ignore[override]
         """Save the aggregated, labelled data (only the filled rows), atomically."""
         atomic_pickle(self.replay_buffer, path)
@@ -696,9 +788,18 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         :param path: the ``.pkl`` file
         :param truncate_last_traj: unused (episodes are stored closed)
         """
+        data = self.replay_buffer.data
         super().load_replay_buffer(path, truncate_last_traj)
-        if self.data_dir is not None:
-            self.replay_buffer.directory = Path(self.data_dir)
+        loaded = self.replay_buffer
+        for name, space, ours in (
+            ("observation", loaded.observation_space, self.observation_space),
+            ("action", loaded.action_space, self.action_space),
+        ):
+            if describe_space(space) != describe_space(ours):
+                raise ValueError(
+                    f"{path} holds rows of another env: its {name} space is {space}, this model's is {ours}"
+                )
+        loaded.data = data
 
 
 def _init_parameters(cls: type) -> set[str]:

@@ -16,12 +16,10 @@ from __future__ import annotations
 
 import math
 import os
-import pickle
-import tempfile
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
@@ -29,9 +27,19 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.preprocessing import get_obs_shape
 
+from sb3_eil.common.data_dir import DataDir
+from sb3_eil.common.files import atomic_pickle
 from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
 
-FIELDS = ("actions", "learner_actions", "expert_actions", "labels", "iterations")
+#: the labelled-row fields besides the observations, and their dtypes
+ROW_DTYPES = {
+    "actions": np.int64,
+    "learner_actions": np.int64,
+    "expert_actions": np.int64,
+    "labels": np.uint8,
+    "iterations": np.int32,
+}
+FIELDS = tuple(ROW_DTYPES)
 #: rows per storage block (the last block grows up to this size)
 BLOCK_ROWS = 65_536
 #: the last block's capacity grows by this factor (bounds the memory held beyond the rows' bytes)
@@ -121,8 +129,8 @@ class InterventionBuffer(ReplayBuffer):
         self._iteration_rows: dict[int, list[list[int]]] = {}
         self._iteration_counts: dict[int, np.ndarray] = {}
         self._counts = np.zeros(3, dtype=np.int64)
-        self.n_chunks = 0
-        self.directory: Path | None = None
+        #: where each aggregated chunk of rows is also written (``data_dir``), or ``None``
+        self.data: DataDir | None = None
         self.pos = 0
         # run-time state (not pickled): the open episodes and the algorithm's labelling
         self.episodes: list[OpenEpisode] = []
@@ -234,19 +242,15 @@ class InterventionBuffer(ReplayBuffer):
             name: np.asarray(obs[name[4:] if name.startswith("obs:") else ""], dtype=space.dtype)[keep]
             for name, space in self.obs_fields.items()
         }
-        rows |= {
-            "actions": np.asarray(actions, dtype=np.int64)[keep],
-            "learner_actions": np.asarray(learner_actions, dtype=np.int64)[keep],
-            "expert_actions": np.asarray(expert_actions, dtype=np.int64)[keep],
-            "labels": np.asarray(labels, dtype=np.uint8)[keep],
-            "iterations": np.full(n, iteration, dtype=np.int32),
-        }
+        given = {"actions": actions, "learner_actions": learner_actions, "expert_actions": expert_actions}
+        rows |= {name: np.asarray(value, dtype=ROW_DTYPES[name])[keep] for name, value in given.items()}
+        rows["labels"] = np.asarray(labels, dtype=np.uint8)[keep]
+        rows["iterations"] = np.full(n, iteration, dtype=np.int32)
         if action_masks is not None:
             rows["action_masks"] = np.asarray(action_masks, dtype=bool)[keep]
         self._append(rows)
-        if self.directory is not None:
-            atomic_write(self.directory / f"chunk_{self.n_chunks:08d}.npz", lambda f: np.savez(f, **rows))
-        self.n_chunks += 1
+        if self.data is not None:
+            self.data.write(rows)
 
     def _append(self, rows: dict[str, np.ndarray]) -> None:
         masked = "action_masks" in rows
@@ -297,21 +301,24 @@ class InterventionBuffer(ReplayBuffer):
                 else:
                     ranges.append([first, stop])
 
-    def attach(self, directory: str | os.PathLike) -> int:
-        """Persist every chunk added from now on to ``directory`` (one ``.npz`` per closed episode,
-        written atomically), after loading the chunks already there: a killed run resumes with
-        everything it had closed. Returns the number of rows loaded.
+    def attach(self, data: DataDir) -> int:
+        """Persist every chunk added from now on to a data folder (one ``.npz`` per closed episode),
+        after loading the chunks already there: a killed run resumes with everything it had
+        closed. Returns the number of rows loaded.
 
-        :param directory: the data folder (created if missing)
+        :param data: the data folder
         """
-        self.directory = Path(directory)
-        self.directory.mkdir(parents=True, exist_ok=True)
+        self.data = data
         before = self.pos
-        for path in sorted(self.directory.glob("chunk_*.npz")):
-            with np.load(path) as data:
-                self._append({name: data[name] for name in data.files})
-            self.n_chunks += 1
+        fields = {name: (tuple(get_obs_shape(space)), space.dtype) for name, space in self.obs_fields.items()}
+        fields |= {name: ((), dtype) for name, dtype in ROW_DTYPES.items()}
+        for rows in data.read(fields, self.n_actions):  # type: ignore[arg-type]
+            self._append(rows)
         return self.pos - before
+
+    def max_iteration(self) -> int:
+        """The highest iteration number stored (-1 when empty)."""
+        return max(self._iteration_rows, default=-1)
 
     @property
     def fields(self) -> tuple[str, ...]:
@@ -330,7 +337,7 @@ class InterventionBuffer(ReplayBuffer):
             space = self.obs_fields[name]
             return np.zeros((0, *get_obs_shape(space)), dtype=space.dtype)  # type: ignore[misc]
         shape = (self.n_actions,) if name == "action_masks" else ()
-        dtype = {"labels": np.uint8, "action_masks": bool, "iterations": np.int32}.get(name, np.int64)
+        dtype = ROW_DTYPES.get(name, np.bool_)
         return np.zeros((0, *shape), dtype=dtype)
 
     def _filled_blocks(self, name: str) -> list[np.ndarray]:
@@ -437,7 +444,7 @@ class InterventionBuffer(ReplayBuffer):
         # only the filled rows are written (views: pickling copies nothing more)
         state["_blocks"] = {name: self._filled_blocks(name) for name in self._blocks}
         # a saved buffer is detached: a model that loads it never writes into this data_dir
-        state["directory"] = None
+        state["data"] = None
         state["episodes"] = []
         state["_labeler"] = None
         return state
@@ -449,25 +456,3 @@ class InterventionBuffer(ReplayBuffer):
 
 def _row_bytes(blocks: list[np.ndarray]) -> int:
     return blocks[0].itemsize * int(np.prod(blocks[0].shape[1:], dtype=np.int64)) if blocks else 0
-
-
-def atomic_write(path: Path, write: Callable[[BinaryIO], Any]) -> Path:
-    """Write a file through a temporary file renamed over ``path``: a crash never leaves half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-def atomic_pickle(obj: Any, path: str | os.PathLike) -> Path:
-    """Pickle ``obj`` to ``path`` atomically (``.pkl`` added when it has no suffix, as SB3 does)."""
-    target = Path(path)
-    if not target.suffix:
-        target = target.with_suffix(".pkl")
-    return atomic_write(target, lambda f: pickle.dump(obj, f, protocol=pickle.HIGHEST_PROTOCOL))

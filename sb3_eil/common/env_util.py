@@ -12,7 +12,9 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_eil.common.checks import check_policy_name
 from sb3_eil.experts.registry import expert_view, known_experts, make_env, make_expert
+from sb3_eil.wrappers.checks import check_discrete
 from sb3_eil.wrappers.intervention import InterventionWrapper
 
 
@@ -22,6 +24,8 @@ def split_policy_and_env(policy: Any, env: Any, policy_aliases: dict[str, type])
     The first argument is the env when it is a ``gym.Env`` / ``VecEnv``, or a string that is not
     a policy alias (an env id); otherwise it is the policy.
     """
+    if isinstance(policy, str):
+        check_policy_name(policy, policy_aliases, gym.registry)
     first_is_env = isinstance(policy, gym.Env | VecEnv) or (isinstance(policy, str) and policy not in policy_aliases)
     if first_is_env:
         if env is not None:
@@ -97,6 +101,7 @@ def check_action_space(action_space: spaces.Space, algorithm: str) -> None:
             "argmin_a Q(s, a) over a finite set. Discretise the controls into a library of motion "
             "primitives (as sb3_eil/RightTurn-v0 does) or a few fixed actions (as sb3_eil/CarRacingSteer-v0)"
         )
+    check_discrete(action_space, algorithm)
 
 
 def default_policy(observation_space: spaces.Space, metadata: dict[str, Any]) -> str:

@@ -115,6 +115,15 @@ class QPolicy(BasePolicy):
             actions = greedy(self(obs_tensor), masks).cpu().numpy()
         return (actions if vectorized else actions.squeeze(axis=0)), state
 
+    @property
+    def q_net_target(self) -> nn.Module:
+        # SB3's DQN.load reads this: say what the file is instead of a missing attribute
+        raise TypeError(
+            "this is an sb3_eil policy (a learned cost, no target network), not a DQN's: load the model with "
+            "the sb3_eil class that saved it, e.g. `from sb3_eil import EIL; EIL.load(path)` "
+            "(or HGDAgger, DAgger, BC)"
+        )
+
     def _get_constructor_parameters(self) -> dict[str, Any]:
         # everything the constructor was given, so that ``Policy.load(path)`` rebuilds the same
         # network for every alias (a custom features extractor included) before loading its weights

@@ -124,7 +124,7 @@ class CallableExpert(Expert):
     def cost(self, obs: Any, action: Any) -> float:
         if self.cost_fn is None:
             return super().cost(obs, action)
-        return float(self.cost_fn(obs, action))
+        return self.cost_fn(obs, action)  # as given: the wrapper checks it is a number
 
     def __repr__(self) -> str:
         return f"CallableExpert({self.name})"

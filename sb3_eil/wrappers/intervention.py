@@ -10,6 +10,14 @@ import numpy as np
 from gymnasium import spaces
 
 from sb3_eil.experts.base import Expert
+from sb3_eil.wrappers.checks import (
+    check_cost,
+    check_discrete,
+    check_expert_action,
+    check_gate,
+    check_mask,
+    check_observation,
+)
 from sb3_eil.wrappers.gates import Gate, ThresholdGate
 
 MODES = ("gated", "label", "expert", "monitor")
@@ -65,6 +73,7 @@ class InterventionWrapper(gym.Wrapper):
         beta: float = 0.0,
     ) -> None:
         super().__init__(env)
+        check_discrete(env.action_space, "InterventionWrapper")
         if not isinstance(expert, Expert):
             raise TypeError(
                 f"expert must be an sb3_eil.experts.Expert, got {type(expert).__name__}; "
@@ -136,6 +145,7 @@ class InterventionWrapper(gym.Wrapper):
     # -- gymnasium API -------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
+        check_observation(obs, self.total_steps, "reset")
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         if self.gate is not None:
@@ -149,14 +159,18 @@ class InterventionWrapper(gym.Wrapper):
         if self._obs is None:
             raise RuntimeError("InterventionWrapper.step() called before reset()")
         learner_action = self._normalise(action)
-        mask = np.asarray(self.env.get_wrapper_attr("action_masks")(), dtype=bool) if self._has_masks else None
+        step = self.total_steps
+        mask = None
+        if self._has_masks:
+            raw_mask = np.asarray(self.env.get_wrapper_attr("action_masks")(), dtype=bool)
+            mask = check_mask(raw_mask, int(self.action_space.n), step)  # type: ignore[attr-defined]
         view = self.expert_obs(self.env) if self.expert_obs is not None else self._obs
         expert_action = self._expert_action(view, mask)
-        cost = self.expert.cost(view, learner_action) if self.expert.has_cost else None
+        cost = check_cost(self.expert.cost(view, learner_action), step, self.expert) if self.expert.has_cost else None
 
         was_in_control = self._in_control
         if self._mode in ("gated", "monitor") and self.gate is not None:
-            self._in_control = self.gate(was_in_control, cost)
+            self._in_control = check_gate(self.gate(was_in_control, cost), step, self.gate)
         intervened = {
             "gated": self._in_control,
             "monitor": False,
@@ -169,6 +183,7 @@ class InterventionWrapper(gym.Wrapper):
 
         executed = expert_action if intervened else learner_action
         obs, reward, terminated, truncated, info = self.env.step(executed)
+        check_observation(obs, step + 1, "step")
         self._obs = obs
         self.total_steps += 1
         self.expert_samples += int(expert_sample)
@@ -202,9 +217,10 @@ class InterventionWrapper(gym.Wrapper):
         action = self._normalise(raw)
         if not self.action_space.contains(action):
             raise ValueError(
-                f"expert {self.expert!r} returned action {raw!r}, which is not in the env's action "
-                f"space {self.action_space}: make its act(obs) return an element of that space"
+                f"step {self.total_steps}: expert {self.expert!r} returned action {raw!r}, which is not in the "
+                f"env's action space {self.action_space}: make its act(obs) return an element of that space"
             )
+        check_expert_action(action, mask, self.total_steps, self.expert)
         return action
 
 

@@ -1,0 +1,99 @@
+"""Checks of what users hand the algorithms: budgets, saved files, policy names.
+
+Each refuses bad input with an error that names the problem and the fix; the loop in
+``base.py`` calls them, so it stays free of input handling.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import numbers
+import os
+import zipfile
+from difflib import get_close_matches
+from typing import Any
+
+import numpy as np
+
+
+def check_budget(total_timesteps: Any, n_iterations: Any) -> tuple[int | None, int | None]:
+    """``learn``'s budgets: at most one of them, whole numbers; ``total_timesteps >= 1``,
+    ``n_iterations >= 0`` (0: only the demonstration, or the fit of resumed data).
+
+    :return: the budgets as ints (``1e4`` is read as ``10000``)
+    """
+    if total_timesteps is not None and n_iterations is not None:
+        raise ValueError(
+            f"learn() got both total_timesteps={total_timesteps!r} and n_iterations={n_iterations!r}: give one budget"
+        )
+    return _whole(total_timesteps, "total_timesteps", "env steps", 1), _whole(
+        n_iterations, "n_iterations", "iterations", 0
+    )
+
+
+def _whole(value: Any, name: str, unit: str, least: int) -> int | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(value) or value != int(value):
+        raise TypeError(f"{name}={value!r} is not a whole number of {unit}: pass an int, e.g. {name}=20")
+    if value < least:
+        raise ValueError(f"{name}={value!r}: learn() needs at least {least} {unit}")
+    return int(value)
+
+
+def saved_class(path: str | os.PathLike | io.BufferedIOBase) -> tuple[str | None, str]:
+    """Which class saved an SB3 zip: ``(sb3_eil algorithm name or None, a description)``.
+
+    Reads the zip's ``data`` entry only (no weights, nothing unpickled).
+    """
+    try:
+        if isinstance(path, io.BufferedIOBase):
+            start = path.tell()
+            with zipfile.ZipFile(path) as archive:
+                text = archive.read("data")
+            path.seek(start)
+        else:
+            name = os.fspath(path)
+            if not os.path.exists(name) and os.path.exists(name + ".zip"):
+                name += ".zip"
+            with zipfile.ZipFile(name) as archive:
+                text = archive.read("data")
+        data = json.loads(text)
+    except FileNotFoundError:
+        raise
+    except (zipfile.BadZipFile, KeyError, ValueError, OSError) as error:
+        raise ValueError(f"{path} is not a model saved by Stable-Baselines3 ({error}): pass a model's .zip") from None
+    ours = data.get("algorithm_name")
+    if isinstance(ours, str):
+        return ours, f"sb3_eil's {ours}"
+    policy = data.get("policy_class", {})
+    module = policy.get("__module__", "") if isinstance(policy, dict) else ""
+    parts = module.split(".")
+    library = parts[0] or "an unknown library"
+    algorithm = parts[1].upper() if len(parts) > 2 else "an algorithm"
+    return None, f"{library}'s {algorithm} (its policy is {module}.{policy.get('__qualname__', '?')})"
+
+
+def check_saved_class(path: str | os.PathLike | io.BufferedIOBase, cls: type) -> None:
+    """Refuse to load a zip saved by another class, naming the class and the ``load`` to use."""
+    ours, described = saved_class(path)
+    if ours == cls.__name__:
+        return
+    if ours is not None:
+        raise ValueError(f"{path} was saved by {described}: load it with sb3_eil.{ours}.load(path)")
+    library, _, _ = described.partition("'s ")
+    algorithm = described.partition("'s ")[2].split(" ")[0]
+    raise ValueError(f"{path} was saved by {described}, not by sb3_eil: load it with {library}.{algorithm}.load(path)")
+
+
+def check_policy_name(name: str, aliases: dict[str, Any], registry: Any) -> None:
+    """A string that is neither a policy alias nor a registered env id, but looks like an alias, is a typo."""
+    if name in aliases or name in registry:
+        return
+    close = get_close_matches(name, list(aliases), n=1, cutoff=0.8)
+    if close:
+        raise ValueError(
+            f"{name!r} is neither a policy alias nor a registered env id: did you mean {close[0]!r}? "
+            f"(aliases: {', '.join(aliases)})"
+        )

@@ -1,0 +1,86 @@
+"""What the ``InterventionWrapper`` checks at every step, with errors that name the step and the culprit.
+
+Bad values here would not crash: a NaN observation or cost turns the learner's parameters into
+NaN and the run goes on looking fine; a gate that returns a string is always "true". So each is
+refused at the step it happens, naming the step and the env, expert or gate responsible.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+
+def check_discrete(action_space: spaces.Space, who: str) -> None:
+    """The algorithms rank actions ``0 .. n-1``: a ``Discrete(n, start != 0)`` space is refused."""
+    if isinstance(action_space, spaces.Discrete) and int(action_space.start) != 0:
+        raise ValueError(
+            f"{who} needs actions 0 .. n-1, got {action_space} (start={int(action_space.start)}): "
+            "shift them, e.g. with a gymnasium.ActionWrapper returning action + start"
+        )
+
+
+def check_observation(obs: Any, step: int, where: str) -> None:
+    """Refuse NaN and inf in (float parts of) an observation."""
+    parts = obs.items() if isinstance(obs, dict) else [("", obs)]
+    for key, value in parts:
+        array = np.asarray(value)
+        if np.issubdtype(array.dtype, np.floating) and not np.isfinite(array).all():
+            bad = "NaN" if np.isnan(array).any() else "inf"
+            name = f" (key {key!r})" if key else ""
+            raise ValueError(
+                f"step {step}: the env's {where} observation{name} holds {bad}: the learner's parameters would "
+                "become NaN. Fix the env, or clip/replace the values in an ObservationWrapper"
+            )
+
+
+def check_cost(cost: Any, step: int, expert: Any) -> float:
+    """An expert's cost is a real number, not NaN (``+-inf`` is allowed: always / never take over)."""
+    if isinstance(cost, np.ndarray) and cost.size == 1:
+        cost = cost.reshape(()).item()
+    if isinstance(cost, bool) or not isinstance(cost, numbers.Real):
+        raise TypeError(
+            f"step {step}: expert {expert!r} returned cost {cost!r} ({type(cost).__name__}): "
+            "cost(obs, action) must return a float (higher is worse)"
+        )
+    if math.isnan(cost):
+        raise ValueError(f"step {step}: expert {expert!r} returned a NaN cost: cost(obs, action) must be a number")
+    return float(cost)
+
+
+def check_gate(decision: Any, step: int, gate: Any) -> bool:
+    """A gate decides with a bool (a string or a number would silently count as true)."""
+    if not isinstance(decision, bool | np.bool_):
+        raise TypeError(
+            f"step {step}: gate {gate!r} returned {decision!r} ({type(decision).__name__}): "
+            "a gate's __call__(in_control, cost) must return True (the expert is in control) or False"
+        )
+    return bool(decision)
+
+
+def check_mask(mask: np.ndarray, n_actions: int, step: int) -> np.ndarray:
+    """An action mask has one entry per action and at least one available action."""
+    if mask.shape != (n_actions,):
+        raise ValueError(
+            f"step {step}: the env's action_masks() has shape {mask.shape}, the action space has {n_actions} "
+            f"actions: return a boolean array of shape ({n_actions},)"
+        )
+    if not mask.any():
+        raise ValueError(
+            f"step {step}: the env's action_masks() marks every action unavailable: at least one must be "
+            "available (True) in every state"
+        )
+    return mask
+
+
+def check_expert_action(action: int, mask: np.ndarray | None, step: int, expert: Any) -> None:
+    """An expert never chooses an action the env marks unavailable."""
+    if mask is not None and not mask[action]:
+        raise ValueError(
+            f"step {step}: expert {expert!r} chose action {action}, which the env's action_masks() marks "
+            "unavailable: override act_masked(obs, action_mask) to choose among the available actions"
+        )
