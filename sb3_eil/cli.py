@@ -25,9 +25,12 @@ from __future__ import annotations
 import argparse
 import difflib
 import importlib
+import pickle
 import random
 import re
 import shutil
+import signal
+import zipfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
@@ -48,12 +51,15 @@ from sb3_eil.common.policies import ActionFeaturePolicy
 from sb3_eil.config import (
     CONFIG_DIR,
     ConfigError,
+    Origins,
     RunConfig,
     load_yaml,
     make_callbacks,
+    override,
     parse_overrides,
     prepare,
     read_entry,
+    read_yaml,
     wrapper_chain,
 )
 from sb3_eil.envs.driving import FEATURE_NAMES, PrimitiveDrivingEnv
@@ -192,6 +198,9 @@ def env_name(env_id: str) -> str:
     return env_id.replace("/", "-")
 
 
+#: The exit status after Ctrl-C (128 + SIGINT, as shells report it).
+INTERRUPTED = 128 + signal.SIGINT
+
 #: rl_zoo3's names in a run folder: checkpoints ``rl_model_<steps>_steps.zip``, the best evaluated model.
 CHECKPOINT_PREFIX = "rl_model"
 BEST_MODEL = "best_model.zip"
@@ -238,16 +247,29 @@ def ensure_registered(env_id: str, packages: Sequence[str] = ()) -> None:
         )
 
 
-def _entry(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
-    """The config entry for the run and where it came from (file and env id)."""
+def _entry(args: argparse.Namespace) -> tuple[dict[str, Any], Origins, str]:
+    """The run's entry as ``sb3-eil train`` uses it: the file's (or the defaults), with the
+    command line's overrides; where each value was written; where the entry came from."""
     if args.conf_file:
-        return read_entry(args.conf_file, args.env), f"{args.conf_file} [{args.env}]"
-    path = CONFIG_DIR / f"{args.algo}.yml"
-    content = load_yaml(path) if path.is_file() else None
-    if isinstance(content, dict) and args.env in content:
-        return read_entry(path, args.env), f"{path} [{args.env}]"
-    print(f"no entry for {args.env} in {path}: the algorithm's defaults and the env's default expert")
-    return {}, f"defaults [{args.env}]"
+        (entry, origins), where = read_entry(args.conf_file, args.env), f"{args.conf_file} [{args.env}]"
+    else:
+        path = CONFIG_DIR / f"{args.algo}.yml"
+        content = load_yaml(path) if path.is_file() else None
+        if isinstance(content, dict) and args.env in content:
+            (entry, origins), where = read_entry(path, args.env), f"{path} [{args.env}]"
+        else:
+            print(f"no entry for {args.env} in {path}: the algorithm's defaults and the env's default expert")
+            entry, origins, where = {}, {}, f"defaults [{args.env}]"
+    overrides, override_origins = parse_overrides(args.hyperparams or [], "-params")
+    entry, origins = {**ENTRY_DEFAULTS, **entry, **overrides}, override(origins, override_origins)
+    if args.env_kwargs:
+        env_kwargs, env_origins = parse_overrides(args.env_kwargs, "--env-kwargs")
+        entry["env_kwargs"] = {**(entry.get("env_kwargs") or {}), **env_kwargs}
+        origins = override(origins, env_origins, ("env_kwargs",))
+    if args.n_timesteps > 0:
+        entry["n_timesteps"] = args.n_timesteps
+        origins = override(origins, {("n_timesteps",): f"-n {args.n_timesteps}"})
+    return entry, origins, where
 
 
 def make_env_fn(env_id: str, run: RunConfig) -> Callable[[], gym.Env]:
@@ -263,16 +285,17 @@ def make_env_fn(env_id: str, run: RunConfig) -> Callable[[], gym.Env]:
 
 # -- sb3-eil train -----------------------------------------------------------------------------------
 def train(args: argparse.Namespace) -> Path:
-    """Train ``--algo`` on ``--env`` from its config entry; return the run folder."""
+    """Train ``--algo`` on ``--env`` from its config entry; return the run folder.
+
+    Everything in the entry is checked, and its callbacks built, before the run folder is
+    created. Ctrl-C while learning saves the last iterate as the run's model (the config
+    record is already written), says where, and exits with status 130.
+    """
     algorithm = ALGOS[args.algo]
     ensure_registered(args.env, args.gym_packages)
-    entry, where = _entry(args)
-    entry = {**ENTRY_DEFAULTS, **entry, **parse_overrides(args.hyperparams or [])}
-    if args.env_kwargs:
-        entry["env_kwargs"] = {**(entry.get("env_kwargs") or {}), **parse_overrides(args.env_kwargs)}
-    if args.n_timesteps > 0:
-        entry["n_timesteps"] = args.n_timesteps
-    run = prepare(entry, algorithm, where)
+    entry, origins, where = _entry(args)
+    run = prepare(entry, algorithm, where, origins)
+    callbacks = make_callbacks(run.callback)
     seed = args.seed if args.seed >= 0 else random.randrange(2**31)
 
     name = env_name(args.env)
@@ -281,11 +304,9 @@ def train(args: argparse.Namespace) -> Path:
     )
     tensorboard_log = args.tensorboard_log or str(folder / "tensorboard")
     make_env = make_env_fn(args.env, run)
+    env = None
     try:
         env = make_vec_env(make_env, n_envs=run.n_envs, seed=seed, monitor_dir=str(folder))
-    except (KeyError, TypeError, ValueError, OSError, gym.error.Error) as error:
-        raise ConfigError(f"{where}: cannot build the env: {error}") from error
-    try:
         model = algorithm(
             env=env,
             tensorboard_log=tensorboard_log,
@@ -294,17 +315,18 @@ def train(args: argparse.Namespace) -> Path:
             device=args.device,
             **run.hyperparameters,
         )
-    except (TypeError, ValueError) as error:
-        env.close()
-        shutil.rmtree(folder)  # new, and only the monitor file in it: no run took place
-        raise ConfigError(f"{where}: {error}") from error
+    except (KeyError, TypeError, ValueError, OSError, gym.error.Error) as error:
+        if env is not None:
+            env.close()
+        shutil.rmtree(folder, ignore_errors=True)  # new, and only the monitor file in it: no run took place
+        raise ConfigError(f"{where}: {'cannot build the env: ' if env is None else ''}{error}") from error
     print(f"{'=' * 10} {args.env} {'=' * 10}\nSeed: {seed}\nConfig: {where}\nLog path: {folder}")
-    (folder / name).mkdir()
-    _write_yaml(folder / name / "config.yml", dict(sorted(run.record.items())))
+    config_path = folder / name / "config.yml"
+    config_path.parent.mkdir()
+    _write_yaml(config_path, dict(sorted(run.record.items())))
     _write_yaml(
         folder / name / "args.yml", {**vars(args), "seed": seed, "conf_file": where, "version": sb3_eil.__version__}
     )
-    callbacks = make_callbacks(run.callback)
     if args.save_freq > 0:  # as rl_zoo3: every save_freq env steps, all envs together
         callbacks.append(
             CheckpointCallback(
@@ -324,16 +346,28 @@ def train(args: argparse.Namespace) -> Path:
                 verbose=args.verbose,
             )
         )
-    model.learn(
-        total_timesteps=run.n_timesteps,
-        callback=callbacks,
-        tb_log_name=algorithm.__name__,
-        progress_bar=not args.no_progress,
-    )
     model_path = folder / f"{name}.zip"
+    try:
+        model.learn(
+            total_timesteps=run.n_timesteps,
+            callback=callbacks,
+            tb_log_name=algorithm.__name__,
+            progress_bar=not args.no_progress,
+        )
+    except KeyboardInterrupt:
+        # as rl_zoo3 on Ctrl-C: keep what was learned; a second Ctrl-C must not cut the save short
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        model.save(model_path)
+        env.close()
+        print(
+            f"\ninterrupted after {model.num_timesteps} env steps: the last iterate is saved in {model_path}, "
+            f"the config record in {config_path} (sb3-eil enjoy loads them)",
+            flush=True,
+        )
+        raise SystemExit(INTERRUPTED) from None
     model.save(model_path)
     env.close()
-    print(summary(model, make_env(), args.eval_episodes, seed + 2_000, model_path, folder / name / "config.yml"))
+    print(summary(model, make_env(), args.eval_episodes, seed + 2_000, model_path, config_path))
     return folder
 
 
@@ -434,18 +468,21 @@ def enjoy(args: argparse.Namespace) -> None:
     if not model_path.is_file():
         raise ConfigError(f"no model at {model_path}")
     try:
-        entry = load_yaml(config_path) if config_path.is_file() else {}
+        model = algorithm.load(model_path, device=args.device)
+    except (ValueError, KeyError, EOFError, pickle.UnpicklingError, zipfile.BadZipFile) as error:
+        raise ConfigError(f"cannot load {model_path} with {algorithm.__name__}.load: {error}") from error
+    try:
+        entry, origins = read_yaml(config_path) if config_path.is_file() else ({}, {})
     except ConfigError as error:
         raise ConfigError(
             f"{error}; a run of `python -m sb3_eil.zoo train` replays with `python -m sb3_eil.zoo enjoy`"
         ) from error
     if not isinstance(entry, dict):
         raise ConfigError(f"{config_path}: expected a mapping of hyperparameters")
-    run = prepare({**ENTRY_DEFAULTS, **entry}, algorithm, str(config_path))
+    run = prepare({**ENTRY_DEFAULTS, **entry}, algorithm, str(config_path), origins)
     env = make_env_fn(args.env, run)()
     if not has_wrapper_attr(env, "set_mode"):
         env = InterventionWrapper(env, make_expert(args.env), mode="monitor")
-    model = algorithm.load(model_path, device=args.device)
     print(f"Loading {model_path}")
     result = run_alone(model, env, args.seed, args.n_timesteps, args.n_episodes)
     env.close()
@@ -522,7 +559,7 @@ def _add_demo(commands: Any) -> None:
     )
     run.add_argument("--algo", choices=sorted(ALGOS), default="eil")
     run.add_argument("--env", default="sb3_eil/RightTurn-v0", help="an env id with a default expert")
-    run.add_argument("--iterations", type=at_least(0), default=EIL.default_iterations, help="after the demonstration")
+    run.add_argument("--iterations", type=at_least(1), default=EIL.default_iterations, help="after the demonstration")
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--eval-episodes", type=at_least(1), default=5, help="episodes of the learner alone at the end")
     _add_num_threads(run)
@@ -646,6 +683,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         COMMANDS[args.command](args)
     except ConfigError as error:
         parser.exit(2, f"sb3-eil {args.command}: error: {error}\n")
+    except KeyboardInterrupt:  # outside train's learning, where it saves the model first
+        parser.exit(INTERRUPTED, f"\nsb3-eil {args.command}: interrupted\n")
 
 
 if __name__ == "__main__":

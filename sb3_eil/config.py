@@ -13,33 +13,45 @@ A file maps env ids to entries (rl-baselines3-zoo's format)::
 
 The rules, unlike rl_zoo3's own reader (which ``eval``s some strings):
 
-- the file is read with ``yaml.safe_load``: no Python tags, and a file that does not parse is
-  reported with its line and column; anchors and ``<<`` merge keys work (the safe loader
-  resolves them), so entries that repeat another write ``<<: *name`` and their differences;
-- objects are named, never evaluated: a string of the form ``package.module:attr`` (``attr`` may
-  be dotted, ``DQNExpert.load``) is imported; ``env_wrapper`` and ``callback`` names may also
-  use rl-zoo's dotted form ``package.module.attr``;
+- the file is read with PyYAML's safe loader: no Python tags; the document is composed first
+  and refused, before any Python object is built, when its aliases expand it beyond
+  :data:`MAX_NODES` nodes or nest deeper than :data:`MAX_ALIAS_DEPTH` (a "billion laughs" file);
+  anchors and ``<<`` merge keys work, so entries that repeat another write ``<<: *name`` and
+  their differences; a file that does not parse is reported with its line and column;
+- objects are named, never evaluated, and a name resolves only to the kind its key expects
+  (:data:`KINDS`): a subclass of the kind's base class, or a factory the package registers as
+  building one (:data:`FACTORIES`), checked before anything is called. Names are
+  ``package.module:attr`` (``attr`` may be dotted, ``DQNExpert.load``) or rl-zoo's
+  ``package.module.attr``; they are read at the top-level keys ``env_wrapper``, ``callback`` and
+  ``policy``, and, at any depth, at the keys of :data:`NESTED` (``expert``, ``gate``,
+  ``expert_obs``, ``activation_fn``, ``optimizer_class``, ``features_extractor_class``); a
+  ``package.module:attr`` string anywhere else is refused;
 - every key must be a run key (:data:`RUN_KEYS`) or a keyword argument of the algorithm's
-  constructor; unknown keys are rejected with the list of valid ones.
+  constructor; unknown keys are rejected with the list of valid ones; numbers are checked
+  (:mod:`sb3_eil.config_checks`), and NaN is refused anywhere;
+- every refusal names the key and where it was written: the file's line and column, or the
+  command-line flag.
 """
 
 from __future__ import annotations
 
 import difflib
 import importlib
-import math
+import inspect
 import os
 import re
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import gymnasium as gym
 import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import LinearSchedule
+
+from sb3_eil.config_checks import RULES, find_nan
 
 if TYPE_CHECKING:
     from sb3_eil.common.base import InterventionAlgorithm
@@ -60,44 +72,152 @@ RESERVED = {
 }
 #: ``package.module:attr`` (``attr`` may be dotted).
 OBJECT_NAME = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z_]\w*)*$")
-#: rl-zoo's dotted form, ``package.module.attr``: accepted for ``env_wrapper`` and ``callback``.
+#: rl-zoo's dotted form, ``package.module.attr``.
 DOTTED_NAME = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)+$")
+#: The most nodes a document may have once its aliases are expanded (the shipped files: a few
+#: hundred), and the deepest chain of aliases within aliases (theirs: 1).
+MAX_NODES = 10_000
+MAX_ALIAS_DEPTH = 10
+#: Where each value of an entry was written: its path of keys and list indices -> ``file:line:column``
+#: (or the command-line flag that set it).
+Origins = dict[tuple[Any, ...], str]
 
 
 class ConfigError(ValueError):
     """A hyperparameter file or override that cannot be used, with where and why."""
 
 
-def load_yaml(path: str | os.PathLike) -> Any:
-    """Read a YAML file with the safe loader.
+# -- reading YAML ------------------------------------------------------------------------------------
+def _position(name: str, mark: yaml.Mark | None) -> str:
+    return f"{name}:{mark.line + 1}:{mark.column + 1}" if mark is not None else name
+
+
+def check_expansion(root: yaml.Node, name: str) -> None:
+    """Refuse a composed document whose aliases expand it beyond :data:`MAX_NODES` nodes, nest
+    deeper than :data:`MAX_ALIAS_DEPTH`, or refer to themselves.
+
+    Each node is visited once (an alias is the node it names, met again), so this takes time in
+    the size of the file, not of its expansion.
+
+    :param root: the composed document
+    :param name: the file (or flag), for messages
+    :raises ConfigError: naming the line and column of the node that expands too far
+    """
+    done: dict[int, tuple[int, int]] = {}  # node -> (nodes once expanded, alias depth)
+    open_: set[int] = set()
+
+    def visit(node: yaml.Node) -> tuple[int, int]:
+        open_.add(id(node))
+        if isinstance(node, yaml.SequenceNode):
+            children = node.value
+        elif isinstance(node, yaml.MappingNode):
+            children = [child for pair in node.value for child in pair]
+        else:
+            children = []
+        count, depth = 1, 0
+        for child in children:
+            if id(child) in open_:
+                raise ConfigError(f"{_position(name, child.start_mark)}: an alias refers to itself (a recursive alias)")
+            # met before: an alias (anchors come first in document order)
+            child_count, child_depth = (
+                (done[id(child)][0], done[id(child)][1] + 1) if id(child) in done else visit(child)
+            )
+            count, depth = count + child_count, max(depth, child_depth)
+            if count > MAX_NODES:
+                raise ConfigError(
+                    f"{_position(name, node.start_mark)}: the aliases expand this value to more than {MAX_NODES:,} "
+                    "nodes (a YAML alias bomb?); a config needs far fewer"
+                )
+            if depth > MAX_ALIAS_DEPTH:
+                raise ConfigError(
+                    f"{_position(name, node.start_mark)}: aliases nest more than {MAX_ALIAS_DEPTH} deep here "
+                    "(a YAML alias bomb?); a config needs far fewer"
+                )
+        open_.discard(id(node))
+        done[id(node)] = count, depth
+        return count, depth
+
+    visit(root)
+
+
+def _record_origins(
+    loader: yaml.SafeLoader, node: yaml.Node, path: tuple[Any, ...], name: str, origins: Origins
+) -> None:
+    """Each value's position under ``path`` (after construction: merge keys are flattened by then)."""
+    origins[path] = _position(name, node.start_mark)
+    if isinstance(node, yaml.SequenceNode):
+        for index, child in enumerate(node.value):
+            _record_origins(loader, child, (*path, index), name, origins)
+    elif isinstance(node, yaml.MappingNode):
+        for key_node, value_node in node.value:  # in order: a repeated key's last value is the one kept
+            if isinstance(key_node, yaml.ScalarNode):
+                _record_origins(loader, value_node, (*path, loader.construct_object(key_node)), name, origins)
+
+
+def parse_yaml(stream: str | IO[str], name: str, what: str = "the config file") -> tuple[Any, Origins]:
+    """A YAML document read safely, and where each of its values was written.
+
+    :param stream: the text or an open file
+    :param name: the file (or flag), for messages and origins
+    :param what: what the text is, for messages
+    :raises ConfigError: when it does not parse (with the 1-based line and column), uses a
+        Python tag, or expands too far through its aliases (:func:`check_expansion`)
+    """
+    loader = yaml.SafeLoader(stream)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None, {}
+        check_expansion(node, name)
+        data = loader.construct_document(node)
+        origins: Origins = {}
+        _record_origins(loader, node, (), name, origins)
+        return data, origins
+    except yaml.MarkedYAMLError as error:
+        mark = error.problem_mark or error.context_mark
+        problem = ": ".join(part for part in (error.context, error.problem) if part)
+        if isinstance(error, yaml.constructor.ConstructorError):
+            problem += " (the file is read with YAML's safe loader: Python tags are refused)"
+        raise ConfigError(f"{_position(name, mark)}: {what} does not parse: {problem}") from error
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{name}: {what} does not parse: {error}") from error
+    except RecursionError as error:
+        raise ConfigError(f"{name}: {what} nests too deeply to be read") from error
+    finally:
+        loader.dispose()
+
+
+def read_yaml(path: str | os.PathLike) -> tuple[Any, Origins]:
+    """A YAML file read with :func:`parse_yaml`, and the origins of its values.
 
     :param path: the file
-    :raises ConfigError: when it cannot be read or parsed (with the 1-based line and column)
+    :raises ConfigError: when it cannot be read or parsed
     """
     try:
         with open(path, encoding="utf-8") as file:
-            return yaml.safe_load(file)
+            return parse_yaml(file, str(path))
     except OSError as error:
         raise ConfigError(f"cannot read {path}: {error.strerror or error}") from error
-    except yaml.MarkedYAMLError as error:
-        mark = error.problem_mark or error.context_mark
-        where = f"{path}:{mark.line + 1}:{mark.column + 1}" if mark is not None else str(path)
-        what = ": ".join(part for part in (error.context, error.problem) if part)
-        if isinstance(error, yaml.constructor.ConstructorError):
-            what += " (the file is read with YAML's safe loader: Python tags are refused)"
-        raise ConfigError(f"{where}: the config file does not parse: {what}") from error
-    except yaml.YAMLError as error:
-        raise ConfigError(f"{path}: the config file does not parse: {error}") from error
 
 
-def read_entry(path: str | os.PathLike, env_id: str) -> dict[str, Any]:
-    """The entry of ``env_id`` in a hyperparameter file (or its ``default`` entry).
+def load_yaml(path: str | os.PathLike) -> Any:
+    """A YAML file read safely (:func:`parse_yaml`).
+
+    :param path: the file
+    :raises ConfigError: when it cannot be read or parsed
+    """
+    return read_yaml(path)[0]
+
+
+def read_entry(path: str | os.PathLike, env_id: str) -> tuple[dict[str, Any], Origins]:
+    """The entry of ``env_id`` in a hyperparameter file (or its ``default`` entry), and its origins.
 
     :param path: an rl-zoo style YAML file
     :param env_id: the env id
+    :return: the entry and where each of its values was written (paths from the entry's keys)
     :raises ConfigError: when the file is not a mapping of entries or has none for ``env_id``
     """
-    content = load_yaml(path)
+    content, origins = read_yaml(path)
     if not isinstance(content, dict):
         raise ConfigError(f"{path}: expected a mapping of env ids to hyperparameters, got {type(content).__name__}")
     key = env_id if env_id in content else "default" if "default" in content else None
@@ -106,32 +226,111 @@ def read_entry(path: str | os.PathLike, env_id: str) -> dict[str, Any]:
         raise ConfigError(f"{path}: no entry for {env_id!r} (and no 'default' entry); entries: {known}")
     entry = content[key]
     if entry is None:
-        return {}
+        return {}, {}
     if not isinstance(entry, dict):
-        raise ConfigError(f"{path} [{key}]: expected a mapping of hyperparameters, got {type(entry).__name__}")
-    return dict(entry)
+        raise ConfigError(
+            f"{origins[(key,)]} [{key}]: expected a mapping of hyperparameters, got {type(entry).__name__}"
+        )
+    return dict(entry), {path[1:]: where for path, where in origins.items() if path[:1] == (key,) and len(path) > 1}
 
 
-def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
-    """``key:value`` overrides (``-params``); values are read as YAML (``0.01``, ``[1, episode]``, ``{a: 1}``).
+def parse_overrides(items: Iterable[str], flag: str = "-params") -> tuple[dict[str, Any], Origins]:
+    """``key:value`` overrides; values are read as YAML (``0.01``, ``[1, episode]``, ``{a: 1}``).
 
     :param items: the ``key:value`` strings
+    :param flag: the command-line flag they came from, for messages
+    :return: the overrides and their origins (each value's is ``flag key:value``)
     :raises ConfigError: for an item without ``:`` or a value that does not parse
     """
     overrides: dict[str, Any] = {}
+    origins: Origins = {}
     for item in items:
         key, colon, text = item.partition(":")
         if not colon or not key:
             raise ConfigError(f"override {item!r} is not of the form key:value (e.g. learning_rate:0.01)")
-        try:
-            overrides[key] = yaml.safe_load(text)
-        except yaml.YAMLError as error:
-            raise ConfigError(f"override {item!r}: the value does not parse as YAML: {error}") from error
-    return overrides
+        overrides[key], value_origins = parse_yaml(text, f"{flag} {item!r}", "the value")
+        origins = {path: where for path, where in origins.items() if path[:1] != (key,)}
+        origins.update({(key, *path): f"{flag} {item}" for path in value_origins})
+    return overrides, origins
+
+
+def override(origins: Origins, new: Origins, under: tuple[Any, ...] = ()) -> Origins:
+    """``origins`` with the values ``new`` sets (its paths, under ``under``) written where ``new`` says.
+
+    :param origins: the origins so far
+    :param new: the origins of overriding values (e.g. of :func:`parse_overrides`)
+    :param under: where the overriding mapping sits (``("env_kwargs",)`` for ``--env-kwargs``)
+    """
+    replaced = {(*under, *path[:1]) for path in new}
+    kept = {path: where for path, where in origins.items() if path[: len(under) + 1] not in replaced}
+    return {**kept, **{(*under, *path): where for path, where in new.items()}}
+
+
+# -- names ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Kind:
+    """What a key's names may resolve to.
+
+    :param description: the kind, for messages
+    :param base: ``package.module:attr`` of the base class: its subclasses are of this kind;
+        ``None``: functions defined in ``sb3_eil`` (``expert_obs``)
+    """
+
+    description: str
+    base: str | None
+
+
+#: The kind of object each key names: its base class's subclasses, or a factory of :data:`FACTORIES`.
+KINDS: dict[str, Kind] = {
+    "env_wrapper": Kind("a Gymnasium wrapper", "gymnasium:Wrapper"),
+    "callback": Kind("an SB3 callback", "stable_baselines3.common.callbacks:BaseCallback"),
+    "policy": Kind("an SB3 policy", "stable_baselines3.common.policies:BasePolicy"),
+    "expert": Kind("an sb3_eil expert", "sb3_eil.experts:Expert"),
+    "gate": Kind("an sb3_eil gate", "sb3_eil.wrappers.gates:Gate"),
+    "expert_obs": Kind("a function defined in sb3_eil", None),
+    "activation_fn": Kind("a torch module class", "torch.nn:Module"),
+    "optimizer_class": Kind("a torch optimizer class", "torch.optim:Optimizer"),
+    "features_extractor_class": Kind(
+        "an SB3 features extractor class", "stable_baselines3.common.torch_layers:BaseFeaturesExtractor"
+    ),
+}
+#: The functions registered as building an object of a kind (names resolving to them are accepted
+#: too, e.g. the former ``sb3_eil.zoo.intervention_wrapper``); :func:`register_factory` adds one.
+FACTORIES: dict[str, list[str]] = {
+    "env_wrapper": ["sb3_eil.wrappers.factory:intervention_wrapper"],
+    "expert": [
+        "sb3_eil.experts:make_expert",
+        "sb3_eil.experts:DQNExpert.load",
+        "sb3_eil.envs.driving:default_expert",
+        "sb3_eil.envs.counter_example:counter_example_expert",
+    ],
+}
+#: Keys whose string value names an object of their kind wherever they appear in an entry (in
+#: ``policy_kwargs``, a wrapper's or a callback's keyword arguments, ...).
+NESTED = ("expert", "gate", "expert_obs", "activation_fn", "optimizer_class", "features_extractor_class")
+
+
+def register_factory(kind: str, name: str) -> None:
+    """Accept ``name``, a function building an object of ``kind``, where a config names that kind.
+
+    For your own factories (e.g. a composed gate): call it in a module that ``sb3-eil train
+    --gym-packages`` imports.
+
+    :param kind: a key of :data:`KINDS` (``expert``, ``gate``, ``env_wrapper``, ``callback``, ...)
+    :param name: the factory as ``package.module:attr``
+    """
+    if kind not in KINDS:
+        raise ValueError(f"unknown kind {kind!r}: one of {', '.join(KINDS)}")
+    if not OBJECT_NAME.match(name):
+        raise ValueError(f"{name!r} is not an object name of the form package.module:attr")
+    FACTORIES.setdefault(kind, []).append(name)
 
 
 def import_object(name: str, dotted: bool = False) -> Any:
-    """The object named ``package.module:attr`` (imported, never evaluated).
+    """The object named ``package.module:attr``, imported (never called, never evaluated).
+
+    Importing runs the module's top-level code: use :func:`resolve_name` for a name from a file,
+    which also checks the object's kind.
 
     :param name: the name; ``attr`` may be dotted (``sb3_eil.experts:DQNExpert.load``)
     :param dotted: also accept rl-zoo's ``package.module.attr``
@@ -156,78 +355,229 @@ def import_object(name: str, dotted: bool = False) -> Any:
     return target
 
 
-def resolve_names(value: Any) -> Any:
-    """``value`` with every ``package.module:attr`` string, at any depth, replaced by the imported object."""
-    if isinstance(value, str):
-        return import_object(value) if OBJECT_NAME.match(value) else value
+def _same(a: Any, b: Any) -> bool:
+    # a classmethod is a new bound method at each access: compare what it binds
+    if inspect.ismethod(a) and inspect.ismethod(b):
+        return a.__func__ is b.__func__ and a.__self__ is b.__self__
+    return a is b
+
+
+def _in_sb3_eil(module: str) -> bool:
+    return module == "sb3_eil" or module.startswith("sb3_eil.")
+
+
+def _describe(target: Any) -> str:
+    if inspect.ismodule(target):
+        return f"the module {target.__name__}"
+    if isinstance(target, type) or inspect.isroutine(target):
+        what = "the class" if isinstance(target, type) else "the function"
+        return f"{what} {getattr(target, '__module__', None) or '?'}.{getattr(target, '__qualname__', '?')}"
+    return f"an object of type {type(target).__module__}.{type(target).__qualname__}"
+
+
+def expected(kind: str) -> str:
+    """What a name at a key of ``kind`` may resolve to, for messages."""
+    spec = KINDS[kind]
+    if spec.base is None:
+        return f"{spec.description} (e.g. sb3_eil.envs.highway:kinematics_observation)"
+    factories = FACTORIES.get(kind, [])
+    alternatives = f" or a factory registered for it ({', '.join(factories)})" if factories else ""
+    return f"a subclass of {spec.base.replace(':', '.')}{alternatives}"
+
+
+def resolve_name(name: str, kind: str) -> Any:
+    """The object ``name`` names, if it is of ``kind`` (:data:`KINDS`); checked before it is ever called.
+
+    :param name: ``package.module:attr`` or ``package.module.attr``
+    :param kind: a key of :data:`KINDS`
+    :raises ConfigError: when the name does not import or names something else
+    """
+    spec = KINDS[kind]
+    if spec.base is None and not _in_sb3_eil(name.partition(":")[0]):  # not even imported
+        raise ConfigError(f"{kind} {name!r} is not in sb3_eil: {kind} takes {expected(kind)}")
+    target = import_object(name, dotted=True)
+    if spec.base is None:
+        accepted = inspect.isfunction(target) and _in_sb3_eil(target.__module__ or "")
+    else:
+        base = import_object(spec.base)
+        accepted = (isinstance(target, type) and issubclass(target, base)) or any(
+            _same(target, import_object(factory)) for factory in FACTORIES.get(kind, [])
+        )
+    if not accepted:
+        raise ConfigError(
+            f"{kind} {name!r} is {_describe(target)}, not {spec.description}: {kind} takes {expected(kind)}"
+        )
+    return target
+
+
+@dataclass(frozen=True)
+class Named:
+    """An object a config names, of its key's kind, with the keyword arguments to build it with.
+
+    :param target: the class or registered factory
+    :param kwargs: its keyword arguments (names in them resolved)
+    :param name: the name as written
+    :param origin: where it was written, for messages
+    """
+
+    target: Any
+    kwargs: dict[str, Any]
+    name: str
+    origin: str
+
+
+@dataclass(frozen=True)
+class Located:
+    """Where an entry's values were written, for messages: the origin of a path is that of its
+    longest prefix in ``origins``, else ``where``.
+
+    :param where: the entry as a whole (``file [env id]``)
+    :param origins: paths of values -> ``file:line:column`` or a command-line flag
+    """
+
+    where: str
+    origins: Mapping[tuple[Any, ...], str]
+
+    def origin(self, path: tuple[Any, ...]) -> str:
+        """Where the value at ``path`` was written."""
+        for end in range(len(path), 0, -1):
+            if path[:end] in self.origins:
+                return self.origins[path[:end]]
+        return self.where
+
+    def error(self, path: tuple[Any, ...], message: str) -> ConfigError:
+        """A :class:`ConfigError` about the value at ``path``, prefixed with where it was written."""
+        return ConfigError(f"{self.origin(path)}: {message}")
+
+    def resolve(self, name: str, kind: str, path: tuple[Any, ...]) -> Any:
+        """:func:`resolve_name`, its refusal prefixed with where ``path`` was written."""
+        try:
+            return resolve_name(name, kind)
+        except ConfigError as error:
+            raise self.error(path, str(error)) from error
+
+
+def _key(path: tuple[Any, ...]) -> str:
+    """A path as a dotted key for messages (list indices and object names left out)."""
+    return ".".join(p for p in path if isinstance(p, str) and not (OBJECT_NAME.match(p) or DOTTED_NAME.match(p)))
+
+
+def _nested(value: Any, path: tuple[Any, ...], located: Located) -> Any:
+    """``value`` with the names at the keys of :data:`NESTED` resolved; any other name is refused."""
     if isinstance(value, dict):
-        return {key: resolve_names(item) for key, item in value.items()}
+        resolved = {}
+        for key, item in value.items():
+            if key in NESTED and isinstance(item, str):
+                resolved[key] = _nested_name(item, key, (*path, key), located)
+            else:
+                resolved[key] = _nested(item, (*path, key), located)
+        return resolved
     if isinstance(value, list):
-        return [resolve_names(item) for item in value]
+        return [_nested(item, (*path, index), located) for index, item in enumerate(value)]
+    if isinstance(value, str) and OBJECT_NAME.match(value):
+        raise located.error(
+            path,
+            f"{_key(path) or 'value'}: {value!r} looks like an object name, but names are read only for "
+            f"env_wrapper, callback, policy and at the keys {', '.join(NESTED)}; nothing is imported for any other key",
+        )
     return value
 
 
-def named_objects(spec: Any, key: str) -> list[tuple[Any, dict[str, Any]]]:
-    """The ``(object, kwargs)`` pairs of an rl-zoo ``env_wrapper`` / ``callback`` value.
+def _nested_name(name: str, key: str, path: tuple[Any, ...], located: Located) -> Any:
+    if key == "expert" and name.endswith(".zip"):
+        return name  # a DQN zip: DQNExpert.load, a registered expert factory, loads it
+    if not (OBJECT_NAME.match(name) or DOTTED_NAME.match(name)):
+        dqn = " or a DQN .zip path" if key == "expert" else ""
+        what = f"{KINDS[key].description} ({expected(key)})"
+        raise located.error(path, f"{_key(path)} must name {what} as package.module:attr{dqn}, got {name!r}")
+    return located.resolve(name, key, path)
+
+
+def named_objects(spec: Any, key: str, located: Located | None = None) -> list[Named]:
+    """The objects of an rl-zoo ``env_wrapper`` / ``callback`` value, each checked to be of the key's kind.
 
     The value is a name, a ``{name: kwargs}`` mapping, or a list of those (rl-zoo's format).
 
     :param spec: the value
-    :param key: its key, for messages
+    :param key: its key (``env_wrapper`` or ``callback``), for the kind and messages
+    :param located: where the entry's values were written
+    :raises ConfigError: for a value of another form, or a name of another kind
     """
+    located = located or Located(key, {})
     if spec is None:
         return []
-    pairs = []
-    for item in spec if isinstance(spec, list) else [spec]:
+    items = spec if isinstance(spec, list) else [spec]
+    named = []
+    for index, item in enumerate(items):
+        path = (key, index) if isinstance(spec, list) else (key,)
         if isinstance(item, dict):
             if len(item) != 1:
-                raise ConfigError(f"{key}: each item is a name or {{name: kwargs}} with one name, got {item!r}")
+                raise located.error(path, f"{key}: each item is a name or {{name: kwargs}} with one name, got {item!r}")
             ((name, kwargs),) = item.items()
         else:
             name, kwargs = item, {}
         if not isinstance(name, str):
-            raise ConfigError(f"{key}: expected an object name, got {name!r}")
+            raise located.error(path, f"{key}: expected an object name, got {name!r}")
         if not isinstance(kwargs, dict | None):
-            raise ConfigError(f"{key}: the arguments of {name} must be a mapping, got {kwargs!r}")
-        pairs.append((import_object(name, dotted=True), resolve_names(kwargs or {})))
-    return pairs
+            raise located.error(path, f"{key}: the arguments of {name} must be a mapping, got {kwargs!r}")
+        target = located.resolve(name, key, path)
+        kwargs = _nested(kwargs or {}, (*path, name), located)
+        _numbers(kwargs, (*path, name), located)
+        named.append(Named(target, kwargs, name, located.origin(path)))
+    return named
 
 
-def wrapper_chain(spec: Any) -> Callable[[gym.Env], gym.Env] | None:
-    """One callable applying the ``env_wrapper`` list in order (``None`` without wrappers)."""
-    wrappers = named_objects(spec, "env_wrapper")
+def _numbers(values: dict[str, Any], path: tuple[Any, ...], located: Located) -> None:
+    """Check (and convert, ``64.0`` to ``64``) the values of ``values`` that a rule of
+    :data:`~sb3_eil.config_checks.RULES` covers, in place."""
+    for key in [key for key in values if key in RULES]:
+        try:
+            values[key] = RULES[key](key, values[key])
+        except ValueError as error:
+            raise located.error((*path, key), str(error)) from None
+
+
+def wrapper_chain(wrappers: list[Named]) -> Callable[[gym.Env], gym.Env] | None:
+    """One callable applying the ``env_wrapper`` objects in order (``None`` without wrappers)."""
     if not wrappers:
         return None
 
     def wrap(env: gym.Env) -> gym.Env:
-        for wrapper, kwargs in wrappers:
-            env = wrapper(env, **kwargs)
+        for wrapper in wrappers:
+            env = wrapper.target(env, **wrapper.kwargs)
         return env
 
     return wrap
 
 
-def make_callbacks(spec: Any) -> list[BaseCallback]:
-    """The callbacks of a ``callback`` value, constructed with their arguments."""
-    callbacks = []
-    for factory, kwargs in named_objects(spec, "callback"):
-        callback = factory(**kwargs)
-        if not isinstance(callback, BaseCallback):
-            raise ConfigError(f"callback: {factory!r} did not build an SB3 BaseCallback")
-        callbacks.append(callback)
-    return callbacks
+def make_callbacks(callbacks: list[Named]) -> list[BaseCallback]:
+    """The ``callback`` objects, constructed with their arguments (checked to be callbacks).
+
+    :raises ConfigError: when one refuses its arguments, naming where it was written
+    """
+    built = []
+    for callback in callbacks:
+        try:
+            instance = callback.target(**callback.kwargs)
+        except (TypeError, ValueError) as error:
+            raise ConfigError(f"{callback.origin}: callback {callback.name}: {error}") from error
+        if not isinstance(instance, BaseCallback):  # a registered factory that built something else
+            raise ConfigError(f"{callback.origin}: callback {callback.name} did not build an SB3 BaseCallback")
+        built.append(instance)
+    return built
 
 
+# -- entries -------------------------------------------------------------------------------------------
 @dataclass
 class RunConfig:
     """An entry, split and checked.
 
-    :param hyperparameters: the algorithm's keyword arguments, names imported
+    :param hyperparameters: the algorithm's keyword arguments, names resolved
     :param n_timesteps: the env-step budget (``None``: the algorithm's default iterations)
     :param n_envs: parallel envs
     :param env_kwargs: keyword arguments of ``gym.make``
-    :param env_wrapper: the ``env_wrapper`` value as written
-    :param callback: the ``callback`` value as written
+    :param env_wrapper: the ``env_wrapper`` objects, in order
+    :param callback: the ``callback`` objects
     :param record: the entry as written, with the overrides (plain YAML data)
     """
 
@@ -235,31 +585,40 @@ class RunConfig:
     n_timesteps: int | None = None
     n_envs: int = 1
     env_kwargs: dict[str, Any] = field(default_factory=dict)
-    env_wrapper: Any = None
-    callback: Any = None
+    env_wrapper: list[Named] = field(default_factory=list)
+    callback: list[Named] = field(default_factory=list)
     record: dict[str, Any] = field(default_factory=dict)
 
 
 def valid_keys(algorithm: type[InterventionAlgorithm]) -> list[str]:
     """The keys an entry may have for ``algorithm``: its constructor's and :data:`RUN_KEYS`."""
-    # imported here: sb3_eil.wrappers (which the base imports) imports this module for import_object
+    # imported here: sb3_eil.wrappers (which the base imports) imports this module for resolve_name
     from sb3_eil.common.base import _init_parameters
 
     names = {name for name in _init_parameters(algorithm) if not name.startswith("_")} - set(RESERVED)
     return sorted(names | set(RUN_KEYS))
 
 
-def prepare(entry: dict[str, Any], algorithm: type[InterventionAlgorithm], where: str) -> RunConfig:
-    """Check an entry against ``algorithm`` and resolve its values.
+def prepare(
+    entry: dict[str, Any],
+    algorithm: type[InterventionAlgorithm],
+    where: str,
+    origins: Mapping[tuple[Any, ...], str] | None = None,
+) -> RunConfig:
+    """Check an entry against ``algorithm`` and resolve its values; nothing is called or created.
 
     :param entry: the entry with the overrides applied
     :param algorithm: the algorithm class
-    :param where: the file and entry, for messages
-    :raises ConfigError: for a reserved or unknown key, or a value of the wrong form
+    :param where: the file and entry, for messages about the entry as a whole
+    :param origins: where each value was written (:func:`read_entry`, :func:`parse_overrides`),
+        for messages about one value (default: ``where``)
+    :raises ConfigError: for a reserved or unknown key, a value of the wrong form or kind, a
+        number out of range, or NaN
     """
+    located = Located(where, origins or {})
     for key, flag in RESERVED.items():
         if key in entry:
-            raise ConfigError(f"{where}: {key!r} is set on the command line ({flag}), not in the config")
+            raise located.error((key,), f"{key!r} is set on the command line ({flag}), not in the config")
     valid = valid_keys(algorithm)
     unknown = [key for key in entry if key not in valid]
     if unknown:
@@ -270,57 +629,49 @@ def prepare(entry: dict[str, Any], algorithm: type[InterventionAlgorithm], where
         raise ConfigError(
             f"{where}: unknown hyperparameter(s) for {algorithm.__name__}: {', '.join(hints)}; valid: {', '.join(valid)}"
         )
-    run = RunConfig(hyperparameters={}, record=dict(entry))
+    nan = find_nan(entry)
+    if nan is not None:
+        raise located.error(
+            nan,
+            f"{_key(nan)} is NaN: no setting takes NaN (a threshold may be .inf or -.inf: never or always take over)",
+        )
     values = dict(entry)
-    n_timesteps = values.pop("n_timesteps", None)
-    if n_timesteps is not None:
-        run.n_timesteps = _positive_int(n_timesteps, "n_timesteps", where)
-    run.n_envs = _positive_int(values.pop("n_envs", 1), "n_envs", where)
+    _numbers(values, (), located)
+    run = RunConfig(hyperparameters={}, record=dict(entry))
+    run.n_timesteps = values.pop("n_timesteps", None)
+    run.n_envs = values.pop("n_envs", 1)
     env_kwargs = values.pop("env_kwargs", None) or {}
     if not isinstance(env_kwargs, dict):
-        raise ConfigError(f"{where}: env_kwargs must be a mapping, got {env_kwargs!r}")
-    run.env_kwargs = resolve_names(env_kwargs)
-    run.env_wrapper = values.pop("env_wrapper", None)
-    run.callback = values.pop("callback", None)
+        raise located.error(("env_kwargs",), f"env_kwargs must be a mapping, got {env_kwargs!r}")
+    run.env_kwargs = _nested(env_kwargs, ("env_kwargs",), located)
+    run.env_wrapper = named_objects(values.pop("env_wrapper", None), "env_wrapper", located)
+    run.callback = named_objects(values.pop("callback", None), "callback", located)
     if "policy" in values:
-        values["policy"] = _policy(values["policy"], algorithm, where)
+        values["policy"] = _policy(values["policy"], algorithm, located)
     if isinstance(values.get("policy_kwargs"), str):
-        raise ConfigError(
-            f"{where}: policy_kwargs is a string ({values['policy_kwargs']!r}); sb3-eil train never evaluates "
-            "code: write a mapping, with objects as package.module:attr (e.g. activation_fn: torch.nn:Tanh)"
+        raise located.error(
+            ("policy_kwargs",),
+            f"policy_kwargs is a string ({values['policy_kwargs']!r}); sb3-eil train never evaluates "
+            "code: write a mapping, with objects as package.module:attr (e.g. activation_fn: torch.nn:Tanh)",
         )
-    if "learning_rate" in values:
-        values["learning_rate"] = _learning_rate(values["learning_rate"], where)
-    if isinstance(values.get("train_freq"), list):
-        values["train_freq"] = tuple(values["train_freq"])
-    run.hyperparameters = {key: value if key == "policy" else resolve_names(value) for key, value in values.items()}
+    if isinstance(values.get("learning_rate"), str):  # lin_<number>, checked by the rules above
+        values["learning_rate"] = LinearSchedule(float(values["learning_rate"][4:]), 0.0, 1.0)
+    run.hyperparameters = {
+        key: value if key in ("policy", "learning_rate") else _nested(value, (key,), located)
+        for key, value in values.items()
+    }
     return run
 
 
-def _positive_int(value: Any, key: str, where: str) -> int:
-    number = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-    if not number or value != int(value) or value < 1:
-        raise ConfigError(f"{where}: {key} must be a positive integer, got {value!r}")
-    return int(value)
-
-
-def _policy(value: Any, algorithm: type[InterventionAlgorithm], where: str) -> Any:
-    if not isinstance(value, str) or value in algorithm.policy_aliases:
+def _policy(value: Any, algorithm: type[InterventionAlgorithm], located: Located) -> Any:
+    if isinstance(value, str) and value in algorithm.policy_aliases:
         return value
-    if OBJECT_NAME.match(value) or DOTTED_NAME.match(value):
-        return import_object(value, dotted=True)
-    raise ConfigError(
-        f"{where}: policy {value!r} is neither one of {', '.join(algorithm.policy_aliases)} "
-        "nor a class named package.module:attr"
+    if isinstance(value, str) and (OBJECT_NAME.match(value) or DOTTED_NAME.match(value)):
+        return located.resolve(value, "policy", ("policy",))
+    close = difflib.get_close_matches(str(value), list(algorithm.policy_aliases), n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    raise located.error(
+        ("policy",),
+        f"policy {value!r} is neither one of {', '.join(algorithm.policy_aliases)}{hint} "
+        "nor a policy class named package.module:attr",
     )
-
-
-def _learning_rate(value: Any, where: str) -> float | LinearSchedule:
-    if isinstance(value, int | float) and not isinstance(value, bool):
-        return float(value)
-    if isinstance(value, str) and value.startswith("lin_"):
-        try:
-            return LinearSchedule(float(value[4:]), 0.0, 1.0)
-        except ValueError:
-            pass
-    raise ConfigError(f"{where}: learning_rate must be a number or lin_<number> (linear decay to 0), got {value!r}")

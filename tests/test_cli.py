@@ -5,7 +5,10 @@ from __future__ import annotations
 import contextlib
 import io
 import re
+import signal
+import subprocess
 import sys
+import time
 import types
 from importlib.metadata import version
 from pathlib import Path
@@ -130,16 +133,55 @@ def test_enjoy_loads_the_final_or_best_model_or_a_checkpoint(trained, capsys):
             "argument --load-last-checkpoint: not allowed with argument --load-best",
         ),
         (["-n", "0"], "argument -n/--n-timesteps: expected an integer >= 1, got '0'"),
+        (["-n", "-3"], "argument -n/--n-timesteps: expected an integer >= 1, got '-3'"),
+        (["--n-episodes", "-3"], "argument --n-episodes: expected an integer >= 1, got '-3'"),
+        (
+            ["--model", "{run}/sb3_eil-Hallway-v0/config.yml"],
+            "cannot load {run}/sb3_eil-Hallway-v0/config.yml with EIL.load: ",
+        ),
+        (["--model", "{run}/0.monitor.csv"], "cannot load {run}/0.monitor.csv with EIL.load: "),
     ],
 )
 def test_enjoy_refuses_what_it_cannot_load(trained, capsys, flags, message):
     logs, _ = trained
     run = logs / "eil" / "sb3_eil-Hallway-v0_1"
+    flags = [flag.format(run=run) for flag in flags]
     with pytest.raises(SystemExit) as exit_info:
         cli.main(["enjoy", "--algo", "eil", "--env", HALLWAY, "-f", str(logs), *flags])
     assert exit_info.value.code == 2
     (line,) = capsys.readouterr().err.splitlines()
     assert message.format(run=run) in line
+
+
+def test_ctrl_c_during_train_saves_the_last_iterate_and_exits_130(tmp_path, capsys):
+    logs = tmp_path / "logs"
+    flags = ["-f", str(logs), "--seed", "0", "--no-progress", "--verbose", "0", "--eval-freq", "-1"]
+    flags += ["-params", "validation_set:0", "gradient_steps:5"]  # learning starts sooner
+    command = [sys.executable, "-m", "sb3_eil", "train", "--env", HALLWAY, "-n", "1000000", *flags]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    run = logs / "eil" / "sb3_eil-Hallway-v0_1"
+    monitor = run / "0.monitor.csv"
+    deadline = time.monotonic() + 120
+    try:  # learning has started once the monitor has an episode (after its two header lines)
+        while not (monitor.is_file() and len(monitor.read_text().splitlines()) > 2):
+            assert process.poll() is None, process.communicate()
+            assert time.monotonic() < deadline, "no episode within 120 s"
+            time.sleep(0.05)
+        process.send_signal(signal.SIGINT)
+        out, err = process.communicate(timeout=60)
+    finally:
+        process.kill()
+    assert process.returncode == 130, err
+    assert "Traceback" not in err
+    model, record = run / "sb3_eil-Hallway-v0.zip", run / "sb3_eil-Hallway-v0" / "config.yml"
+    assert re.search(
+        rf"interrupted after \d+ env steps: the last iterate is saved in {re.escape(str(model))}, "
+        rf"the config record in {re.escape(str(record))} \(sb3-eil enjoy loads them\)\n$",
+        out,
+    )
+    assert model.is_file() and record.is_file()
+    cli.main(["enjoy", "--env", HALLWAY, "-f", str(logs), "--n-episodes", "1"])
+    assert f"Loading {model}\nEIL alone on {HALLWAY}, 1 episodes" in capsys.readouterr().out
 
 
 def test_enjoy_without_a_run_says_so(tmp_path, capsys):
@@ -197,12 +239,16 @@ BAD_CONFIGS = {
     ),
     "PyYAML float without a dot": (
         "sb3_eil/Hallway-v0:\n  learning_rate: 1e-3\n",
-        "learning_rate must be a number or lin_<number>",
+        "bad.yml:2:18: learning_rate must be a finite number > 0 or lin_<number> (linear decay to 0), got '1e-3', "
+        "a string: YAML reads 1e-3 as a string (a float needs a dot and a signed exponent): write 1.0e-3",
     ),
-    "bad budget": ("sb3_eil/Hallway-v0:\n  n_timesteps: lots\n", "n_timesteps must be a positive integer"),
+    "bad budget": (
+        "sb3_eil/Hallway-v0:\n  n_timesteps: lots\n",
+        "bad.yml:2:16: n_timesteps must be an integer >= 1, got 'lots'",
+    ),
     "no entry": ("sb3_eil/Track-v0:\n  lam: 1.0\n", "no entry for 'sb3_eil/Hallway-v0'"),
     "not a mapping": ("- sb3_eil/Hallway-v0\n", "expected a mapping of env ids"),
-    "bad value": ("sb3_eil/Hallway-v0:\n  lam: -1.0\n", "lam=-1.0 is negative"),
+    "bad value": ("sb3_eil/Hallway-v0:\n  lam: -1.0\n", "bad.yml:2:8: lam must be a finite number >= 0, got -1.0"),
 }
 
 
@@ -287,7 +333,7 @@ def test_iteration_lines_are_printed_as_the_iterations_finish(capsys):
 
 
 def test_demo_prints_the_learned_and_the_experts_weights(capsys):
-    cli.main(["demo", "--env", HALLWAY, "--iterations", "0", "--eval-episodes", "1"])
+    cli.main(["demo", "--env", HALLWAY, "--iterations", "1", "--eval-episodes", "1"])
     out = capsys.readouterr().out
     assert "cost weights theta over the features (boundary, curvature, proximity, path_distance, bias):\n" in out
     assert (
@@ -305,7 +351,7 @@ def test_demo_prints_the_learned_and_the_experts_weights(capsys):
             "--env 'sb3_eil/RightTurn-v9' has no default expert; did you mean 'sb3_eil/RightTurn-v0'?",
         ),
         (["demo", "--env", "CartPole-v1"], "--env 'CartPole-v1' has no default expert; demo runs one of: "),
-        (["demo", "--iterations", "-1"], "argument --iterations: expected an integer >= 0, got '-1'"),
+        (["demo", "--iterations", "0"], "argument --iterations: expected an integer >= 1, got '0'"),
         (["demo", "--eval-episodes", "x"], "argument --eval-episodes: expected an integer >= 1, got 'x'"),
         (["train", "--env", HALLWAY, "--num-threads", "0"], "--num-threads: expected a positive integer or -1"),
         (["nothing"], "sb3-eil: error: argument command: invalid choice: 'nothing'"),

@@ -8,7 +8,7 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_eil import EIL
-from sb3_eil.config import ConfigError, import_object, wrapper_chain
+from sb3_eil.config import ConfigError, import_object, named_objects, wrapper_chain
 from sb3_eil.experts import DQNExpert, LinearExpert, registry
 from sb3_eil.wrappers import InterventionWrapper, MinTakeoverGate, ThresholdGate, intervention_wrapper
 
@@ -21,7 +21,7 @@ def test_the_former_name_in_sb3_eil_zoo_still_resolves():
     for name in ("sb3_eil.zoo.intervention_wrapper", "sb3_eil.zoo:intervention_wrapper"):
         assert import_object(name, dotted=True) is intervention_wrapper
     assert import_object("sb3_eil.wrappers.intervention_wrapper", dotted=True) is intervention_wrapper
-    wrap = wrapper_chain([{"sb3_eil.zoo.intervention_wrapper": {"threshold": 2.5}}])
+    wrap = wrapper_chain(named_objects([{"sb3_eil.zoo.intervention_wrapper": {"threshold": 2.5}}], "env_wrapper"))
     env = wrap(gym.make(HALLWAY))
     assert isinstance(env, InterventionWrapper) and env.gate.threshold == 2.5
 
@@ -48,7 +48,7 @@ def test_validation_set_is_rebuilt_through_the_zoos_monitor():
     # as rl_zoo3 builds its envs: Monitor first, then env_wrapper
     env = make_vec_env(lambda: gym.make(HALLWAY), n_envs=1, seed=0, wrapper_class=intervention_wrapper)
     model = EIL(env, seed=0, gradient_steps=1, validation_set=1)
-    model.learn(n_iterations=0)  # the demonstration only
+    model.learn(n_iterations=1)
     assert model.validation_suboptimality() is not None
 
 
@@ -77,7 +77,14 @@ def test_wrapper_builds_the_named_expert_and_gate(tmp_path):
         ({"gate": "sb3_eil.wrappers:ThresholdGate", "threshold": 1.0}, ValueError, "either a gate or a threshold"),
         ({"release": 1.0}, ValueError, "release is given without a threshold"),
         ({"expert_kwargs": {"theta": [1.0]}}, ValueError, "expert_kwargs are given without an expert"),
-        ({"expert": "numpy:zeros", "expert_kwargs": {"shape": 2}}, TypeError, "not an sb3_eil.experts.Expert"),
+        (
+            {"expert": "numpy:zeros", "expert_kwargs": {"shape": 2}},
+            ConfigError,
+            "expert 'numpy:zeros' is the function numpy.zeros, not an sb3_eil expert: expert takes a subclass of "
+            "sb3_eil.experts.Expert or a factory registered for it",
+        ),
+        ({"gate": "os:system", "gate_kwargs": {"command": "true"}}, ConfigError, "not an sb3_eil gate"),
+        ({"expert_obs": "os.path:join"}, ConfigError, "expert_obs 'os.path:join' is not in sb3_eil"),
         ({"expert": "sb3_eil.nowhere:expert"}, ConfigError, "cannot import module 'sb3_eil.nowhere'"),
     ],
 )

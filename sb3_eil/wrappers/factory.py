@@ -4,7 +4,10 @@ Both readers of the shipped configs use it as an ``env_wrapper`` (rl-zoo's hook,
 ``env -> env`` with keyword arguments from the file): ``sb3-eil train`` and
 ``python -m sb3_eil.zoo``. It needs neither rl_zoo3 nor any other optional dependency; the old
 name ``sb3_eil.zoo.intervention_wrapper`` stays valid for existing files and saved
-``config.yml`` records.
+``config.yml`` records. A name given for ``expert``, ``gate`` or ``expert_obs`` resolves only to
+its kind (:func:`sb3_eil.config.resolve_name`: an ``Expert`` or ``Gate`` subclass, a registered
+factory, a function of ``sb3_eil``), checked before it is called, so the zoo's reader, which
+hands these strings over as written, gets the same refusal as ``sb3-eil train``.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from sb3_eil.config import import_object
+from sb3_eil.config import resolve_name
 from sb3_eil.experts import DQNExpert, Expert, make_expert
 from sb3_eil.experts.registry import expert_view
 from sb3_eil.wrappers.gates import Gate, ThresholdGate
@@ -40,22 +43,23 @@ def intervention_wrapper(
 
     :param env: the env (as the zoo passes it)
     :param expert: the default expert of the env's id when omitted; a ``.zip`` path (a DQN,
-        loaded with ``DQNExpert.load(path, **expert_kwargs)``); a ``package.module:attr`` name or
-        a callable building the expert with ``expert_kwargs``; or an ``Expert``
+        loaded with ``DQNExpert.load(path, **expert_kwargs)``); a ``package.module:attr`` name of
+        an ``Expert`` subclass or a registered expert factory, or a callable, building the expert
+        with ``expert_kwargs``; or an ``Expert``
     :param expert_kwargs: arguments of the expert's factory
     :param threshold: gate: ``ThresholdGate(threshold, release)``; default: the expert's
         ``default_threshold``
     :param release: the ``ThresholdGate``'s hand-back level (default: ``threshold``)
-    :param gate: another gate instead: a ``package.module:attr`` name or callable built with
-        ``gate_kwargs``, or a ``Gate``
+    :param gate: another gate instead: a ``package.module:attr`` name of a ``Gate`` subclass or
+        a registered gate factory, or a callable, built with ``gate_kwargs``; or a ``Gate``
     :param gate_kwargs: arguments of the gate's factory
-    :param expert_obs: ``env -> observation`` for the expert (a ``package.module:attr`` name or
-        a callable), where it differs from the learner's; default: with the default expert, its
+    :param expert_obs: ``env -> observation`` for the expert (a ``package.module:attr`` name of a
+        function defined in ``sb3_eil``, or a callable), where it differs from the learner's; default: with the default expert, its
         registered view (as ``EIL(env_id)`` wraps the env), else the learner's observation
     :param mode: the starting mode
     """
     if isinstance(expert_obs, str):
-        expert_obs = import_object(expert_obs)
+        expert_obs = resolve_name(expert_obs, "expert_obs")
     elif expert_obs is None and expert is None and env.spec is not None:
         expert_obs = expert_view(env.spec.id)
     expert_, gate_ = _expert(expert, expert_kwargs, env), _gate(gate, gate_kwargs, threshold, release)
@@ -74,7 +78,7 @@ def _expert(expert: Any, kwargs: dict[str, Any] | None, env: gym.Env) -> Expert:
         return expert
     if isinstance(expert, str) and expert.endswith(".zip"):
         return DQNExpert.load(expert, **kwargs)
-    factory = import_object(expert) if isinstance(expert, str) else expert
+    factory = resolve_name(expert, "expert") if isinstance(expert, str) else expert
     built = factory(**kwargs)
     if not isinstance(built, Expert):
         raise TypeError(f"expert {expert!r} built {built!r}, not an sb3_eil.experts.Expert")
@@ -92,7 +96,7 @@ def _gate(gate: Any, kwargs: dict[str, Any] | None, threshold: float | None, rel
         return ThresholdGate(threshold, release)
     if isinstance(gate, Gate):
         return gate
-    factory = import_object(gate) if isinstance(gate, str) else gate
+    factory = resolve_name(gate, "gate") if isinstance(gate, str) else gate
     built = factory(**(kwargs or {}))
     if not isinstance(built, Gate):
         raise TypeError(f"gate {gate!r} built {built!r}, not an sb3_eil.wrappers.Gate")
