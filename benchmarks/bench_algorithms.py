@@ -132,7 +132,8 @@ def storage(n_rows: int, pool: list[tuple[np.ndarray, ...]], folder: Path) -> di
     start = time.perf_counter()
     result["append_peak"] = traced_peak(append) / stored
     result["append_ms"] = (time.perf_counter() - start) * 1e3
-    stored = model.replay_buffer.nbytes()
+    # by arithmetic: reading nbytes() must not hide a consolidating buffer's copy before the refit
+    stored += stored // int(result["rows"]) * len(pool[0][0])
     # the refit right after an append: where a buffer that consolidates on read would copy
     start = time.perf_counter()
     result["refit_peak"] = traced_peak(lambda: model.train(model.gradient_steps, model.batch_size)) / stored

@@ -70,7 +70,8 @@ def test_reads_across_blocks_equal_the_rows_appended(episodes, seed):
             assert np.array_equal(buffer.array(name), values)
         indices = np.random.default_rng(seed).integers(0, buffer.size(), 20) if buffer.size() else np.zeros(0, int)
         assert np.array_equal(buffer.gather("observations", indices), rows["observations"][indices])
-        assert np.array_equal(buffer.gather("labels", slice(2, 11)), rows["labels"][2:11])
+        assert np.array_equal(buffer.gather("labels", slice(2, 11)), rows["labels"][2:11])  # across blocks
+        assert np.array_equal(buffer.gather("labels", slice(7, 14)), rows["labels"][7:14])  # one block
         # counts and iteration rows, kept as rows arrived, equal a recount
         for iteration in (None, 0, 1, 2, 3):
             where = np.ones(buffer.size(), bool) if iteration is None else rows["iterations"] == iteration

@@ -354,9 +354,14 @@ class InterventionBuffer(ReplayBuffer):
         return np.concatenate(blocks) if blocks else self._empty(name)
 
     def gather(self, name: str, indices: np.ndarray | slice) -> np.ndarray:
-        """One field's rows at ``indices`` (an index array, or a slice of rows), as a new array."""
+        """One field's rows at ``indices`` (an index array, or a slice of rows), as a new array;
+        a slice inside one full block is a view (full blocks never move; do not write to it)."""
         if isinstance(indices, slice):
             start, stop, _ = indices.indices(self.pos)
+            blocks = self._blocks.get(name, [])
+            block = start // BLOCK_ROWS
+            if stop > start and block == (stop - 1) // BLOCK_ROWS and block < len(blocks) - 1:
+                return blocks[block][start - block * BLOCK_ROWS : stop - block * BLOCK_ROWS]
             indices = np.arange(start, stop)
         indices = np.asarray(indices, dtype=np.int64)
         blocks = self._blocks.get(name)

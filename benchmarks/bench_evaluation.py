@@ -1,0 +1,64 @@
+"""What SB3's ``evaluate_policy`` scores on a model's own (wrapped) training env: the learner alone?
+
+An untrained learner is evaluated twice on the same seeds: on ``model.get_env()`` (the
+``InterventionWrapper`` env it learns on) and on the bare env. With the wrapper in monitor mode
+(the default) the two agree; a wrapper left in gated mode scores the expert's rescues instead.
+
+Run: ``python benchmarks/bench_evaluation.py [--episodes 10]``
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from sb3_eil import EIL
+from sb3_eil.experts import CallableExpert
+from sb3_eil.wrappers import InterventionWrapper, ThresholdGate
+
+
+def cartpole_expert_action(obs: np.ndarray) -> int:
+    return int(obs[2] + 0.5 * obs[3] > 0)
+
+
+def cartpole() -> gym.Env:
+    expert = CallableExpert(cartpole_expert_action, lambda obs, a: abs(obs[2]) * (a != cartpole_expert_action(obs)))
+    return InterventionWrapper(gym.make("CartPole-v1"), expert, ThresholdGate(0.05))
+
+
+def scores(model: EIL, env_id: str, episodes: int, seed: int = 0) -> tuple[float, float]:
+    """Mean return of the model on its own training env and on the bare env, same seeds."""
+    wrapped = model.get_env()
+    wrapped.seed(seed)
+    on_wrapped, _ = evaluate_policy(model, wrapped, n_eval_episodes=episodes)
+    bare = DummyVecEnv([lambda: Monitor(gym.make(env_id))])
+    bare.seed(seed)
+    alone, _ = evaluate_policy(model, bare, n_eval_episodes=episodes)
+    return float(on_wrapped), float(alone)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--episodes", type=int, default=10)
+    args = parser.parse_args()
+    th.set_num_threads(1)
+    cases = {
+        "sb3_eil/RightTurn-v0": EIL("sb3_eil/RightTurn-v0", seed=0),
+        "CartPole-v1": EIL("MlpPolicy", cartpole(), validation_set=None, seed=0),
+    }
+    for env_id, model in cases.items():
+        on_wrapped, alone = scores(model, env_id, args.episodes)
+        print(
+            f"{env_id}: untrained learner, evaluate_policy on model.get_env() {on_wrapped:.2f}, "
+            f"on the bare env {alone:.2f} ({args.episodes} episodes)"
+        )
+
+
+if __name__ == "__main__":
+    main()
