@@ -51,7 +51,7 @@ import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import LinearSchedule
 
-from sb3_eil.config_checks import RULES, find_nan
+from sb3_eil.config_checks import GATE_NUMBERS, RULES, find_nan
 
 if TYPE_CHECKING:
     from sb3_eil.common.base import InterventionAlgorithm
@@ -522,15 +522,18 @@ def named_objects(spec: Any, key: str, located: Located | None = None) -> list[N
             raise located.error(path, f"{key}: the arguments of {name} must be a mapping, got {kwargs!r}")
         target = located.resolve(name, key, path)
         kwargs = _nested(kwargs or {}, (*path, name), located)
-        _numbers(kwargs, (*path, name), located)
+        if key == "env_wrapper":
+            _numbers(kwargs, (*path, name), located, GATE_NUMBERS)
         named.append(Named(target, kwargs, name, located.origin(path)))
     return named
 
 
-def _numbers(values: dict[str, Any], path: tuple[Any, ...], located: Located) -> None:
-    """Check (and convert, ``64.0`` to ``64``) the values of ``values`` that a rule of
-    :data:`~sb3_eil.config_checks.RULES` covers, in place."""
-    for key in [key for key in values if key in RULES]:
+def _numbers(
+    values: dict[str, Any], path: tuple[Any, ...], located: Located, keys: Iterable[str] = tuple(RULES)
+) -> None:
+    """Check (and convert, ``64.0`` to ``64``) the values of ``values`` under ``keys`` by their rules
+    (:data:`~sb3_eil.config_checks.RULES`), in place."""
+    for key in [key for key in values if key in keys]:
         try:
             values[key] = RULES[key](key, values[key])
         except ValueError as error:

@@ -120,7 +120,7 @@ def learning_rate(key: str, value: Any) -> Any:
 
 
 #: The rules by key: the algorithms' numbers (an entry's top level) and the gate's
-#: (``threshold``, ``release``: keyword arguments of a wrapper, where +-inf means never / always).
+#: (:data:`GATE_NUMBERS`, keyword arguments of a wrapper, where +-inf means never / always).
 RULES: dict[str, Rule] = {
     "n_timesteps": integer(1),
     "n_envs": integer(1),
@@ -141,6 +141,10 @@ RULES: dict[str, Rule] = {
     "threshold": number(finite=False, optional=True),
     "release": number(finite=False, optional=True),
 }
+
+
+#: The keys of an ``env_wrapper``'s keyword arguments checked by :data:`RULES` (the threshold gate's).
+GATE_NUMBERS = ("threshold", "release")
 
 
 def find_nan(value: Any, path: tuple[Any, ...] = ()) -> tuple[Any, ...] | None:

@@ -18,8 +18,11 @@ In the YAML, each env's InterventionWrapper comes from
 :func:`sb3_eil.wrappers.intervention_wrapper` as the zoo's ``env_wrapper`` (also importable as
 ``sb3_eil.zoo.intervention_wrapper``, its former name). rl_zoo3 is the ``zoo`` extra
 (``pip install 'sb3-eil[zoo]'``), imported only when :func:`main` runs, which says so when it is
-missing. rl_zoo3 evaluates ``policy_kwargs`` strings and reads saved ``config.yml`` files with an
-unsafe loader: use this entry with trusted files only (``sb3-eil train`` reads them safely).
+missing. rl_zoo3 evaluates ``policy_kwargs`` strings, imports and calls ``env_wrapper`` and
+``callback`` names as written, and reads saved ``config.yml`` files with an unsafe loader: use
+this entry with trusted files only (``sb3-eil train`` reads them safely). Only the names handed
+to ``intervention_wrapper`` (``expert``, ``gate``, ``expert_obs``) are checked for their kind
+here too, and refused with a one-line error (exit status 2).
 """
 
 from __future__ import annotations
