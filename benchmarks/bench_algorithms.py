@@ -7,7 +7,7 @@
 3. Online EIL (a refit after every env step, fixed gradient steps) at 1e3 and 1e4 aggregated
    rows: the time per step must not grow with the data.
 4. On 1e3 .. 1e6 aggregated rows: time and peak traced memory (tracemalloc, as a ratio to the
-   stored rows' bytes) of appending an episode, the memory held after filling, a refit, the exact objective and
+   stored rows' bytes) of appending an episode, the memory held after filling, a refit, the exact loss and
    ``save_replay_buffer``.
 
 Run: ``python benchmarks/bench_algorithms.py [--steps 5000] [--seeds 3] [--rows 1000 ... 1000000]``
@@ -114,7 +114,7 @@ def traced_peak(operation: Callable[[], Any]) -> int:
 
 def storage(n_rows: int, pool: list[tuple[np.ndarray, ...]], folder: Path) -> dict[str, float]:
     """On ``n_rows`` aggregated rows: the time and traced peak of appending one episode, of the
-    default refit that follows it (100 gradient steps of 256), of the exact objective on all rows
+    default refit that follows it (100 gradient steps of 256), of the exact loss on all rows
     and of ``save_replay_buffer``; peaks as a ratio to the stored rows' bytes. Times are taken
     under tracemalloc, which slows Python code (compare them with each other, not with the
     refit figures above)."""
@@ -139,8 +139,8 @@ def storage(n_rows: int, pool: list[tuple[np.ndarray, ...]], folder: Path) -> di
     result["refit_peak"] = traced_peak(lambda: model.train(model.gradient_steps, model.batch_size)) / stored
     result["refit_ms"] = (time.perf_counter() - start) * 1e3
     start = time.perf_counter()
-    result["objective_peak"] = traced_peak(model.evaluate_objective) / stored
-    result["objective_ms"] = (time.perf_counter() - start) * 1e3
+    result["loss_peak"] = traced_peak(model.evaluate_loss) / stored
+    result["loss_ms"] = (time.perf_counter() - start) * 1e3
     path = folder / f"buffer_{n_rows}.pkl"
     start = time.perf_counter()
     result["save_peak"] = traced_peak(lambda: model.save_replay_buffer(path)) / stored
@@ -205,13 +205,13 @@ def main() -> None:
     )
 
     print("memory as a multiple of the stored rows' bytes (target <= 1.5), times in ms")
-    print("     rows  held   append (peak)    refit (peak)  objective (peak)     save (peak)")
+    print("     rows  held   append (peak)    refit (peak)  exact loss (peak)     save (peak)")
     with tempfile.TemporaryDirectory() as folder:
         for n in args.rows:
             r = storage(n, pool, Path(folder))
             print(
                 f"{int(r['rows']):>9}  {r['held']:.2f}  {r['append_ms']:7.2f} ({r['append_peak']:.2f})"
-                f"  {r['refit_ms']:7.1f} ({r['refit_peak']:.2f})  {r['objective_ms']:9.1f} ({r['objective_peak']:.2f})"
+                f"  {r['refit_ms']:7.1f} ({r['refit_peak']:.2f})  {r['loss_ms']:9.1f} ({r['loss_peak']:.2f})"
                 f"  {r['save_ms']:7.1f} ({r['save_peak']:.2f})"
             )
 

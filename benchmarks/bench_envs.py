@@ -30,11 +30,16 @@ import gymnasium as gym
 import numpy as np
 
 import sb3_eil  # noqa: F401  (registers the envs)
-from sb3_eil.common.evaluation import episode_infos
+from sb3_eil.common.evaluation import run_episodes
 from sb3_eil.envs.driving import DRIVING_ENVS
 from sb3_eil.envs.driving import EXPERT_THETA as DRIVING_EXPERT_THETA
 from sb3_eil.experts import make_expert
 from sb3_eil.wrappers import InterventionWrapper
+
+
+def episode_infos(env, act, seed):
+    """The step infos of one seeded episode of ``act(obs)`` (the shared episode runner)."""
+    return run_episodes(env, lambda obs, mask: act(obs), [seed])[0].infos
 
 
 def steps_per_second(env_id: str, n_steps: int, policy: Callable[[object], int] | None, seed: int = 0) -> float:

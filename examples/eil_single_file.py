@@ -38,7 +38,7 @@ import numpy as np
 import torch as th
 
 from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION, label_episode
-from sb3_eil.common.losses import Objective, objective
+from sb3_eil.common.losses import EILLoss, eil_loss
 from sb3_eil.envs.counter_example import counter_example_expert
 
 # theta[2 s + a] = Q(s, a) on the counter-example: Left is cheaper at s0, straight into s1,
@@ -69,7 +69,7 @@ class Args:
     learning_rate: float = 1e-2
     """Adam's learning rate"""
     gradient_steps: int = 100
-    """Adam steps per refit, each on the exact objective over all data (full batch)"""
+    """Adam steps per refit, each on the exact loss over all data (full batch)"""
     initial_theta: tuple[float, ...] = TRAP
     """starting weights (the paper starts every algorithm from the same bad ones)"""
     n_validation_episodes: int = 3
@@ -113,11 +113,11 @@ def run_episode(
             return steps, terminated and not info.get("is_success", False), takeovers
 
 
-def loss_on(theta: th.Tensor, rows: dict[str, th.Tensor], args: Args) -> Objective:
+def loss_on(theta: th.Tensor, rows: dict[str, th.Tensor], args: Args) -> EILLoss:
     """Eq. (14) on all aggregated rows, exactly: one mean of l_B over the GOOD and BAD rows plus
     lam times one mean of l_C over the INTERVENTION rows (an empty set counts 0)."""
     labels = rows["labels"]
-    return objective(
+    return eil_loss(
         q_values(theta, rows["obs"]),
         rows["actions"],  # the a of the bounds constraints: the executed action
         rows["expert_actions"],  # the a_E of the ranking constraints
@@ -205,7 +205,7 @@ def train(args: Args) -> Result:
             loss_on(theta, rows, args).loss.backward()
             optimizer.step()
         with th.no_grad():
-            parts = loss_on(theta, rows, args)  # the exact objective after the refit, and its terms
+            parts = loss_on(theta, rows, args)  # the exact loss after the refit, and its terms
         loss = parts.loss
         score = suboptimality(theta, validation)
         if score <= best[0]:  # on a tie the later iterate, fitted on more data, is kept

@@ -595,10 +595,7 @@ class RunConfig:
 
 def valid_keys(algorithm: type[InterventionAlgorithm]) -> list[str]:
     """The keys an entry may have for ``algorithm``: its constructor's and :data:`RUN_KEYS`."""
-    # imported here: sb3_eil.wrappers (which the base imports) imports this module for resolve_name
-    from sb3_eil.common.base import _init_parameters
-
-    names = {name for name in _init_parameters(algorithm) if not name.startswith("_")} - set(RESERVED)
+    names = set(algorithm.hyperparameters()) - set(RESERVED)
     return sorted(names | set(RUN_KEYS))
 
 

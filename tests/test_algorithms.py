@@ -261,8 +261,8 @@ def test_online_refits_once_after_every_step_and_scores_once_per_episode(monkeyp
     sizes, exact = [], []
     train = model.train
     monkeypatch.setattr(model, "train", lambda *a, **k: (sizes.append(model.replay_buffer.size()), train(*a, **k)))
-    evaluate = model.evaluate_objective
-    monkeypatch.setattr(model, "evaluate_objective", lambda *a, **k: (exact.append(1), evaluate(*a, **k))[1])
+    evaluate = model.evaluate_loss
+    monkeypatch.setattr(model, "evaluate_loss", lambda *a, **k: (exact.append(1), evaluate(*a, **k))[1])
     model.learn(total_timesteps=80)
     assert model.num_timesteps == 80
     # one refit of 2 gradient steps per env step (none while no row is settled yet)

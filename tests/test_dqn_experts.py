@@ -12,7 +12,7 @@ from stable_baselines3 import DQN
 
 import sb3_eil  # noqa: F401  (registers the envs and experts)
 from sb3_eil import EIL
-from sb3_eil.common.evaluation import collect_validation_set
+from sb3_eil.common.evaluation import collect_validation_set, run_episodes
 from sb3_eil.envs.highway import kinematics_observation
 from sb3_eil.experts import DQNExpert, known_experts, make_expert, register_expert, registry
 from sb3_eil.experts.shipped import SHIPPED, ZOO_DIR, shipped_metadata, shipped_path
@@ -33,17 +33,6 @@ METADATA_KEYS = {
     "versions",
     "command",
 }
-
-
-def rollout_return(env: gym.Env, act, seed: int, max_steps: int) -> float:
-    obs, _ = env.reset(seed=seed)
-    total = 0.0
-    for _ in range(max_steps):
-        obs, reward, terminated, truncated, _ = env.step(act(obs))
-        total += float(reward)
-        if terminated or truncated:
-            break
-    return total
 
 
 @pytest.mark.parametrize("env_id", sorted(SHIPPED))
@@ -81,10 +70,14 @@ def test_shipped_experts_are_deterministic(env_id):
     [("sb3_eil/CarRacingSteer-v0", [0, 1], 200), ("sb3_eil/HighwayKinematics-v0", [0, 1, 2], 30)],
 )
 def test_shipped_expert_beats_a_random_policy(env_id, seeds, max_steps):
-    env = gym.make(env_id)
+    env = gym.make(env_id, max_episode_steps=max_steps)
     expert = make_expert(env_id)
-    expert_returns = [rollout_return(env, expert.act, seed, max_steps) for seed in seeds]
-    random_returns = [rollout_return(env, random_policy(env.action_space, seed), seed, max_steps) for seed in seeds]
+    # as train-expert evaluated it: its own argmax (masks ignored; the env runs an unavailable
+    # meta-action as IDLE)
+    expert_returns = [e.total_reward for e in run_episodes(env, lambda obs, mask: expert.act(obs), seeds)]
+    random_returns = [
+        run_episodes(env, random_policy(env.action_space, seed), [seed])[0].total_reward for seed in seeds
+    ]
     env.close()
     assert np.mean(expert_returns) > np.mean(random_returns)
 

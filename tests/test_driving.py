@@ -6,11 +6,17 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import sb3_eil  # noqa: F401  (registers the envs)
-from sb3_eil.common.evaluation import episode_infos
+from sb3_eil.common.evaluation import run_episodes
 from sb3_eil.envs.driving import EXPERT_THETA, EXPERT_THRESHOLD, FEATURE_NAMES, action_features
 from sb3_eil.envs.primitives import build_library
 from sb3_eil.experts import LinearExpert, make_expert
 from sb3_eil.wrappers import InterventionWrapper
+
+
+def episode_infos(env, act, seed):
+    """The step infos of one seeded episode of ``act(obs)`` (the shared episode runner)."""
+    return run_episodes(env, lambda obs, mask: act(obs), [seed])[0].infos
+
 
 DRIVING_IDS = ["sb3_eil/Hallway-v0", "sb3_eil/RightTurn-v0", "sb3_eil/Track-v0"]
 HARDEST_LEFT = 63

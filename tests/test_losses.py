@@ -4,7 +4,7 @@ import pytest
 import torch as th
 
 from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
-from sb3_eil.common.losses import bounds_loss, cross_entropy_loss, objective, ranking_loss
+from sb3_eil.common.losses import bounds_loss, cross_entropy_loss, eil_loss, ranking_loss
 
 G, B, I = int(GOOD), int(BAD), int(INTERVENTION)
 
@@ -40,12 +40,12 @@ def test_cross_entropy_over_negative_costs():
     assert cross_entropy_loss(q, th.tensor([0]), masks).item() == pytest.approx(0.0, abs=1e-6)
 
 
-def test_objective_is_one_mean_per_set():
+def test_eil_loss_is_one_mean_per_set():
     q = th.tensor([[0.5, 0.0], [-2.0, 0.0], [1.0, 0.0], [1.0, 3.0]])
     actions = th.tensor([0, 0, 0, 1])
     expert = th.tensor([1, 1, 1, 0])
     labels = th.tensor([G, G, B, B | I], dtype=th.uint8)
-    result = objective(q, actions, expert, labels, n_bounds=4, n_intervention=1, lam=2.0, margin=3.0)
+    result = eil_loss(q, actions, expert, labels, n_bounds=4, n_intervention=1, lam=2.0, margin=3.0)
     # l_B on the executed action, m = 3: GOOD max(0, 0.5 + 3) = 3.5 and max(0, -2 + 3) = 1;
     # BAD max(0, -1 + 3) = 2 and (row 3, executed a = 1) max(0, -3 + 3) = 0
     # l_C on row 3 (a_E = 0): max(0, 1 - 3 + 3) = 1
@@ -56,7 +56,7 @@ def test_objective_is_one_mean_per_set():
 
 def test_empty_sets_contribute_zero_not_nan():
     q = th.tensor([[0.0, 1.0]])
-    result = objective(q, th.tensor([0]), th.tensor([0]), th.tensor([0], dtype=th.uint8), n_bounds=0, n_intervention=0)
+    result = eil_loss(q, th.tensor([0]), th.tensor([0]), th.tensor([0], dtype=th.uint8), n_bounds=0, n_intervention=0)
     assert result.loss.item() == 0.0 and not th.isnan(result.loss)
 
 
@@ -65,10 +65,10 @@ def test_minibatch_weights_are_unbiased():
     actions = th.tensor([0, 0, 0, 0])
     expert = th.tensor([1, 1, 1, 1])
     labels = th.tensor([G, B, I, G], dtype=th.uint8)
-    full = objective(q, actions, expert, labels, n_bounds=3, n_intervention=1).loss
+    full = eil_loss(q, actions, expert, labels, n_bounds=3, n_intervention=1).loss
     # the mean over all batches of 2 (drawn with replacement, uniformly) of the scaled estimate equals the full value
     estimates = [
-        objective(q[[i, j]], actions[[i, j]], expert[[i, j]], labels[[i, j]], 3, 1, scale=4 / 2).loss
+        eil_loss(q[[i, j]], actions[[i, j]], expert[[i, j]], labels[[i, j]], 3, 1, scale=4 / 2).loss
         for i in range(4)
         for j in range(4)
     ]

@@ -23,7 +23,7 @@ _spec.loader.exec_module(single)
 def eil_for(args) -> EIL:
     """``EIL`` with the example's settings. Its other defaults are the example's setup: Adam
     (fused) warm-started across refits, ``batch_size=256`` (more than the rows, so every
-    gradient step is the exact objective), ``keep_best=True`` on 3 validation episodes."""
+    gradient step is the exact loss), ``keep_best=True`` on 3 validation episodes."""
     return EIL(
         args.env_id,
         alpha_l=args.alpha_l,
@@ -56,7 +56,7 @@ CASES = {
     "no demonstration": ({"n_demo_episodes": 0}, [1, 1, 0, 0, 0, 0, 0, 0]),
     # five steps a refit do not leave the trap: a final loss far from 0 to compare
     "short refits": ({"gradient_steps": 5}, [0, 1, 1, 1, 1, 1, 1, 1, 1]),
-    # every weight of the objective and of the labels, changed
+    # every weight of the loss and of the labels, changed
     "other weights": (
         {"lam": 0.5, "bound": 0.5, "margin": 0.5, "alpha_e": 0, "learning_rate": 0.05, "gradient_steps": 7, "seed": 3},
         [0, 1, 0, 0, 0, 0, 0, 0, 0],
@@ -87,7 +87,7 @@ def test_single_file_matches_eil_on_the_counter_example(settings, takeovers):
     np.testing.assert_allclose(result.theta.numpy(), model.policy.q_net[0].weight.detach().numpy().ravel(), atol=1e-6)
     states = np.stack([observation(s) for s in range(4)])
     assert single.greedy(result.theta, states).tolist() == model.predict(states)[0].tolist()
-    assert result.loss == pytest.approx(model.evaluate_objective().loss.item(), abs=1e-6)
+    assert result.loss == pytest.approx(model.evaluate_loss().loss.item(), abs=1e-6)
     assert result.loss == result.history[-1]["loss"]  # the last iterate is returned
 
 

@@ -16,22 +16,14 @@ the objective, so that comparisons between them are fair::
 from __future__ import annotations
 
 import copy
-import inspect
-import io
-import os
-import pickle
-import warnings
-from collections.abc import Iterable
 from dataclasses import dataclass
-from difflib import get_close_matches
-from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
 import gymnasium as gym
 import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import (
     GymEnv,
     MaybeCallback,
@@ -44,20 +36,15 @@ from stable_baselines3.common.utils import configure_logger, should_collect_more
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_eil.common.buffers import ClosedEpisode, InterventionBuffer, InterventionSamples
-from sb3_eil.common.checks import check_budget, check_saved_class
-from sb3_eil.common.data_dir import DataDir, describe_space
-from sb3_eil.common.env_util import (
-    check_action_space,
-    default_policy,
-    intervention_env,
-    rebuild_env,
-    split_policy_and_env,
-)
-from sb3_eil.common.evaluation import ValidationSet, collect_validation_set
-from sb3_eil.common.files import atomic_pickle, atomic_write
+from sb3_eil.common.checks import check_budget
+from sb3_eil.common.data_dir import DataDir
+from sb3_eil.common.env_util import check_action_space, default_policy, intervention_env, split_policy_and_env
+from sb3_eil.common.evaluation import ValidationSet, validation_set_of
 from sb3_eil.common.labeling import label_all
-from sb3_eil.common.losses import ClassificationLoss, Objective, objective
-from sb3_eil.common.policies import ActionFeaturePolicy, CnnPolicy, LinearPolicy, MlpPolicy, MultiInputPolicy, QPolicy
+from sb3_eil.common.losses import ClassificationLoss, EILLoss, eil_loss
+from sb3_eil.common.policies import QPolicy
+from sb3_eil.common.sb3_base import SB3Base
+from sb3_eil.common.seeds import VALIDATION_SEED
 
 SelfInterventionAlgorithm = TypeVar("SelfInterventionAlgorithm", bound="InterventionAlgorithm")
 
@@ -73,7 +60,7 @@ class IterationStats:
     episodes: int = 0
 
 
-class InterventionAlgorithm(OffPolicyAlgorithm):
+class InterventionAlgorithm(SB3Base):
     """The shared loop of EIL, HG-DAgger, DAgger and BC (see the module docstring).
 
     :param policy: policy class or alias (``MlpPolicy``, ``CnnPolicy``, ``MultiInputPolicy``,
@@ -121,18 +108,6 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
     :param _init_setup_model: build the networks now (SB3's ``load`` passes ``False``)
     """
 
-    policy_aliases: ClassVar[dict[str, type[QPolicy]]] = {
-        "MlpPolicy": MlpPolicy,
-        "CnnPolicy": CnnPolicy,
-        "MultiInputPolicy": MultiInputPolicy,
-        "LinearPolicy": LinearPolicy,
-        "ActionFeaturePolicy": ActionFeaturePolicy,
-    }
-    policy: QPolicy
-    replay_buffer: InterventionBuffer
-
-    #: the InterventionWrapper mode this algorithm learns in
-    wrapper_mode: ClassVar[str] = "gated"
     #: iterations run by ``learn()`` with no budget (the paper's Table 2)
     default_iterations: ClassVar[int] = 24
     # the objective's weights; EIL exposes them as hyperparameters
@@ -158,7 +133,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         l2: float = 0.0,
         keep_best: bool = True,
         validation_set: ValidationSet | int | None = 3,
-        validation_seed: int = 10_000,
+        validation_seed: int = VALIDATION_SEED,
         label_failures: bool = True,
         data_dir: str | None = None,
         skip_corrupt_data: bool = False,
@@ -171,7 +146,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         **unknown: Any,
     ) -> None:
         if unknown:
-            self._reject_unknown(unknown)
+            self.reject_unknown(unknown)
         policy, env = split_policy_and_env(policy, env, self.policy_aliases)
         if env is not None:
             env = intervention_env(env)
@@ -234,6 +209,11 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         self._validation: ValidationSet | None = validation_set if isinstance(validation_set, ValidationSet) else None
         self._best: tuple[float, dict[str, th.Tensor]] | None = None
         self._stats = IterationStats()
+        self._step_budget: int | None = None
+        # the demonstration in progress: its length in episodes, which env demonstrates now, how
+        # many demonstrations are still to start and how many closed
+        self._demonstration_target = self._demonstrations_to_start = self._demonstrations_closed = 0
+        self._demonstrating = np.zeros(0, dtype=bool)
         #: the episodes closed in the current iteration (labels and step infos), for callbacks
         self.closed_episodes: list[ClosedEpisode] = []
         if _init_setup_model:
@@ -276,55 +256,6 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
     def trainable_parameters(self) -> list[th.nn.Parameter]:
         """The policy's parameters the refit changes (a frozen features extractor's are left out)."""
         return [p for p in self.policy.parameters() if p.requires_grad]
-
-    def _reject_unknown(self, unknown: dict[str, Any]) -> None:
-        valid = sorted(name for name in _init_parameters(type(self)) if not name.startswith("_"))
-        hints = []
-        for name in unknown:
-            close = get_close_matches(name, valid, n=2)
-            hints.append(f"{name!r}" + (f" (did you mean {' or '.join(map(repr, close))}?)" if close else ""))
-        raise TypeError(
-            f"unknown hyperparameter(s) for {type(self).__name__}: {', '.join(hints)}; valid: {', '.join(valid)}"
-        )
-
-    def _excluded_save_params(self) -> list[str]:
-        # experts, validation data and env handles stay out of the zip
-        return [
-            *super()._excluded_save_params(),
-            "initial_parameters",
-            "_validation",
-            "_best",
-            "_stats",
-            "closed_episodes",
-        ]
-
-    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        # the optimizer's state and the first weights too: a loaded model refits as the saved one
-        return ["policy", "policy.optimizer"], ["_first_weights"]
-
-    # -- the env -------------------------------------------------------------------------------------
-    @staticmethod
-    def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
-        # what the constructor accepts, set_env and load(env=...) accept: an env id or a bare env
-        # with a default expert is wrapped the same way, anything else is refused
-        return OffPolicyAlgorithm._wrap_env(intervention_env(env), verbose, monitor_wrapper)
-
-    def set_env(self, env: GymEnv | str, force_reset: bool = True) -> None:  # type: ignore[override]
-        """Set the env to learn on: an intervention env (or VecEnv of them), or an env id / bare env
-        with a default expert, as the constructor accepts.
-
-        :param env: the env
-        :param force_reset: reset the env before the next ``learn`` (SB3's default)
-        """
-        super().set_env(env, force_reset)  # type: ignore[arg-type]
-        self._check_mode(self.env)
-
-    def _check_mode(self, env: VecEnv) -> None:
-        """The env's wrappers can run in this algorithm's mode (e.g. gated mode needs a gate)."""
-        env.env_method("check_mode", self.wrapper_mode)
-
-    def _set_mode(self, mode: str, indices: list[int] | None = None) -> None:
-        self.env.env_method("set_mode", mode, indices=indices)
 
     # -- the labels each algorithm keeps (overridden by EIL and HG-DAgger) ---------------------------
     def label_steps(self, intervened: np.ndarray, failed: bool) -> np.ndarray:
@@ -405,33 +336,23 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         data = self.replay_buffer.data
         if data is not None and data.skipped:
             self.logger.record("data/skipped_chunks", len(data.skipped))
-        self._validation = self._validation or self._collect_validation_set()
+        self._validation = self._validation or validation_set_of(self.env, self.validation_set, self.validation_seed)
         self._validate()  # theta_1 is a candidate too
         if self.n_refits == 0 and self.replay_buffer.size() > 0:  # resumed data: fit it first
             self.train(self._gradient_steps(self.replay_buffer.size()), self.batch_size)
             self._validate()
+        # a step budget stops collection exactly there (the demonstration's episodes excepted)
+        self._step_budget = total_timesteps if n_iterations is None else None
         demonstrate = self.n_refits == 0 and self.n_demo_episodes > 0
         if demonstrate and not self._iterate(callback, log_interval, demonstration=True):
             return
         iterations = 0
         while (self.num_timesteps < total_timesteps) if n_iterations is None else (iterations < n_iterations):
-            step_budget = total_timesteps if n_iterations is None else None
-            if not self._iterate(callback, log_interval, total_timesteps=step_budget):
+            if not self._iterate(callback, log_interval):
                 return
             iterations += 1
 
-    def close(self) -> None:
-        """Release the ``data_dir`` writer lock (``learn()`` does when it returns or raises)."""
-        if self.replay_buffer is not None and self.replay_buffer.data is not None:
-            self.replay_buffer.data.unlock()
-
-    def _iterate(
-        self,
-        callback: BaseCallback,
-        log_interval: int,
-        demonstration: bool = False,
-        total_timesteps: int | None = None,
-    ) -> bool:
+    def _iterate(self, callback: BaseCallback, log_interval: int, demonstration: bool = False) -> bool:
         """One iteration: collect, label and aggregate, refit, validate, log. False to stop.
 
         The demonstration runs the first ``n_demo_episodes`` envs in expert mode (the others
@@ -439,14 +360,8 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         """
         self._set_mode(self.wrapper_mode)
         self._on_iteration_start()
-        rollout = self.collect_rollouts(
-            self.env,
-            callback,
-            self._demo_freq() if demonstration else self.train_freq,
-            self.replay_buffer,
-            total_timesteps=total_timesteps,
-            demonstration=demonstration,
-        )
+        self._start_demonstrations(self.n_demo_episodes if demonstration else 0)
+        rollout = self.collect_rollouts(self.env, callback, self.train_freq, self.replay_buffer)  # type: ignore[arg-type]
         if not rollout.continue_training:
             return False
         if demonstration or not self.online:  # online: refitted after every step already
@@ -459,99 +374,119 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         """``gradient_steps``, or (``-1``) as many as env steps collected, as SB3's off-policy algorithms."""
         return self.gradient_steps if self.gradient_steps >= 0 else max(collected, 1)
 
+    def _start_demonstrations(self, n_episodes: int) -> None:
+        """Put the first ``n_episodes`` envs in expert mode; the others keep the algorithm's."""
+        self._demonstration_target = n_episodes
+        self._demonstrating = np.arange(self.n_envs) < n_episodes
+        self._demonstrations_to_start = n_episodes - int(self._demonstrating.sum())
+        self._demonstrations_closed = 0
+        if self._demonstrating.any():
+            self._set_mode("expert", np.flatnonzero(self._demonstrating).tolist())
+
     def collect_rollouts(  # type: ignore[override]
         self,
         env: VecEnv,
         callback: BaseCallback,
         train_freq: TrainFreq,
         replay_buffer: InterventionBuffer,
-        action_noise: None = None,
+        action_noise: ActionNoise | None = None,
         learning_starts: int = 0,
         log_interval: int | None = None,
-        total_timesteps: int | None = None,
-        demonstration: bool = False,
     ) -> RolloutReturn:
-        """Execute the greedy learner (the expert may take over), label closed episodes, aggregate.
+        """SB3's collection loop: execute the greedy learner (the expert may take over), store
+        each step in its env's open episode, label and aggregate the episodes that close.
 
         :param env: the VecEnv of ``InterventionWrapper`` envs
         :param callback: called at every step
-        :param train_freq: how many episodes (counted across envs) or steps to collect; in a
-            demonstration, how many expert episodes
+        :param train_freq: how many episodes (counted across envs) or steps to collect (a
+            demonstration lasts until its expert episodes closed)
         :param replay_buffer: where the labelled rows go
         :param action_noise: unused (the learner is greedy)
         :param learning_starts: unused (no random warm-up)
         :param log_interval: unused (logs are dumped per iteration)
-        :param total_timesteps: stop early when the step budget is reached
-        :param demonstration: run the first ``train_freq.frequency`` episodes' envs in expert mode
         """
         self.policy.set_training_mode(False)
-        self._stats = stats = IterationStats()
+        self._stats = IterationStats()
         self.closed_episodes = []
-        n_envs = env.num_envs
-        # which env's current episode is an expert demonstration, and how many more to start
-        demonstrating = np.zeros(n_envs, dtype=bool)
-        to_demonstrate = train_freq.frequency if demonstration else 0
-        for i in range(min(to_demonstrate, n_envs)):
-            demonstrating[i] = True
-        to_demonstrate -= int(demonstrating.sum())
-        if demonstrating.any():
-            self._set_mode("expert", np.flatnonzero(demonstrating).tolist())
-        demonstrated = 0
-        masked = env.has_attr("action_masks")
-        settle_each_step = self.online or train_freq.unit == TrainFrequencyUnit.STEP
+        num_collected_steps, num_collected_episodes = 0, 0
         callback.on_rollout_start()
-        while (
-            demonstrated < train_freq.frequency
-            if demonstration
-            else should_collect_more_steps(train_freq, stats.steps // n_envs, stats.episodes)
-        ):
-            masks = np.stack(env.env_method("action_masks")) if masked else None
-            actions, _ = self.predict(self._last_obs, deterministic=True, action_masks=masks)
-            new_obs, _, dones, infos = env.step(actions)
-            self.num_timesteps += n_envs
-            stats.steps += n_envs
+        while self._collect_more(train_freq, num_collected_steps, num_collected_episodes):
+            actions, buffer_actions = self._sample_action(learning_starts, action_noise, env.num_envs)
+            new_obs, rewards, dones, infos = env.step(actions)
+            self.num_timesteps += env.num_envs
+            num_collected_steps += 1
             callback.update_locals(locals())
             if not callback.on_step():
-                return RolloutReturn(stats.steps, stats.episodes, continue_training=False)
-            self._update_info_buffer(infos, dones)
-            self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
-            for i, info in enumerate(infos):
-                self._count_step(info)
-                replay_buffer.add_step(
-                    i, self._obs_of(i), info, None if masks is None else masks[i], bool(demonstrating[i])
+                return RolloutReturn(
+                    num_collected_steps * env.num_envs, num_collected_episodes, continue_training=False
                 )
-                if dones[i]:
-                    failed = (
-                        self.label_failures
-                        and not info.get("TimeLimit.truncated", False)
-                        and not info.get("is_success", False)
-                    )
-                    self.closed_episodes.append(replay_buffer.close_episode(i, failed, self._row_iteration))
-                    stats.episodes += 1
-                    self._episode_num += 1
-                    if demonstrating[i]:
-                        demonstrated += 1
-                        demonstrating[i] = to_demonstrate > 0
-                        to_demonstrate -= int(demonstrating[i])
-                        if not demonstrating[i]:
-                            self._set_mode(self.wrapper_mode, [i])
-                elif settle_each_step:
-                    replay_buffer.settle(i, self._row_iteration)
-            self._last_obs = new_obs  # type: ignore[assignment]
-            if self.online and not demonstration:
-                self.train(self._gradient_steps(1), self.batch_size)
-            if total_timesteps is not None and self.num_timesteps >= total_timesteps:
-                break
+            self._update_info_buffer(infos, dones)
+            self._store_transition(replay_buffer, buffer_actions, new_obs, rewards, dones, infos)  # type: ignore[arg-type]
+            self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
+            self._on_step()
+            num_collected_episodes += int(np.sum(dones))
         callback.on_rollout_end()
-        return RolloutReturn(stats.steps, stats.episodes, continue_training=True)
+        return RolloutReturn(num_collected_steps * env.num_envs, num_collected_episodes, continue_training=True)
 
-    def _obs_of(self, i: int) -> Any:
-        if isinstance(self._last_obs, dict):
-            return {key: value[i] for key, value in self._last_obs.items()}
-        return self._last_obs[i]  # type: ignore[index]
+    def _collect_more(self, train_freq: TrainFreq, steps: int, episodes: int) -> bool:
+        if self._demonstration_target:  # a demonstration lasts until its expert episodes closed
+            return self._demonstrations_closed < self._demonstration_target
+        within_budget = self._step_budget is None or self.num_timesteps < self._step_budget
+        return within_budget and should_collect_more_steps(train_freq, steps, episodes)
+
+    def _sample_action(
+        self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The greedy action over the available actions (no exploration: the expert provides it)."""
+        masks = np.stack(self.env.env_method("action_masks")) if self.env.has_attr("action_masks") else None  # type: ignore[union-attr]
+        actions, _ = self.predict(self._last_obs, deterministic=True, action_masks=masks)  # type: ignore[arg-type]
+        return actions, actions
+
+    def _store_transition(  # type: ignore[override]
+        self,
+        replay_buffer: InterventionBuffer,
+        buffer_action: np.ndarray,
+        new_obs: np.ndarray | dict[str, np.ndarray],
+        reward: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """Add each env's step to its open episode; label and aggregate the episodes that closed
+        (a termination without ``is_success`` is a failure), and settled rows in step mode."""
+        settle_each_step = self.online or self.train_freq.unit == TrainFrequencyUnit.STEP
+        for i, info in enumerate(infos):
+            self._count_step(info)
+            obs = (
+                {key: value[i] for key, value in self._last_obs.items()}
+                if isinstance(self._last_obs, dict)
+                else self._last_obs[i]
+            )  # type: ignore[union-attr,index]
+            replay_buffer.add_step(i, obs, info, info.get("action_mask"), bool(self._demonstrating[i]))
+            if not dones[i]:
+                if settle_each_step:
+                    replay_buffer.settle(i, self._row_iteration)
+                continue
+            truncated = info.get("TimeLimit.truncated", False)
+            failed = self.label_failures and not truncated and not info.get("is_success", False)
+            self.closed_episodes.append(replay_buffer.close_episode(i, failed, self._row_iteration))
+            self._stats.episodes += 1
+            self._episode_num += 1
+            if self._demonstrating[i]:  # this env demonstrates again, or joins the algorithm
+                self._demonstrations_closed += 1
+                self._demonstrating[i] = self._demonstrations_to_start > 0
+                self._demonstrations_to_start -= int(self._demonstrating[i])
+                if not self._demonstrating[i]:
+                    self._set_mode(self.wrapper_mode, [i])
+        self._last_obs = new_obs  # type: ignore[assignment]
+
+    def _on_step(self) -> None:
+        """Online: refit after every env step, on the rows whose labels are settled."""
+        if self.online and not self._demonstration_target:
+            self.train(self._gradient_steps(1), self.batch_size)
 
     def _count_step(self, info: dict[str, Any]) -> None:
         stats = self._stats
+        stats.steps += 1
         stats.expert_samples += int(info["expert_sample"])
         stats.takeovers += int(info["takeover"])
         stats.intervened_steps += int(info["intervened"])
@@ -594,8 +529,8 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         self.n_refits += 1
         self._n_updates += n_updates
 
-    def _objective(self, batch: InterventionSamples, counts: dict[str, int], scale: float) -> Objective:
-        return objective(
+    def _objective(self, batch: InterventionSamples, counts: dict[str, int], scale: float) -> EILLoss:
+        return eil_loss(
             self.policy(batch.observations),
             batch.actions,
             batch.expert_actions,
@@ -610,7 +545,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
             scale=scale,
         )
 
-    def evaluate_objective(self, iteration: int | None = None) -> Objective:
+    def evaluate_loss(self, iteration: int | None = None) -> EILLoss:
         """The exact value of eq. (14) on all aggregated data, or on one iteration's rows.
 
         :param iteration: ``None`` for all rows, or the iteration whose rows to score
@@ -620,36 +555,15 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         rows = None if iteration is None else buffer.rows(iteration)
         n = buffer.size() if rows is None else len(rows)
         chunk = min(8192, max(256, n // 8))  # rows scored at a time: an eighth of the data at most
-        total = Objective(th.zeros(()), th.zeros(()), th.zeros(()))
+        total = EILLoss(th.zeros(()), th.zeros(()), th.zeros(()))
         with th.no_grad():
             for start in range(0, n, chunk):
                 part = slice(start, min(start + chunk, n)) if rows is None else rows[start : start + chunk]
                 value = self._objective(buffer.samples(part), counts, 1.0)
-                total = Objective(*(a + b.cpu() for a, b in zip(total, value, strict=True)))
+                total = EILLoss(*(a + b.cpu() for a, b in zip(total, value, strict=True)))
         return total
 
     # -- validation ----------------------------------------------------------------------------------
-    def _collect_validation_set(self) -> ValidationSet | None:
-        """``D_T`` from seeded expert rollouts on a fresh copy of the env (not counted as samples)."""
-        if not isinstance(self.validation_set, int) or self.validation_set <= 0:
-            return None
-        try:
-            expert, expert_obs = (self.env.get_attr(name, indices=[0])[0] for name in ("expert", "expert_obs"))
-        except (AttributeError, TypeError, pickle.PicklingError) as error:  # a subprocess env's expert may not pickle
-            warnings.warn(f"no validation set: cannot read the env's expert ({error}); pass validation_set=...")
-            return None
-        if not expert.has_cost:
-            return None
-        try:
-            fresh = rebuild_env(self.env)
-        except ValueError as error:
-            warnings.warn(f"no validation set: {error}; pass validation_set=...")
-            return None
-        try:
-            return collect_validation_set(fresh, expert, self.validation_set, self.validation_seed, expert_obs)
-        finally:
-            fresh.close()
-
     def validation_suboptimality(self) -> float | None:
         """``mean over D_T of Q_E(s, pi(s)) - Q_E(s, pi_E(s))`` for the current policy (None without ``D_T``)."""
         if self._validation is None:
@@ -680,7 +594,7 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         self.history.append(record)
         # the exact objective on the data of the last refit, once per iteration
         fitted = None if self.aggregate else self._row_iteration - 1
-        final = self.evaluate_objective(fitted)
+        final = self.evaluate_loss(fitted)
         counts = self.replay_buffer.label_counts(fitted)
         self.logger.record("train/loss", final.loss.item())
         self.logger.record("train/loss_bounds", final.bounds.item())
@@ -708,105 +622,3 @@ class InterventionAlgorithm(OffPolicyAlgorithm):
         )
         demo = 0 if self.n_refits else self.n_demo_episodes * episode
         return max(1, demo + n_iterations * per_iteration)
-
-    def _demo_freq(self) -> TrainFreq:
-        return TrainFreq(self.n_demo_episodes, TrainFrequencyUnit.EPISODE)
-
-    # -- SB3 API -------------------------------------------------------------------------------------
-    def predict(
-        self,
-        observation: np.ndarray | dict[str, np.ndarray],
-        state: tuple[np.ndarray, ...] | None = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = True,
-        action_masks: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        """The greedy action ``argmin_a Q(s, a)`` over the available actions.
-
-        :param observation: one observation or a batch
-        :param state: unused (no recurrent state)
-        :param episode_start: unused
-        :param deterministic: unused (the policy is greedy)
-        :param action_masks: ``True`` where an action is available (sb3-contrib's convention)
-        """
-        return self.policy.predict(observation, state, episode_start, deterministic, action_masks=action_masks)
-
-    def save(
-        self,
-        path: str | os.PathLike | io.BufferedIOBase,
-        exclude: Iterable[str] | None = None,
-        include: Iterable[str] | None = None,
-    ) -> None:
-        """SB3's ``save``, atomically: a crash (even SIGKILL) leaves the old zip or the new one.
-
-        Model zips hold pickled objects: load them only from sources you trust.
-
-        :param path: the file (``.zip`` added when it has no suffix, as SB3 does) or a binary file object
-        :param exclude: attributes to leave out besides the default ones
-        :param include: attributes to save although excluded by default
-        """
-        if isinstance(path, io.BufferedIOBase):
-            super().save(path, exclude, include)
-            return
-        target = Path(path)
-        if not target.suffix:
-            target = target.with_suffix(".zip")
-        atomic_write(target, lambda f: super(InterventionAlgorithm, self).save(f, exclude, include))
-
-    @classmethod
-    def load(  # type: ignore[override]
-        cls: type[SelfInterventionAlgorithm],
-        path: str | os.PathLike | io.BufferedIOBase,
-        env: GymEnv | str | None = None,
-        device: th.device | str = "auto",
-        custom_objects: dict[str, Any] | None = None,
-        print_system_info: bool = False,
-        force_reset: bool = True,
-        **kwargs: Any,
-    ) -> SelfInterventionAlgorithm:
-        """SB3's ``load``, refusing a zip saved by another class (naming it and the ``load`` to use).
-
-        :param path: the model's zip (a pickle: load only from sources you trust)
-        :param env: the env to learn on, as the constructor accepts it (None: predict only)
-        :param device: torch device
-        :param custom_objects: objects to use instead of the saved ones (SB3's)
-        :param print_system_info: print the saving and the current system's info
-        :param force_reset: reset the env before the next ``learn``
-        :param kwargs: attributes to change after loading
-        """
-        check_saved_class(path, cls)
-        return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)  # type: ignore[arg-type]
-
-    def save_replay_buffer(self, path: str | os.PathLike) -> None:  # type: ignore[override]
-        """Save the aggregated, labelled data (only the filled rows), atomically."""
-        atomic_pickle(self.replay_buffer, path)
-
-    def load_replay_buffer(self, path: str | os.PathLike, truncate_last_traj: bool = True) -> None:
-        """Load aggregated data saved by ``save_replay_buffer``. It never writes into the saving
-        model's ``data_dir``; with a ``data_dir`` of this model's, new episodes go there.
-
-        :param path: the ``.pkl`` file
-        :param truncate_last_traj: unused (episodes are stored closed)
-        """
-        data = self.replay_buffer.data
-        super().load_replay_buffer(path, truncate_last_traj)
-        loaded = self.replay_buffer
-        for name, space, ours in (
-            ("observation", loaded.observation_space, self.observation_space),
-            ("action", loaded.action_space, self.action_space),
-        ):
-            if describe_space(space) != describe_space(ours):
-                raise ValueError(
-                    f"{path} holds rows of another env: its {name} space is {space}, this model's is {ours}"
-                )
-        loaded.data = data
-
-
-def _init_parameters(cls: type) -> set[str]:
-    """The keyword arguments accepted along a class's ``__init__`` chain, down to this base."""
-    names: set[str] = set()
-    for klass in cls.__mro__[: cls.__mro__.index(InterventionAlgorithm) + 1]:
-        if "__init__" in vars(klass):
-            parameters = inspect.signature(klass.__init__).parameters.values()
-            names |= {p.name for p in parameters if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)}
-    return names - {"self"}

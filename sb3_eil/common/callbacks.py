@@ -37,8 +37,10 @@ from stable_baselines3.common.logger import Figure, Logger, TensorBoardOutputFor
 from stable_baselines3.common.vec_env import VecEnv, sync_envs_normalization
 
 from sb3_eil.common.env_util import rebuild_env
+from sb3_eil.common.evaluation import model_policy, run_episodes
 from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
-from sb3_eil.wrappers.intervention import InterventionWrapper, has_wrapper_attr
+from sb3_eil.common.seeds import FIGURE_SEED
+from sb3_eil.wrappers.intervention import InterventionWrapper
 
 #: What an evaluation may optimise: the mean return, or minus the would-be takeover rate.
 OBJECTIVES = ("reward", "takeover_rate")
@@ -222,21 +224,14 @@ def rollout_poses(model: Any, env: gym.Env, n_episodes: int, seed: int) -> list[
     :param n_episodes: episodes; episode ``k`` is reset with ``seed + k``
     :param seed: first seed
     """
-    masked = has_wrapper_attr(env, "action_masks")
-    rollouts = []
-    for k in range(n_episodes):
-        obs, info = env.reset(seed=seed + k)
-        poses, would, done, failed = [info["pose"][:2]], [], False, False
-        while not done:
-            masks = env.get_wrapper_attr("action_masks")() if masked else None
-            action, _ = model.predict(obs, deterministic=True, action_masks=masks)
-            obs, _, terminated, truncated, info = env.step(action)
-            poses.append(info["pose"][:2])
-            would.append(bool(info.get("would_intervene", False)))
-            done = terminated or truncated
-            failed = terminated and not info.get("is_success", False)
-        rollouts.append(Rollout(np.asarray(poses, dtype=float), np.asarray(would, dtype=bool), failed))
-    return rollouts
+    return [
+        Rollout(
+            np.asarray([e.reset_info["pose"][:2]] + [info["pose"][:2] for info in e.infos], dtype=float),
+            np.asarray([bool(info.get("would_intervene", False)) for info in e.infos], dtype=bool),
+            e.failed,
+        )
+        for e in run_episodes(env, model_policy(model), range(seed, seed + n_episodes))
+    ]
 
 
 def rollout_figure(rollouts: Sequence[Rollout], title: str, config: dict[str, Any] | None = None) -> MplFigure:
@@ -298,7 +293,7 @@ class PolicyRolloutCallback(BaseCallback):
         self,
         every: int = 5,
         n_episodes: int = 3,
-        seed: int = 2_000,
+        seed: int = FIGURE_SEED,
         env_factory: Callable[[], gym.Env] | None = None,
         tag: str = "trajectory/policy",
         verbose: int = 0,

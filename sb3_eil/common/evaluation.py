@@ -1,4 +1,7 @@
-"""Validation suboptimality (the paper's section 5.1) and intervention metrics.
+"""Running seeded episodes, validation suboptimality (the paper's section 5.1), intervention metrics.
+
+:func:`run_episodes` is the one episode runner: a policy or an expert, for seeded episodes,
+with the env's action masks (sb3-contrib's ``action_masks()`` convention) where it has them.
 
 ``D_T`` is a fixed set of states visited by the expert, collected once from seeded expert
 rollouts and not counted as samples. The suboptimality of a learner is
@@ -7,15 +10,23 @@ rollouts and not counted as samples. The suboptimality of a learner is
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+import pickle
+import warnings
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from sb3_contrib.common.maskable.utils import get_action_masks, is_masking_supported
+from stable_baselines3.common.vec_env import VecEnv
 
+from sb3_eil.common.env_util import rebuild_env
+from sb3_eil.common.seeds import VALIDATION_SEED
 from sb3_eil.experts.base import Expert
-from sb3_eil.wrappers.intervention import has_wrapper_attr
+
+#: ``(obs, action_mask or None) -> action``
+Policy = Callable[[Any, np.ndarray | None], Any]
 
 
 @dataclass
@@ -42,11 +53,76 @@ class ValidationSet:
         return float(np.mean(self.costs[rows, actions] - self.costs[rows, self.expert_actions]))
 
 
+@dataclass
+class Episode:
+    """One episode: each step's observation (the one acted on), mask, action, reward and info.
+
+    :param reset_info: the ``info`` of the reset
+    """
+
+    reset_info: dict[str, Any]
+    observations: list[Any] = field(default_factory=list)
+    masks: list[np.ndarray] = field(default_factory=list)
+    actions: list[Any] = field(default_factory=list)
+    rewards: list[float] = field(default_factory=list)
+    infos: list[dict[str, Any]] = field(default_factory=list)
+    terminated: bool = False
+
+    @property
+    def total_reward(self) -> float:
+        return float(sum(self.rewards))
+
+    @property
+    def failed(self) -> bool:
+        """Terminated without ``info["is_success"]`` (the loop's failure)."""
+        return self.terminated and not self.infos[-1].get("is_success", False)
+
+
+def run_episodes(env: gym.Env, policy: Policy, seeds: Iterable[int | None]) -> list[Episode]:
+    """Run ``policy`` for one episode per seed, handing it the env's action mask in each state.
+
+    :param env: any Gymnasium env (reset with each seed in turn)
+    :param policy: ``(obs, action_mask) -> action``; the mask is ``None`` when the env has no
+        ``action_masks()``
+    :param seeds: one episode per seed (``None``: an unseeded reset)
+    """
+    masked = is_masking_supported(env)
+    episodes = []
+    for seed in seeds:
+        obs, info = env.reset(seed=None if seed is None else int(seed))
+        episode = Episode(info)
+        done = False
+        while not done:
+            mask = np.asarray(get_action_masks(env), dtype=bool) if masked else None
+            action = policy(obs, mask)
+            episode.observations.append(obs)
+            if mask is not None:
+                episode.masks.append(mask)
+            obs, reward, terminated, truncated, info = env.step(action)
+            episode.actions.append(action)
+            episode.rewards.append(float(reward))
+            episode.infos.append(info)
+            episode.terminated = bool(terminated)
+            done = terminated or truncated
+        episodes.append(episode)
+    return episodes
+
+
+def model_policy(model: Any) -> Policy:
+    """A model's greedy action (anything with ``predict(obs, deterministic=True, action_masks=...)``)."""
+    return lambda obs, mask: model.predict(obs, deterministic=True, action_masks=mask)[0]
+
+
+def expert_policy(expert: Expert, env: gym.Env, expert_obs: Callable[[gym.Env], Any] | None = None) -> Policy:
+    """An expert acting on its own view of ``env`` (``expert_obs``, else the observation)."""
+    return lambda obs, mask: expert.act_masked(expert_obs(env) if expert_obs is not None else obs, mask)
+
+
 def collect_validation_set(
     env: gym.Env,
     expert: Expert,
     n_episodes: int = 3,
-    seed: int = 10_000,
+    seed: int = VALIDATION_SEED,
     expert_obs: Callable[[gym.Env], Any] | None = None,
 ) -> ValidationSet:
     """Roll out the expert for ``n_episodes`` seeded episodes and record ``D_T``.
@@ -59,44 +135,50 @@ def collect_validation_set(
     :param expert_obs: the expert's own view of the env, where it differs from the observation
     """
     n_actions = int(env.action_space.n)  # type: ignore[attr-defined]
-    has_masks = has_wrapper_attr(env, "action_masks")
-    observations, costs, actions, masks = [], [], [], []
-    for k in range(n_episodes):
-        obs, _ = env.reset(seed=seed + k)
-        done = False
-        while not done:
-            view = expert_obs(env) if expert_obs is not None else obs
-            mask = np.asarray(env.get_wrapper_attr("action_masks")(), dtype=bool) if has_masks else None
-            action = int(expert.act_masked(view, mask))
-            observations.append(obs)
-            costs.append(expert.costs(view, n_actions))
-            actions.append(action)
-            if mask is not None:
-                masks.append(mask)
-            obs, _, terminated, truncated, _ = env.step(action)
-            done = terminated or truncated
+    costs: list[np.ndarray] = []
+
+    def act(obs: Any, mask: np.ndarray | None) -> int:
+        view = expert_obs(env) if expert_obs is not None else obs
+        costs.append(expert.costs(view, n_actions))
+        return int(expert.act_masked(view, mask))
+
+    episodes = run_episodes(env, act, range(seed, seed + n_episodes))
+    masks = [mask for episode in episodes for mask in episode.masks]
     return ValidationSet(
-        np.asarray(observations),
+        np.asarray([obs for episode in episodes for obs in episode.observations]),
         np.asarray(costs, dtype=np.float64),
-        np.asarray(actions, dtype=np.int64),
-        np.asarray(masks) if has_masks else None,
+        np.asarray([action for episode in episodes for action in episode.actions], dtype=np.int64),
+        np.asarray(masks) if masks else None,
     )
 
 
-def episode_infos(env: gym.Env, policy: Callable[[Any], Any], seed: int | None = None) -> list[dict[str, Any]]:
-    """Run one episode with ``policy(obs) -> action`` and return the ``info`` of every step.
+def validation_set_of(env: VecEnv, n_episodes: Any, seed: int = VALIDATION_SEED) -> ValidationSet | None:
+    """``D_T`` for a model's training env: seeded expert episodes on a fresh copy of it (rebuilt
+    from its spec, not counted as samples); ``None`` without a cost, or with a warning when the
+    env cannot be rebuilt.
 
-    :param env: the env (any Gymnasium env)
-    :param policy: maps an observation to an action
-    :param seed: the reset seed
+    :param env: the VecEnv of ``InterventionWrapper`` envs
+    :param n_episodes: expert episodes (an int > 0; anything else: no validation set)
+    :param seed: seed of the first episode
     """
-    obs, _ = env.reset(seed=seed)
-    infos = []
-    while True:
-        obs, _, terminated, truncated, info = env.step(policy(obs))
-        infos.append(info)
-        if terminated or truncated:
-            return infos
+    if not isinstance(n_episodes, int) or n_episodes <= 0:
+        return None
+    try:
+        expert, expert_obs = (env.get_attr(name, indices=[0])[0] for name in ("expert", "expert_obs"))
+    except (AttributeError, TypeError, pickle.PicklingError) as error:  # a subprocess env's expert may not pickle
+        warnings.warn(f"no validation set: cannot read the env's expert ({error}); pass validation_set=...")
+        return None
+    if not expert.has_cost:
+        return None
+    try:
+        fresh = rebuild_env(env)
+    except ValueError as error:
+        warnings.warn(f"no validation set: {error}; pass validation_set=...")
+        return None
+    try:
+        return collect_validation_set(fresh, expert, n_episodes, seed, expert_obs)
+    finally:
+        fresh.close()
 
 
 def evaluate_interventions(model: Any, env: gym.Env, n_episodes: int = 5, seed: int = 0) -> dict[str, float]:
@@ -114,29 +196,17 @@ def evaluate_interventions(model: Any, env: gym.Env, n_episodes: int = 5, seed: 
     previous = env.get_wrapper_attr("mode")
     set_mode = env.get_wrapper_attr("set_mode")
     set_mode("monitor")
-    has_masks = has_wrapper_attr(env, "action_masks")
     would_takeovers_before = env.get_wrapper_attr("would_takeovers")
-    would_steps = failures = steps = 0
-    total_reward = 0.0
     try:
-        for k in range(n_episodes):
-            obs, _ = env.reset(seed=seed + k)
-            done = False
-            while not done:
-                masks = env.get_wrapper_attr("action_masks")() if has_masks else None
-                action, _ = model.predict(obs, deterministic=True, action_masks=masks)
-                obs, reward, terminated, truncated, info = env.step(action)
-                steps += 1
-                total_reward += float(reward)
-                would_steps += int(info["would_intervene"])
-                done = terminated or truncated
-                failures += int(terminated and not info.get("is_success", False))
+        episodes = run_episodes(env, model_policy(model), range(seed, seed + n_episodes))
     finally:
         set_mode(previous)
+    steps = sum(len(episode.infos) for episode in episodes)
+    would_steps = sum(info["would_intervene"] for episode in episodes for info in episode.infos)
     return {
         "takeovers": float(env.get_wrapper_attr("would_takeovers") - would_takeovers_before),
         "takeover_rate": would_steps / max(steps, 1),
-        "failures": float(failures),
+        "failures": float(sum(episode.failed for episode in episodes)),
         "steps": float(steps),
-        "mean_reward": total_reward / max(n_episodes, 1),
+        "mean_reward": sum(episode.total_reward for episode in episodes) / max(n_episodes, 1),
     }

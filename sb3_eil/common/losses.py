@@ -1,4 +1,4 @@
-"""The relaxed losses of the paper's section 4.2, and the objective of eq. (14).
+"""The relaxed losses of the paper's section 4.2, and the training loss of eq. (14).
 
 Each constraint of section 4.1 becomes a hinge with margin ``m`` (the paper's hinges have none;
 with ``m = 0`` a zero-initialised ``Q`` gets no gradient from the strict inequalities):
@@ -65,15 +65,16 @@ def cross_entropy_loss(
     return F.cross_entropy(logits, expert_actions.long(), reduction="none")
 
 
-class Objective(NamedTuple):
-    """The value of eq. (14) on a batch and its parts."""
+class EILLoss(NamedTuple):
+    """The training loss of eq. (14) on a batch, and its parts (not the evaluation objective of
+    ``--objective``, which the zoo maximises)."""
 
     loss: th.Tensor
     bounds: th.Tensor
     classification: th.Tensor
 
 
-def objective(
+def eil_loss(
     q_values: th.Tensor,
     actions: th.Tensor,
     expert_actions: th.Tensor,
@@ -86,13 +87,13 @@ def objective(
     classification_loss: ClassificationLoss = "hinge",
     action_masks: th.Tensor | None = None,
     scale: float = 1.0,
-) -> Objective:
+) -> EILLoss:
     """Eq. (14): one mean of ``l_B`` over GOOD and BAD rows plus ``lam`` times one mean of ``l_C``
     over INTERVENTION rows.
 
     Each sample is weighted by 1/|its set| (``n_bounds``, ``n_intervention``: the sizes of the
     sets in the whole training data), so a minibatch drawn uniformly from ``N`` rows with
-    ``scale = N / batch_size`` is an unbiased estimate of the full objective; with the whole
+    ``scale = N / batch_size`` is an unbiased estimate of the full loss; with the whole
     data as one batch and ``scale = 1`` it is exact. An empty set contributes 0.
 
     :param q_values: ``Q(s, .)``, shape ``(batch, n_actions)``
@@ -119,4 +120,4 @@ def objective(
         l_c = th.where(expert_rows, per_sample, 0.0).sum() * (scale / n_intervention)
     else:
         l_c = q_values.new_zeros(())
-    return Objective(l_b + lam * l_c, l_b, l_c)
+    return EILLoss(l_b + lam * l_c, l_b, l_c)

@@ -32,7 +32,7 @@ import shlex
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
@@ -44,6 +44,7 @@ import torch as th
 import yaml
 from stable_baselines3 import DQN
 
+from sb3_eil.common.evaluation import Policy, run_episodes
 from sb3_eil.config import CONFIG_DIR
 from sb3_eil.experts.dqn import DQNExpert
 from sb3_eil.extras import require_zoo
@@ -119,34 +120,10 @@ def save_compact(model: DQN, path: Path) -> None:
     model.save(path)
 
 
-def run_episodes(
-    env: gym.Env, act: Callable[[Any], int], seeds: Sequence[int]
-) -> tuple[list[float], list[np.ndarray], list[int]]:
-    """Returns of one episode per seed under ``act``, and every observation acted on with its action.
-
-    :param env: the env (reset with each seed in turn)
-    :param act: ``obs -> action``
-    :param seeds: one episode per seed
-    """
-    returns, observations, actions = [], [], []
-    for seed in seeds:
-        obs, _ = env.reset(seed=int(seed))
-        total, done = 0.0, False
-        while not done:
-            action = act(obs)
-            observations.append(np.asarray(obs))
-            actions.append(int(action))
-            obs, reward, terminated, truncated, _ = env.step(action)
-            total += float(reward)
-            done = terminated or truncated
-        returns.append(total)
-    return returns, observations, actions
-
-
-def random_policy(action_space: gym.spaces.Discrete, seed: int) -> Callable[[Any], int]:
-    """Uniformly random actions from a generator seeded with ``seed``."""
+def random_policy(action_space: gym.spaces.Discrete, seed: int) -> Policy:
+    """Uniformly random actions (masks ignored) from a generator seeded with ``seed``."""
     rng = np.random.default_rng(seed)
-    return lambda obs: int(rng.integers(action_space.n))
+    return lambda obs, mask: int(rng.integers(action_space.n))
 
 
 def gate_threshold(
@@ -304,10 +281,13 @@ def main(argv: list[str] | None = None) -> None:
 
     env = gym.make(args.env)
     seeds = [args.eval_seed + i for i in range(args.eval_episodes)]
-    expert_returns, visited, _ = run_episodes(env, expert.act, seeds)
-    random_returns, random_visited, random_actions = run_episodes(
-        env, random_policy(env.action_space, args.eval_seed), seeds
-    )
+    expert_runs = run_episodes(env, lambda obs, mask: expert.act(obs), seeds)  # the DQN's own argmax
+    random_runs = run_episodes(env, random_policy(env.action_space, args.eval_seed), seeds)
+    expert_returns = [episode.total_reward for episode in expert_runs]
+    random_returns = [episode.total_reward for episode in random_runs]
+    visited = [obs for episode in expert_runs for obs in episode.observations]
+    random_visited = [obs for episode in random_runs for obs in episode.observations]
+    random_actions = [action for episode in random_runs for action in episode.actions]
     threshold = gate_threshold(expert, visited, args.quantile, random_visited, random_actions)
     metadata = {
         "env_id": args.env,
