@@ -196,7 +196,6 @@ def test_make_env_imports_the_package_that_registers_an_id(tmp_path, monkeypatch
     )
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.setattr(registry, "_EXPERTS", dict(registry._EXPERTS))
-    monkeypatch.setattr(registry, "_GYM_PACKAGES", dict(registry._GYM_PACKAGES))
     register_expert("EilTestCartPole-v0", lambda: None, gym_package="eil_test_envs")
     assert "EilTestCartPole-v0" not in gym.registry
     env = registry.make_env("EilTestCartPole-v0")

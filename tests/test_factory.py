@@ -9,6 +9,7 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_eil import EIL
 from sb3_eil.config import ConfigError, import_object, named_objects, wrapper_chain
+from sb3_eil.envs.counter_example import counter_example_expert
 from sb3_eil.experts import DQNExpert, LinearExpert, registry
 from sb3_eil.wrappers import InterventionWrapper, MinTakeoverGate, ThresholdGate, intervention_wrapper
 
@@ -37,7 +38,8 @@ def test_the_default_expert_gets_its_registered_view(monkeypatch):
     def view(env):
         return env.unwrapped.state
 
-    monkeypatch.setitem(registry._EXPERT_VIEWS, COUNTER, view)  # as HighwayPixels' Kinematics expert
+    monkeypatch.setattr(registry, "_EXPERTS", dict(registry._EXPERTS))
+    registry.register_expert(COUNTER, counter_example_expert, expert_obs=view)  # as HighwayPixels' Kinematics expert
     assert intervention_wrapper(gym.make(COUNTER)).expert_obs is view
     named = intervention_wrapper(gym.make(COUNTER), expert="sb3_eil.envs.counter_example:counter_example_expert")
     assert named.expert_obs is None  # a named expert sees the learner's observation unless told otherwise

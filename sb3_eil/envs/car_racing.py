@@ -153,6 +153,3 @@ def make_car_racing_steer(
     """
     env = gym.make("CarRacing-v3", continuous=True, render_mode=render_mode, **car_racing_kwargs)
     return GrassMaskObservation(SteeringActions(SkipZoomFrames(LapSuccess(env), skip_frames), gas=gas))
-
-
-gym.register(id="sb3_eil/CarRacingSteer-v0", entry_point="sb3_eil.envs.car_racing:make_car_racing_steer")

@@ -39,7 +39,6 @@ import numpy as np
 from gymnasium import spaces
 
 from sb3_eil.experts.base import CallableExpert
-from sb3_eil.experts.registry import register_expert
 
 S0, S1, S2, S3 = range(4)
 LEFT, RIGHT = 0, 1
@@ -106,7 +105,3 @@ def counter_example_expert() -> CallableExpert:
         n_actions=2,
         name="counter_example_expert",
     )
-
-
-gym.register("sb3_eil/CounterExample-v0", entry_point=CounterExampleEnv, max_episode_steps=10)
-register_expert("sb3_eil/CounterExample-v0", counter_example_expert)

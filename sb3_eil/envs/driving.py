@@ -13,10 +13,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from sb3_eil.envs import DRIVING_ENVS  # noqa: F401  (the ids, registered by the package; read by the benchmarks)
 from sb3_eil.envs.primitives import build_library
 from sb3_eil.envs.scenarios import HALLWAY, RIGHT_TURN, TRACK, DrivingMap
 from sb3_eil.experts.base import LinearExpert
-from sb3_eil.experts.registry import register_expert
 
 #: Column names of the feature matrix, in order.
 FEATURE_NAMES = ("boundary", "curvature", "proximity", "path_distance", "bias")
@@ -361,14 +361,3 @@ def action_features(env: gym.Env) -> np.ndarray:
     :param env: a driving env, possibly wrapped
     """
     return env.unwrapped.action_features()  # type: ignore[attr-defined]
-
-
-DRIVING_ENVS = {
-    "sb3_eil/Hallway-v0": "sb3_eil.envs.driving:HallwayEnv",
-    "sb3_eil/RightTurn-v0": "sb3_eil.envs.driving:RightTurnEnv",
-    "sb3_eil/Track-v0": "sb3_eil.envs.driving:TrackEnv",
-}
-
-for _env_id, _entry_point in DRIVING_ENVS.items():
-    gym.register(id=_env_id, entry_point=_entry_point)
-    register_expert(_env_id, default_expert)

@@ -108,7 +108,3 @@ def highway_pixels_env(config: dict[str, Any] | None = None, render_mode: str | 
     :param render_mode: ``"rgb_array"`` or ``"human"``
     """
     return _make(PIXELS_OBSERVATION, config, render_mode)
-
-
-gym.register(id="sb3_eil/HighwayKinematics-v0", entry_point="sb3_eil.envs.highway:highway_kinematics_env")
-gym.register(id="sb3_eil/HighwayPixels-v0", entry_point="sb3_eil.envs.highway:highway_pixels_env")

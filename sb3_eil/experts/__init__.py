@@ -1,9 +1,18 @@
-"""Experts: who takes over, and how bad they find the learner's action."""
+"""Experts: who takes over, and how bad they find the learner's action.
+
+The DQN experts (torch, SB3) are imported on first access of ``DQNExpert`` or
+``ExpertFeaturesExtractor`` (PEP 562), so the wrapper and the gates need only numpy.
+"""
+
+from typing import TYPE_CHECKING
 
 from sb3_eil.experts.base import CallableExpert, Expert, LinearExpert, PolicyExpert, masked_argmin
-from sb3_eil.experts.dqn import DQNExpert
-from sb3_eil.experts.features import ExpertFeaturesExtractor
 from sb3_eil.experts.registry import known_experts, make_expert, register_expert
+from sb3_eil.lazy import lazy_attributes
+
+if TYPE_CHECKING:
+    from sb3_eil.experts.dqn import DQNExpert
+    from sb3_eil.experts.features import ExpertFeaturesExtractor
 
 __all__ = [
     "CallableExpert",
@@ -17,3 +26,7 @@ __all__ = [
     "masked_argmin",
     "register_expert",
 ]
+
+__getattr__, __dir__ = lazy_attributes(
+    __name__, {"DQNExpert": "sb3_eil.experts.dqn", "ExpertFeaturesExtractor": "sb3_eil.experts.features"}
+)

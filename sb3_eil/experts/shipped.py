@@ -1,15 +1,15 @@
-"""The DQN experts shipped with the package, registered as the default experts of their envs.
+"""The DQN experts shipped with the package: the default experts of their envs.
 
 Each expert is a small SB3 DQN zip under ``sb3_eil/experts/zoo/`` with a metadata file of the
 same name (``.json``): how it was trained (``sb3-eil train-expert``), its evaluation against a
 random policy, library versions, and its default gate threshold. ``make_expert(env_id)``
-returns a fresh :class:`DQNExpert` (``cost = -Q(s, a)``) with that threshold set. The
-registration runs on ``import sb3_eil.experts`` (its ``ExpertFeaturesExtractor`` reads
-:data:`SHIPPED`).
+returns a fresh :class:`DQNExpert` (``cost = -Q(s, a)``) with that threshold set: the table of
+default experts (:mod:`sb3_eil.experts.registry`) names :func:`load_shipped_expert` for these ids,
+and imports this module only when one of them is made.
 
 ``sb3_eil/HighwayPixels-v0`` and highway-env's own ``highway-fast-v0`` share the Kinematics
-expert of ``sb3_eil/HighwayKinematics-v0``. It reads the preset's Kinematics observation, so both
-ids register :func:`sb3_eil.envs.highway.kinematics_observation` as its view (the
+expert of ``sb3_eil/HighwayKinematics-v0``. It reads the preset's Kinematics observation, so the
+table gives both ids :func:`sb3_eil.envs.highway.kinematics_observation` as its view (the
 ``expert_obs`` that ``EIL(env_id)`` gives the wrapper): the pixel learner's expert sees
 Kinematics, and on ``highway-fast-v0`` the expert sees the preset's observation whatever
 observation the env's ``config`` gives the learner.
@@ -18,12 +18,10 @@ observation the env's ``config`` gives the learner.
 from __future__ import annotations
 
 import json
-from functools import partial
 from pathlib import Path
 from typing import Any
 
 from sb3_eil.experts.dqn import DQNExpert
-from sb3_eil.experts.registry import register_expert
 
 #: Where the shipped zips and their metadata live.
 ZOO_DIR = Path(__file__).resolve().parent / "zoo"
@@ -35,10 +33,6 @@ SHIPPED: dict[str, str] = {
     "sb3_eil/HighwayPixels-v0": "sb3_eil-HighwayKinematics-v0",
     "highway-fast-v0": "sb3_eil-HighwayKinematics-v0",
 }
-#: The ids whose expert sees the Kinematics observation rather than the learner's.
-KINEMATICS_VIEW = ("sb3_eil/HighwayPixels-v0", "highway-fast-v0")
-#: Another package's ids -> the module that registers them (imported only when one is made).
-GYM_PACKAGES: dict[str, str] = {"highway-fast-v0": "highway_env"}
 
 
 def _stem(env_id: str) -> str:
@@ -70,17 +64,3 @@ def load_shipped_expert(env_id: str) -> DQNExpert:
     """
     threshold = shipped_metadata(env_id)["default_threshold"]["value"]
     return DQNExpert.load(shipped_path(env_id), default_threshold=threshold)
-
-
-def _kinematics_view(env: Any) -> Any:
-    """The Kinematics observation for the expert (imported late: no import cycle)."""
-    from sb3_eil.envs.highway import kinematics_observation
-
-    return kinematics_observation(env)
-
-
-for _env_id in SHIPPED:
-    view = _kinematics_view if _env_id in KINEMATICS_VIEW else None
-    register_expert(
-        _env_id, partial(load_shipped_expert, _env_id), expert_obs=view, gym_package=GYM_PACKAGES.get(_env_id)
-    )

@@ -1,0 +1,40 @@
+"""Lazy module attributes (PEP 562): a package names what it offers, imports it when first used.
+
+So ``import sb3_eil`` and ``import sb3_eil.wrappers`` cost what they use: the algorithms (torch,
+SB3) and the DQN experts are imported on first access of ``sb3_eil.EIL`` or
+``sb3_eil.experts.DQNExpert``, not by every import of the package. It imports nothing itself, so
+any module of the package may use it.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Callable, Mapping
+from typing import Any
+
+
+def lazy_attributes(
+    package: str, attributes: Mapping[str, str]
+) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
+    """The ``__getattr__`` and ``__dir__`` of ``package``, each of ``attributes`` imported on first access.
+
+    Use as ``__getattr__, __dir__ = lazy_attributes(__name__, {"EIL": "sb3_eil.eil"})``, with the
+    names in ``__all__`` and under ``if TYPE_CHECKING:`` imports for type checkers. A name, once
+    imported, is set on the package, so later accesses are plain lookups.
+
+    :param package: the module's ``__name__``
+    :param attributes: attribute name -> the module that defines it
+    """
+
+    def __getattr__(name: str) -> Any:
+        if name not in attributes:
+            raise AttributeError(f"module {package!r} has no attribute {name!r}")
+        value = getattr(importlib.import_module(attributes[name]), name)
+        setattr(sys.modules[package], name, value)
+        return value
+
+    def __dir__() -> list[str]:
+        return sorted({*vars(sys.modules[package]), *attributes})
+
+    return __getattr__, __dir__
