@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 import re
 import signal
 import subprocess
 import sys
 import time
-import types
 from importlib.metadata import version
 from pathlib import Path
 
@@ -22,6 +22,8 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 import sb3_eil
 from sb3_eil import EIL, cli
+from sb3_eil.algorithms import ALGOS
+from sb3_eil.cli import demo, experiment, train_expert
 from sb3_eil.config import CONFIG_DIR, load_yaml, valid_keys
 
 HALLWAY = "sb3_eil/Hallway-v0"
@@ -81,7 +83,7 @@ def test_train_keeps_checkpoints_and_the_best_model_as_rl_zoo_names_them(trained
     run = logs / "eil" / "sb3_eil-Hallway-v0_1"
     # --save-freq 100 over 300 steps; --eval-freq 150 keeps the best of its evaluations
     assert sorted(p.name for p in run.glob("rl_model_*")) == [f"rl_model_{n}_steps.zip" for n in (100, 200, 300)]
-    assert cli.checkpoints(run) == {n: run / f"rl_model_{n}_steps.zip" for n in (100, 200, 300)}
+    assert experiment.checkpoints(run) == {n: run / f"rl_model_{n}_steps.zip" for n in (100, 200, 300)}
     assert (run / "best_model.zip").is_file()
 
 
@@ -158,7 +160,9 @@ def test_ctrl_c_during_train_saves_the_last_iterate_and_exits_130(tmp_path, caps
     flags = ["-f", str(logs), "--seed", "0", "--no-progress", "--verbose", "0", "--eval-freq", "-1"]
     flags += ["-params", "validation_set:0", "gradient_steps:5"]  # learning starts sooner
     command = [sys.executable, "-m", "sb3_eil", "train", "--env", HALLWAY, "-n", "1000000", *flags]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # a shell that starts the tests in the background hands them SIGINT ignored: restore it
+    restore = functools.partial(signal.signal, signal.SIGINT, signal.SIG_DFL)
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=restore)
     run = logs / "eil" / "sb3_eil-Hallway-v0_1"
     monitor = run / "0.monitor.csv"
     deadline = time.monotonic() + 120
@@ -194,13 +198,13 @@ def test_runs_are_numbered_as_rl_zoo_does(tmp_path):
     for n in (1, 2, 10):
         (tmp_path / "eil" / f"sb3_eil-Hallway-v0_{n}").mkdir(parents=True)
     (tmp_path / "eil" / "sb3_eil-Track-v0_7").mkdir()
-    assert cli.run_ids(tmp_path, "eil", HALLWAY) == [1, 2, 10]
-    assert cli.run_dir(tmp_path, "eil", HALLWAY, 0).name == "sb3_eil-Hallway-v0_10"
-    assert cli.run_dir(tmp_path, "eil", HALLWAY, 2).name == "sb3_eil-Hallway-v0_2"
+    assert experiment.run_ids(tmp_path, "eil", HALLWAY) == [1, 2, 10]
+    assert experiment.run_dir(tmp_path, "eil", HALLWAY, 0).name == "sb3_eil-Hallway-v0_10"
+    assert experiment.run_dir(tmp_path, "eil", HALLWAY, 2).name == "sb3_eil-Hallway-v0_2"
 
 
 def test_shipped_configs_are_valid_for_their_algorithms():
-    for algo, algorithm in cli.ALGOS.items():
+    for algo, algorithm in ALGOS.items():
         content = load_yaml(CONFIG_DIR / f"{algo}.yml")
         assert {
             HALLWAY,
@@ -272,7 +276,7 @@ def test_unknown_hyperparameter_error_lists_the_valid_ones(tmp_path, capsys):
         cli.main(["train", "--algo", "dagger", "--env", HALLWAY, "-f", str(tmp_path), "-params", "q:1"])
     err = capsys.readouterr().err
     assert "unknown hyperparameter(s) for DAgger: 'q'" in err
-    assert "valid: " + ", ".join(valid_keys(cli.ALGOS["dagger"])) in err
+    assert "valid: " + ", ".join(valid_keys(ALGOS["dagger"])) in err
 
 
 def test_overrides_must_be_key_value(tmp_path, capsys):
@@ -284,15 +288,9 @@ def test_overrides_must_be_key_value(tmp_path, capsys):
 # -- the other subcommands ----------------------------------------------------------------------------
 def test_train_expert_forwards_its_arguments(monkeypatch):
     received = []
-    monkeypatch.setitem(sys.modules, "sb3_eil.experts.training", types.SimpleNamespace(main=received.append))
+    monkeypatch.setattr(train_expert, "main", received.append)
     cli.main(["train-expert", "--env", "sb3_eil/CarRacingSteer-v0", "--help"])
     assert received == [["--env", "sb3_eil/CarRacingSteer-v0", "--help"]]
-
-
-def test_train_expert_says_when_it_is_not_installed(monkeypatch):
-    monkeypatch.setitem(sys.modules, "sb3_eil.experts.training", None)
-    with pytest.raises(SystemExit, match="train-expert: not available in this installation"):
-        cli.main(["train-expert", "--env", "sb3_eil/CarRacingSteer-v0"])
 
 
 def test_other_subcommands_refuse_unknown_flags(capsys):
@@ -325,8 +323,8 @@ def test_iteration_lines_are_printed_as_the_iterations_finish(capsys):
             return True
 
     model = EIL(COUNTER, seed=0, gradient_steps=5)
-    model.learn(n_iterations=2, callback=[cli.IterationPrinter(), Probe()])
-    rows = [cli.iteration_row(record) + "\n" for record in model.history]
+    model.learn(n_iterations=2, callback=[demo.IterationPrinter(), Probe()])
+    rows = [demo.iteration_row(record) + "\n" for record in model.history]
     # nothing before the demonstration; then the previous iteration's line, at once
     assert printed_at_start == ["", rows[0], rows[1]]
     assert capsys.readouterr().out == rows[2]  # the last one when training ends

@@ -16,29 +16,22 @@ the objective, so that comparisons between them are fair::
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
 from typing import Any, ClassVar, TypeVar
 
-import gymnasium as gym
 import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.type_aliases import (
     GymEnv,
     MaybeCallback,
-    RolloutReturn,
     Schedule,
-    TrainFreq,
     TrainFrequencyUnit,
 )
-from stable_baselines3.common.utils import configure_logger, should_collect_more_steps
-from stable_baselines3.common.vec_env import VecEnv
+from stable_baselines3.common.utils import configure_logger
 
-from sb3_eil.common.buffers import ClosedEpisode, InterventionBuffer, InterventionSamples
-from sb3_eil.common.checks import check_budget
-from sb3_eil.common.data_dir import DataDir
-from sb3_eil.common.env_util import check_action_space, default_policy, intervention_env, split_policy_and_env
+from sb3_eil.common.buffers import ClosedEpisode, InterventionBuffer, InterventionSamples, obs_at
+from sb3_eil.common.checks import check_budget, check_choice, check_env_to_learn_on
+from sb3_eil.common.env_util import policy_and_env
 from sb3_eil.common.evaluation import ValidationSet, validation_set_of
 from sb3_eil.common.labeling import label_all
 from sb3_eil.common.losses import ClassificationLoss, EILLoss, eil_loss
@@ -47,17 +40,6 @@ from sb3_eil.common.sb3_base import SB3Base
 from sb3_eil.common.seeds import VALIDATION_SEED
 
 SelfInterventionAlgorithm = TypeVar("SelfInterventionAlgorithm", bound="InterventionAlgorithm")
-
-
-@dataclass
-class IterationStats:
-    """What one iteration collected (logged under ``rollout/``)."""
-
-    steps: int = 0
-    expert_samples: int = 0
-    takeovers: int = 0
-    intervened_steps: int = 0
-    episodes: int = 0
 
 
 class InterventionAlgorithm(SB3Base):
@@ -80,9 +62,8 @@ class InterventionAlgorithm(SB3Base):
         its trainable parameters (the paper starts every algorithm from the same bad weights)
     :param reinit: refit from ``initial_parameters`` (or the first weights) each time instead of
         warm-starting from the current ones
-    :param online: refit after every env step, on the data whose labels are settled (the
-        paper's fully online setting); iterations (validation, logs, history) stay as
-        ``train_freq`` says
+    :param online: refit after every env step on the rows whose labels are settled (the paper's
+        fully online setting); iterations (validation, logs, history) stay as ``train_freq`` says
     :param aggregate: fit on all aggregated data (Follow-the-Leader); ``False``: on the newest
         iteration only (online gradient descent). All data is kept either way
     :param margin: the hinge margin ``m``
@@ -95,11 +76,9 @@ class InterventionAlgorithm(SB3Base):
     :param validation_seed: seed of the first validation episode
     :param label_failures: a termination that is not a success labels the last ``alpha_l``
         learner steps BAD, as if the expert had taken over
-    :param data_dir: a folder where every closed episode's labelled rows are written as they
-        close (atomically, one writer at a time); the rows already there are loaded, so a killed
-        run resumes with everything it had closed (see :mod:`sb3_eil.common.data_dir`)
-    :param skip_corrupt_data: skip corrupt chunks in ``data_dir`` (with a warning, counted in
-        ``data/skipped_chunks``) instead of refusing them
+    :param data_dir: a folder where each closed episode's rows are written as it closes; the rows
+        there are loaded, so a killed run resumes with all it had closed (:mod:`~sb3_eil.common.data_dir`)
+    :param skip_corrupt_data: skip corrupt chunks of ``data_dir`` (warned, ``data/skipped_chunks``)
     :param policy_kwargs: keyword arguments of the policy
     :param tensorboard_log: TensorBoard log folder
     :param verbose: 0 silent, 1 iteration summaries, 2 debug
@@ -147,37 +126,23 @@ class InterventionAlgorithm(SB3Base):
     ) -> None:
         if unknown:
             self.reject_unknown(unknown)
-        policy, env = split_policy_and_env(policy, env, self.policy_aliases)
-        if env is not None:
-            env = intervention_env(env)
-            check_action_space(env.action_space, type(self).__name__)
-        if policy is None:
-            if env is None:
-                raise ValueError(f"{type(self).__name__} needs an env (or a policy and an env)")
-            metadata = env.get_attr("metadata")[0] if isinstance(env, VecEnv) else env.metadata
-            policy = default_policy(env.observation_space, metadata or {})
-        if classification_loss not in ("hinge", "cross_entropy"):
-            raise ValueError(f"classification_loss={classification_loss!r} is unknown: use 'hinge' or 'cross_entropy'")
+        policy, env = policy_and_env(policy, env, self.policy_aliases, type(self).__name__)
+        check_choice(classification_loss, "classification_loss", ("hinge", "cross_entropy"))
         if isinstance(train_freq, int):
             train_freq = (train_freq, "episode")
         super().__init__(
             policy,
             env,  # type: ignore[arg-type]
             learning_rate,
-            buffer_size=0,
-            learning_starts=0,
             batch_size=batch_size,
             train_freq=train_freq,
             gradient_steps=gradient_steps,
-            replay_buffer_class=InterventionBuffer,
             policy_kwargs=policy_kwargs,
             tensorboard_log=tensorboard_log,
             verbose=verbose,
             device=device,
-            support_multi_env=True,
             seed=seed,
-            sde_support=False,
-            supported_action_spaces=(gym.spaces.Discrete,),
+            **self.sb3_settings,
         )
         if self.env is not None:
             self._check_mode(self.env)
@@ -208,54 +173,12 @@ class InterventionAlgorithm(SB3Base):
         # run-time state, not saved
         self._validation: ValidationSet | None = validation_set if isinstance(validation_set, ValidationSet) else None
         self._best: tuple[float, dict[str, th.Tensor]] | None = None
-        self._stats = IterationStats()
-        self._step_budget: int | None = None
-        # the demonstration in progress: its length in episodes, which env demonstrates now, how
-        # many demonstrations are still to start and how many closed
-        self._demonstration_target = self._demonstrations_to_start = self._demonstrations_closed = 0
-        self._demonstrating = np.zeros(0, dtype=bool)
+        self._step_budget: int | None = None  # a step budget stops collection exactly there
+        self._demonstration_target = 0  # the demonstration in progress: its episodes
         #: the episodes closed in the current iteration (labels and step infos), for callbacks
         self.closed_episodes: list[ClosedEpisode] = []
         if _init_setup_model:
             self._setup_model()
-
-    # -- setup -------------------------------------------------------------------------------------
-    def _setup_model(self) -> None:
-        super()._setup_model()
-        if self.data_dir is not None:
-            data = DataDir(
-                self.data_dir, self.observation_space, self.action_space, type(self).__name__, self.skip_corrupt_data
-            )
-            resumed = self.replay_buffer.attach(data)
-            # the first refit of a fresh model fits the newest resumed rows (aggregate=False)
-            self.iteration_offset = max(self.iteration_offset, self.replay_buffer.max_iteration() - self.n_refits)
-            if resumed and self.verbose:
-                print(f"resumed {resumed} labelled rows from {self.data_dir}")
-            if data.skipped:
-                print(f"skipped {len(data.skipped)} corrupt chunk(s) in {self.data_dir}")
-        if self.initial_parameters is not None:
-            self._set_weights(self.initial_parameters)
-        #: the first weights, which ``reinit`` returns to (a flat tensor: SB3 saves and restores it)
-        self._first_weights = th.nn.utils.parameters_to_vector(self.policy.parameters()).detach().clone()
-
-    @property
-    def _row_iteration(self) -> int:
-        """The iteration number stored with the rows collected now (the refit they first feed)."""
-        return self.n_refits + self.iteration_offset
-
-    def _set_weights(self, weights: dict[str, th.Tensor] | np.ndarray | list[float]) -> None:
-        if isinstance(weights, dict):
-            self.policy.load_state_dict(weights)
-            return
-        vector = th.as_tensor(np.asarray(weights, dtype=np.float32).ravel(), device=self.device)
-        n = sum(p.numel() for p in self.trainable_parameters())
-        if vector.numel() != n:
-            raise ValueError(f"initial_parameters has {vector.numel()} values, the policy has {n} trainable parameters")
-        th.nn.utils.vector_to_parameters(vector, self.trainable_parameters())
-
-    def trainable_parameters(self) -> list[th.nn.Parameter]:
-        """The policy's parameters the refit changes (a frozen features extractor's are left out)."""
-        return [p for p in self.policy.parameters() if p.requires_grad]
 
     # -- the labels each algorithm keeps (overridden by EIL and HG-DAgger) ---------------------------
     def label_steps(self, intervened: np.ndarray, failed: bool) -> np.ndarray:
@@ -270,7 +193,7 @@ class InterventionAlgorithm(SB3Base):
         return len(intervened)
 
     def _on_iteration_start(self) -> None:
-        """Hook before each iteration's collection (DAgger sets its mixing probability)."""
+        """Before each iteration's collection (DAgger sets its mixing probability)."""
 
     # -- Algorithm 1 ---------------------------------------------------------------------------------
     def learn(
@@ -298,12 +221,7 @@ class InterventionAlgorithm(SB3Base):
         :param n_iterations: iterations to run (after the demonstration)
         :return: the trained model
         """
-        if self.env is None:
-            name = type(self).__name__
-            raise ValueError(
-                f"this {name} has no env to learn on (it was loaded without one): "
-                f"pass it, {name}.load(path, env=env), or call model.set_env(env)"
-            )
+        check_env_to_learn_on(self.env, type(self).__name__)
         total_timesteps, n_iterations = check_budget(total_timesteps, n_iterations)
         if total_timesteps is None and n_iterations is None:
             n_iterations = self.default_iterations
@@ -341,7 +259,7 @@ class InterventionAlgorithm(SB3Base):
         if self.n_refits == 0 and self.replay_buffer.size() > 0:  # resumed data: fit it first
             self.train(self._gradient_steps(self.replay_buffer.size()), self.batch_size)
             self._validate()
-        # a step budget stops collection exactly there (the demonstration's episodes excepted)
+        # (the demonstration's episodes excepted)
         self._step_budget = total_timesteps if n_iterations is None else None
         demonstrate = self.n_refits == 0 and self.n_demo_episodes > 0
         if demonstrate and not self._iterate(callback, log_interval, demonstration=True):
@@ -377,70 +295,9 @@ class InterventionAlgorithm(SB3Base):
     def _start_demonstrations(self, n_episodes: int) -> None:
         """Put the first ``n_episodes`` envs in expert mode; the others keep the algorithm's."""
         self._demonstration_target = n_episodes
-        self._demonstrating = np.arange(self.n_envs) < n_episodes
-        self._demonstrations_to_start = n_episodes - int(self._demonstrating.sum())
-        self._demonstrations_closed = 0
-        if self._demonstrating.any():
-            self._set_mode("expert", np.flatnonzero(self._demonstrating).tolist())
-
-    def collect_rollouts(  # type: ignore[override]
-        self,
-        env: VecEnv,
-        callback: BaseCallback,
-        train_freq: TrainFreq,
-        replay_buffer: InterventionBuffer,
-        action_noise: ActionNoise | None = None,
-        learning_starts: int = 0,
-        log_interval: int | None = None,
-    ) -> RolloutReturn:
-        """SB3's collection loop: execute the greedy learner (the expert may take over), store
-        each step in its env's open episode, label and aggregate the episodes that close.
-
-        :param env: the VecEnv of ``InterventionWrapper`` envs
-        :param callback: called at every step
-        :param train_freq: how many episodes (counted across envs) or steps to collect (a
-            demonstration lasts until its expert episodes closed)
-        :param replay_buffer: where the labelled rows go
-        :param action_noise: unused (the learner is greedy)
-        :param learning_starts: unused (no random warm-up)
-        :param log_interval: unused (logs are dumped per iteration)
-        """
-        self.policy.set_training_mode(False)
-        self._stats = IterationStats()
-        self.closed_episodes = []
-        num_collected_steps, num_collected_episodes = 0, 0
-        callback.on_rollout_start()
-        while self._collect_more(train_freq, num_collected_steps, num_collected_episodes):
-            actions, buffer_actions = self._sample_action(learning_starts, action_noise, env.num_envs)
-            new_obs, rewards, dones, infos = env.step(actions)
-            self.num_timesteps += env.num_envs
-            num_collected_steps += 1
-            callback.update_locals(locals())
-            if not callback.on_step():
-                return RolloutReturn(
-                    num_collected_steps * env.num_envs, num_collected_episodes, continue_training=False
-                )
-            self._update_info_buffer(infos, dones)
-            self._store_transition(replay_buffer, buffer_actions, new_obs, rewards, dones, infos)  # type: ignore[arg-type]
-            self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
-            self._on_step()
-            num_collected_episodes += int(np.sum(dones))
-        callback.on_rollout_end()
-        return RolloutReturn(num_collected_steps * env.num_envs, num_collected_episodes, continue_training=True)
-
-    def _collect_more(self, train_freq: TrainFreq, steps: int, episodes: int) -> bool:
-        if self._demonstration_target:  # a demonstration lasts until its expert episodes closed
-            return self._demonstrations_closed < self._demonstration_target
-        within_budget = self._step_budget is None or self.num_timesteps < self._step_budget
-        return within_budget and should_collect_more_steps(train_freq, steps, episodes)
-
-    def _sample_action(
-        self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The greedy action over the available actions (no exploration: the expert provides it)."""
-        masks = np.stack(self.env.env_method("action_masks")) if self.env.has_attr("action_masks") else None  # type: ignore[union-attr]
-        actions, _ = self.predict(self._last_obs, deterministic=True, action_masks=masks)  # type: ignore[arg-type]
-        return actions, actions
+        experts = self.replay_buffer.start_demonstrations(n_episodes)
+        if experts:
+            self._set_mode("expert", experts)
 
     def _store_transition(  # type: ignore[override]
         self,
@@ -455,42 +312,25 @@ class InterventionAlgorithm(SB3Base):
         (a termination without ``is_success`` is a failure), and settled rows in step mode."""
         settle_each_step = self.online or self.train_freq.unit == TrainFrequencyUnit.STEP
         for i, info in enumerate(infos):
-            self._count_step(info)
-            obs = (
-                {key: value[i] for key, value in self._last_obs.items()}
-                if isinstance(self._last_obs, dict)
-                else self._last_obs[i]
-            )  # type: ignore[union-attr,index]
-            replay_buffer.add_step(i, obs, info, info.get("action_mask"), bool(self._demonstrating[i]))
+            self.expert_samples += int(info["expert_sample"])
+            replay_buffer.add_step(i, obs_at(self._last_obs, i), info, info.get("action_mask"))
             if not dones[i]:
                 if settle_each_step:
                     replay_buffer.settle(i, self._row_iteration)
                 continue
             truncated = info.get("TimeLimit.truncated", False)
             failed = self.label_failures and not truncated and not info.get("is_success", False)
-            self.closed_episodes.append(replay_buffer.close_episode(i, failed, self._row_iteration))
-            self._stats.episodes += 1
+            closed = replay_buffer.close_episode(i, failed, self._row_iteration)
+            self.closed_episodes.append(closed)
             self._episode_num += 1
-            if self._demonstrating[i]:  # this env demonstrates again, or joins the algorithm
-                self._demonstrations_closed += 1
-                self._demonstrating[i] = self._demonstrations_to_start > 0
-                self._demonstrations_to_start -= int(self._demonstrating[i])
-                if not self._demonstrating[i]:
-                    self._set_mode(self.wrapper_mode, [i])
+            if closed.demonstration and not replay_buffer.demonstrating(i):  # its last: join the algorithm
+                self._set_mode(self.wrapper_mode, [i])
         self._last_obs = new_obs  # type: ignore[assignment]
 
     def _on_step(self) -> None:
         """Online: refit after every env step, on the rows whose labels are settled."""
         if self.online and not self._demonstration_target:
             self.train(self._gradient_steps(1), self.batch_size)
-
-    def _count_step(self, info: dict[str, Any]) -> None:
-        stats = self._stats
-        stats.steps += 1
-        stats.expert_samples += int(info["expert_sample"])
-        stats.takeovers += int(info["takeover"])
-        stats.intervened_steps += int(info["intervened"])
-        self.expert_samples += int(info["expert_sample"])
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         """Refit (Follow-the-Leader): minimise eq. (14) on all aggregated data, or on the newest
@@ -515,11 +355,8 @@ class InterventionAlgorithm(SB3Base):
         n_updates = 0
         for batch, scale in buffer.minibatches(iteration, gradient_steps, batch_size, self.n_epochs):
             result = self._objective(batch, counts, scale)
-            loss = (
-                result.loss + self.l2 * sum((p**2).sum() for p in self.trainable_parameters())
-                if self.l2
-                else result.loss
-            )
+            l2 = self.l2 * sum((p**2).sum() for p in self.trainable_parameters()) if self.l2 else 0.0
+            loss = result.loss + l2
             self.policy.optimizer.zero_grad()
             loss.backward()
             self.policy.optimizer.step()
@@ -550,16 +387,11 @@ class InterventionAlgorithm(SB3Base):
 
         :param iteration: ``None`` for all rows, or the iteration whose rows to score
         """
-        buffer = self.replay_buffer
-        counts = buffer.label_counts(iteration)
-        rows = None if iteration is None else buffer.rows(iteration)
-        n = buffer.size() if rows is None else len(rows)
-        chunk = min(8192, max(256, n // 8))  # rows scored at a time: an eighth of the data at most
+        counts = self.replay_buffer.label_counts(iteration)
         total = EILLoss(th.zeros(()), th.zeros(()), th.zeros(()))
         with th.no_grad():
-            for start in range(0, n, chunk):
-                part = slice(start, min(start + chunk, n)) if rows is None else rows[start : start + chunk]
-                value = self._objective(buffer.samples(part), counts, 1.0)
+            for part in self.replay_buffer.chunks(iteration):
+                value = self._objective(part, counts, 1.0)
                 total = EILLoss(*(a + b.cpu() for a, b in zip(total, value, strict=True)))
         return total
 
@@ -580,7 +412,7 @@ class InterventionAlgorithm(SB3Base):
 
     # -- logging -------------------------------------------------------------------------------------
     def _log_iteration(self, suboptimality: float | None, demonstration: bool, log_interval: int) -> None:
-        stats = self._stats
+        stats = self.replay_buffer.stats
         record = {
             "iteration": sum(not h["demonstration"] for h in self.history) + (not demonstration),
             "demonstration": demonstration,
@@ -592,33 +424,22 @@ class InterventionAlgorithm(SB3Base):
             "suboptimality": suboptimality,
         }
         self.history.append(record)
-        # the exact objective on the data of the last refit, once per iteration
-        fitted = None if self.aggregate else self._row_iteration - 1
-        final = self.evaluate_loss(fitted)
-        counts = self.replay_buffer.label_counts(fitted)
-        self.logger.record("train/loss", final.loss.item())
-        self.logger.record("train/loss_bounds", final.bounds.item())
-        self.logger.record("train/loss_classification", final.classification.item())
-        self.logger.record("train/n_good", counts["good"])
-        self.logger.record("train/n_bad", counts["bad"])
-        self.logger.record("train/n_intervention", counts["intervention"])
+        fitted = None if self.aggregate else self._row_iteration - 1  # the data of the last refit
+        final, counts = self.evaluate_loss(fitted), self.replay_buffer.label_counts(fitted)
+        scalars = {
+            "train/loss": final.loss.item(),
+            "train/loss_bounds": final.bounds.item(),
+            "train/loss_classification": final.classification.item(),
+            **{f"train/n_{label}": n for label, n in counts.items()},
+            "rollout/expert_samples": self.expert_samples,
+            "rollout/total_samples": self.num_timesteps,
+            "rollout/interventions": stats.takeovers,  # the contract's name: takeovers, events
+            "rollout/intervention_rate": record["intervention_rate"],
+            **({"eval/suboptimality": suboptimality} if suboptimality is not None else {}),
+        }
+        for key, value in scalars.items():
+            self.logger.record(key, value)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("rollout/expert_samples", self.expert_samples)
-        self.logger.record("rollout/total_samples", self.num_timesteps)
-        self.logger.record("rollout/interventions", stats.takeovers)
-        self.logger.record("rollout/intervention_rate", record["intervention_rate"])
         self.logger.record("time/iterations", len(self.history), exclude="tensorboard")
-        if suboptimality is not None:
-            self.logger.record("eval/suboptimality", suboptimality)
         if log_interval and len(self.history) % log_interval == 0:
             self.dump_logs()
-
-    def _estimated_steps(self, n_iterations: int) -> int:
-        """A step budget for SB3's progress bar and schedules when the budget is in iterations."""
-        spec = self.env.get_attr("spec", indices=[0])[0]
-        episode = (spec.max_episode_steps if spec is not None else None) or 1000
-        per_iteration = self.train_freq.frequency * (
-            episode if self.train_freq.unit == TrainFrequencyUnit.EPISODE else self.n_envs
-        )
-        demo = 0 if self.n_refits else self.n_demo_episodes * episode
-        return max(1, demo + n_iterations * per_iteration)

@@ -24,7 +24,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.preprocessing import get_obs_shape
 
 from sb3_eil.common.data_dir import DataDir
@@ -40,6 +40,7 @@ ROW_DTYPES = {
     "iterations": np.int32,
 }
 FIELDS = tuple(ROW_DTYPES)
+_PLACEHOLDER = spaces.Box(0.0, 1.0, (1,), dtype=np.float32)
 #: rows per storage block (the last block grows up to this size)
 BLOCK_ROWS = 65_536
 #: the last block's capacity grows by this factor (bounds the memory held beyond the rows' bytes)
@@ -52,6 +53,13 @@ def stack_obs(observations: list[Any]) -> np.ndarray | dict[str, np.ndarray]:
     if observations and isinstance(observations[0], dict):
         return {key: np.stack([o[key] for o in observations]) for key in observations[0]}
     return np.stack(observations)
+
+
+def obs_at(observations: np.ndarray | dict[str, np.ndarray], i: int) -> Any:
+    """Env ``i``'s observation in a VecEnv's batch (arrays, or dicts of arrays)."""
+    if isinstance(observations, dict):
+        return {key: value[i] for key, value in observations.items()}
+    return observations[i]
 
 
 class InterventionSamples(NamedTuple):
@@ -71,10 +79,22 @@ class OpenEpisode:
     learner_actions: list[int] = field(default_factory=list)
     expert_actions: list[int] = field(default_factory=list)
     intervened: list[bool] = field(default_factory=list)
-    demonstration: list[bool] = field(default_factory=list)
+    #: an expert demonstration: its steps are expert data only (labelled INTERVENTION)
+    demonstration: bool = False
     action_masks: list[np.ndarray] = field(default_factory=list)
     infos: list[dict[str, Any]] = field(default_factory=list)
     written: int = 0
+
+
+@dataclass
+class IterationStats:
+    """What one iteration collected (logged under ``rollout/``): steps, expert samples, takeovers
+    (events) and intervened steps (steps the expert drove)."""
+
+    steps: int = 0
+    expert_samples: int = 0
+    takeovers: int = 0
+    intervened_steps: int = 0
 
 
 @dataclass
@@ -84,6 +104,7 @@ class ClosedEpisode:
     labels: np.ndarray
     infos: list[dict[str, Any]]
     failed: bool
+    demonstration: bool = False
 
 
 #: ``label_steps(intervened, failed) -> label bits`` and ``settled_steps(intervened) -> n``
@@ -113,9 +134,13 @@ class InterventionBuffer(ReplayBuffer):
         n_envs: int = 1,
         **_sb3_options: Any,
     ) -> None:
-        BaseBuffer.__init__(self, 0, observation_space, action_space, device, n_envs=1)
-        self.handle_timeout_termination = False  # read by SB3's load_replay_buffer
-        self.optimize_memory_usage = False
+        # SB3's ReplayBuffer allocates buffer_size fixed-shape rows (and cannot for Dict spaces):
+        # let it set itself up on one placeholder row, then hold rows in blocks instead
+        super().__init__(1, _PLACEHOLDER, action_space, device, n_envs=1, handle_timeout_termination=False)
+        del self.observations, self.next_observations, self.actions, self.rewards, self.dones, self.timeouts
+        self.observation_space = observation_space
+        self.obs_shape = get_obs_shape(observation_space)  # type: ignore[assignment]
+        self.buffer_size = 0
         self.n_actions = int(action_space.n)  # type: ignore[attr-defined]
         if isinstance(observation_space, spaces.Dict):
             self.obs_fields = {f"obs:{key}": space for key, space in observation_space.spaces.items()}
@@ -132,9 +157,13 @@ class InterventionBuffer(ReplayBuffer):
         #: where each aggregated chunk of rows is also written (``data_dir``), or ``None``
         self.data: DataDir | None = None
         self.pos = 0
-        # run-time state (not pickled): the open episodes and the algorithm's labelling
+        # run-time state (not pickled): the open episodes, the algorithm's labelling, and the
+        # demonstrations still to start and closed so far
         self.episodes: list[OpenEpisode] = []
         self._labeler: Labeler | None = None
+        self.demonstrations_to_start = self.demonstrations_closed = 0
+        #: what the current iteration collected (reset by each ``collect_rollouts``)
+        self.stats = IterationStats()
 
     # -- the episodes in progress ------------------------------------------------------------------
     def start_episodes(self, n_envs: int, labeler: Labeler, iteration: int) -> None:
@@ -152,24 +181,24 @@ class InterventionBuffer(ReplayBuffer):
             self.close_episode(i, failed=False, iteration=iteration)
         self.episodes = [OpenEpisode() for _ in range(n_envs)]
 
-    def add_step(
-        self, env_index: int, obs: Any, info: dict[str, Any], action_mask: np.ndarray | None, demonstration: bool
-    ) -> None:
+    def add_step(self, env_index: int, obs: Any, info: dict[str, Any], action_mask: np.ndarray | None) -> None:
         """Record one step of env ``env_index`` from the ``InterventionWrapper``'s ``info``.
 
         :param env_index: the env
         :param obs: the observation the action was taken in
         :param info: the step's info (``executed_action``, ``learner_action``, ``expert_action``, ``intervened``)
         :param action_mask: the available actions in that state, or ``None``
-        :param demonstration: the step belongs to an expert demonstration
         """
         episode = self.episodes[env_index]
+        self.stats.steps += 1
+        self.stats.expert_samples += int(info["expert_sample"])
+        self.stats.takeovers += int(info["takeover"])
+        self.stats.intervened_steps += int(info["intervened"])
         episode.observations.append(obs)
         episode.actions.append(int(info["executed_action"]))
         episode.learner_actions.append(int(info["learner_action"]))
         episode.expert_actions.append(int(info["expert_action"]))
         episode.intervened.append(bool(info["intervened"]))
-        episode.demonstration.append(demonstration)
         episode.infos.append(info)
         if action_mask is not None:
             episode.action_masks.append(action_mask)
@@ -179,7 +208,8 @@ class InterventionBuffer(ReplayBuffer):
         self._write(self.episodes[env_index], final=False, failed=False, iteration=iteration)
 
     def close_episode(self, env_index: int, failed: bool, iteration: int) -> ClosedEpisode:
-        """Label env ``env_index``'s episode as closed, aggregate its remaining rows, open a new one.
+        """Label env ``env_index``'s episode as closed, aggregate its remaining rows, open a new one
+        (a demonstration again while demonstrations remain to be started).
 
         :param env_index: the env
         :param failed: it ended in a failure (the last learner steps are BAD)
@@ -187,8 +217,28 @@ class InterventionBuffer(ReplayBuffer):
         """
         episode = self.episodes[env_index]
         labels = self._write(episode, final=True, failed=failed, iteration=iteration)
-        self.episodes[env_index] = OpenEpisode()
-        return ClosedEpisode(labels, episode.infos, failed)
+        demonstrate = episode.demonstration and self.demonstrations_to_start > 0
+        self.demonstrations_to_start -= int(demonstrate)
+        self.demonstrations_closed += int(episode.demonstration)
+        self.episodes[env_index] = OpenEpisode(demonstration=demonstrate)
+        return ClosedEpisode(labels, episode.infos, failed, episode.demonstration)
+
+    def start_demonstrations(self, n_episodes: int) -> list[int]:
+        """Make the next episodes of the first ``n_episodes`` envs expert demonstrations (when
+        there are fewer envs, the first to close one starts the next). Returns those envs.
+
+        :param n_episodes: demonstration episodes, in all
+        """
+        demonstrating = np.arange(len(self.episodes)) < n_episodes
+        for episode, flag in zip(self.episodes, demonstrating, strict=True):
+            episode.demonstration = bool(flag)
+        self.demonstrations_to_start = n_episodes - int(demonstrating.sum())
+        self.demonstrations_closed = 0
+        return np.flatnonzero(demonstrating).tolist()
+
+    def demonstrating(self, env_index: int) -> bool:
+        """Whether env ``env_index``'s open episode is a demonstration."""
+        return self.episodes[env_index].demonstration
 
     def _write(self, episode: OpenEpisode, final: bool, failed: bool, iteration: int) -> np.ndarray:
         """Label an episode and aggregate its rows not yet written (all of them when it closed,
@@ -199,8 +249,8 @@ class InterventionBuffer(ReplayBuffer):
         intervened = np.asarray(episode.intervened, dtype=bool)
         end = len(intervened) if final else settled_steps(intervened)
         labels = label_steps(intervened, failed)
-        # demonstrations are expert data only: no state in them was judged bad
-        labels[np.asarray(episode.demonstration, dtype=bool)] = INTERVENTION
+        if episode.demonstration:  # expert data only: no state in it was judged bad
+            labels[:] = INTERVENTION
         if end > episode.written:
             rows = slice(episode.written, end)
             self.add_episode(
@@ -439,6 +489,19 @@ class InterventionBuffer(ReplayBuffer):
             draw = np.random.randint(0, n, size=batch_size)
             yield self.samples(draw if everything else rows[draw]), n / batch_size  # type: ignore[index]
 
+    def chunks(self, iteration: int | None, max_rows: int = 8192) -> Iterator[InterventionSamples]:
+        """All rows (or one iteration's) in order, a bounded part at a time: at most ``max_rows``
+        rows and an eighth of the data (at least 256 rows), so scoring them holds little memory.
+
+        :param iteration: ``None`` for all rows, or the iteration whose rows to yield
+        :param max_rows: the largest part
+        """
+        rows = None if iteration is None else self.rows(iteration)
+        n = self.pos if rows is None else len(rows)
+        chunk = min(max_rows, max(256, n // 8))
+        for start in range(0, n, chunk):
+            yield self.samples(slice(start, min(start + chunk, n)) if rows is None else rows[start : start + chunk])
+
     def nbytes(self) -> int:
         """Bytes of the stored rows (the rows' own size, without the last block's spare capacity)."""
         return sum(_row_bytes(self._blocks[name]) * self.pos for name in self.fields if name in self._blocks)
@@ -452,6 +515,7 @@ class InterventionBuffer(ReplayBuffer):
         state["data"] = None
         state["episodes"] = []
         state["_labeler"] = None
+        state["stats"] = IterationStats()
         return state
 
     def save(self, path: str | os.PathLike) -> Path:

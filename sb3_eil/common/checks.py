@@ -17,6 +17,21 @@ from typing import Any
 import numpy as np
 
 
+def check_choice(value: Any, name: str, choices: tuple[str, ...]) -> None:
+    """A string option is one of its choices."""
+    if value not in choices:
+        raise ValueError(f"{name}={value!r} is unknown: use one of {', '.join(map(repr, choices))}")
+
+
+def check_env_to_learn_on(env: Any, algorithm: str) -> None:
+    """A model loaded without an env predicts; ``learn`` needs one."""
+    if env is None:
+        raise ValueError(
+            f"this {algorithm} has no env to learn on (it was loaded without one): "
+            f"pass it, {algorithm}.load(path, env=env), or call model.set_env(env)"
+        )
+
+
 def check_budget(total_timesteps: Any, n_iterations: Any) -> tuple[int | None, int | None]:
     """``learn``'s budgets: at most one of them, whole numbers; ``total_timesteps >= 1``,
     ``n_iterations >= 0`` (0: only the demonstration, or the fit of resumed data).

@@ -34,6 +34,27 @@ def split_policy_and_env(policy: Any, env: Any, policy_aliases: dict[str, type])
     return policy, env
 
 
+def policy_and_env(policy: Any, env: Any, policy_aliases: dict[str, type], algorithm: str) -> tuple[Any, Any]:
+    """The constructor's first two arguments read (:func:`split_policy_and_env`), the env wrapped
+    (:func:`intervention_env`) and checked, and the default policy for it when none is given.
+
+    :param policy: the first argument (a policy, or the env)
+    :param env: the second argument
+    :param policy_aliases: the algorithm's policy aliases
+    :param algorithm: the algorithm's name, for messages
+    """
+    policy, env = split_policy_and_env(policy, env, policy_aliases)
+    if env is not None:
+        env = intervention_env(env)
+        check_action_space(env.action_space, algorithm)
+    if policy is None:
+        if env is None:
+            raise ValueError(f"{algorithm} needs an env (or a policy and an env)")
+        metadata = env.get_attr("metadata")[0] if isinstance(env, VecEnv) else env.metadata
+        policy = default_policy(env.observation_space, metadata or {})
+    return policy, env
+
+
 def intervention_env(env: Any) -> gym.Env | VecEnv:
     """The env to learn on: an env id gets its default expert; a bare env is checked for a wrapper.
 

@@ -1,6 +1,8 @@
 """``SB3Base``: what the intervention algorithms need from Stable-Baselines3 beyond the loop.
 
-The envs they accept (the constructor, ``set_env`` and ``load(env=...)`` alike), ``predict``
+SB3's collection loop (``collect_rollouts`` with its hooks ``_sample_action``: the greedy
+action over the available ones; ``_store_transition`` and ``_on_step`` are the algorithm's);
+the envs they accept (the constructor, ``set_env`` and ``load(env=...)`` alike), ``predict``
 with action masks, and saving: atomic zips holding the optimizer and the first weights, a class
 check on ``load``, and the aggregated data through SB3's ``save_replay_buffer`` /
 ``load_replay_buffer``. :class:`~sb3_eil.common.base.InterventionAlgorithm` adds Algorithm 1.
@@ -18,13 +20,17 @@ from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-from stable_baselines3.common.type_aliases import GymEnv
+from stable_baselines3.common.type_aliases import GymEnv, RolloutReturn, TrainFreq, TrainFrequencyUnit
+from stable_baselines3.common.utils import should_collect_more_steps
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_eil.common.buffers import InterventionBuffer
+from sb3_eil.common.buffers import ClosedEpisode, InterventionBuffer, IterationStats
 from sb3_eil.common.checks import check_saved_class
-from sb3_eil.common.data_dir import describe_space
+from sb3_eil.common.data_dir import DataDir, describe_space
 from sb3_eil.common.env_util import intervention_env
 from sb3_eil.common.files import atomic_pickle, atomic_write
 from sb3_eil.common.policies import ActionFeaturePolicy, CnnPolicy, LinearPolicy, MlpPolicy, MultiInputPolicy, QPolicy
@@ -46,6 +52,26 @@ class SB3Base(OffPolicyAlgorithm):
     replay_buffer: InterventionBuffer
     #: the InterventionWrapper mode this algorithm learns in
     wrapper_mode: ClassVar[str] = "gated"
+    #: SB3's off-policy settings that are fixed here: a buffer that grows on demand and never
+    #: overwrites, no random warm-up, several envs, discrete actions
+    sb3_settings: ClassVar[dict[str, Any]] = {
+        "buffer_size": 0,
+        "learning_starts": 0,
+        "replay_buffer_class": InterventionBuffer,
+        "support_multi_env": True,
+        "sde_support": False,
+        "supported_action_spaces": (spaces.Discrete,),
+    }
+    # set by the algorithm's constructor
+    data_dir: str | None
+    skip_corrupt_data: bool
+    initial_parameters: Any
+    n_refits: int
+    n_demo_episodes: int
+    iteration_offset: int
+    closed_episodes: list[ClosedEpisode]
+    _step_budget: int | None
+    _demonstration_target: int
 
     @classmethod
     def hyperparameters(cls) -> list[str]:
@@ -66,6 +92,117 @@ class SB3Base(OffPolicyAlgorithm):
             close = get_close_matches(name, valid, n=2)
             hints.append(f"{name!r}" + (f" (did you mean {' or '.join(map(repr, close))}?)" if close else ""))
         raise TypeError(f"unknown hyperparameter(s) for {cls.__name__}: {', '.join(hints)}; valid: {', '.join(valid)}")
+
+    # -- weights, data, budgets --------------------------------------------------------------------
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        if self.data_dir is not None:
+            self._attach_data_dir(self.data_dir, self.skip_corrupt_data)
+        if self.initial_parameters is not None:
+            self._set_weights(self.initial_parameters)
+        #: the first weights, which ``reinit`` returns to (a flat tensor: SB3 saves and restores it)
+        self._first_weights = th.nn.utils.parameters_to_vector(self.policy.parameters()).detach().clone()
+
+    @property
+    def _row_iteration(self) -> int:
+        """The iteration number stored with the rows collected now (the refit they first feed)."""
+        return self.n_refits + self.iteration_offset
+
+    def _set_weights(self, weights: dict[str, th.Tensor] | np.ndarray | list[float]) -> None:
+        """Load a ``state_dict``, or a flat vector of the trainable parameters."""
+        if isinstance(weights, dict):
+            self.policy.load_state_dict(weights)
+            return
+        vector = th.as_tensor(np.asarray(weights, dtype=np.float32).ravel(), device=self.device)
+        n = sum(p.numel() for p in self.trainable_parameters())
+        if vector.numel() != n:
+            raise ValueError(f"initial_parameters has {vector.numel()} values, the policy has {n} trainable parameters")
+        th.nn.utils.vector_to_parameters(vector, self.trainable_parameters())
+
+    def trainable_parameters(self) -> list[th.nn.Parameter]:
+        """The policy's parameters the refit changes (a frozen features extractor's are left out)."""
+        return [p for p in self.policy.parameters() if p.requires_grad]
+
+    def _attach_data_dir(self, path: str, skip_corrupt: bool) -> None:
+        """Load the rows of a data folder and write every new chunk there."""
+        data = DataDir(path, self.observation_space, self.action_space, type(self).__name__, skip_corrupt)
+        resumed = self.replay_buffer.attach(data)
+        # the first refit of a fresh model fits the newest resumed rows (aggregate=False)
+        self.iteration_offset = max(self.iteration_offset, self.replay_buffer.max_iteration() - self.n_refits)
+        if resumed and self.verbose:
+            print(f"resumed {resumed} labelled rows from {path}")
+        if data.skipped:
+            print(f"skipped {len(data.skipped)} corrupt chunk(s) in {path}")
+
+    def _estimated_steps(self, n_iterations: int) -> int:
+        """A step budget for SB3's progress bar and schedules when the budget is in iterations."""
+        spec = self.env.get_attr("spec", indices=[0])[0]  # type: ignore[union-attr]
+        episode = (spec.max_episode_steps if spec is not None else None) or 1000
+        per_iteration = self.train_freq.frequency * (
+            episode if self.train_freq.unit == TrainFrequencyUnit.EPISODE else self.n_envs
+        )
+        demo = 0 if self.n_refits else self.n_demo_episodes * episode
+        return max(1, demo + n_iterations * per_iteration)
+
+    # -- SB3's collection loop -----------------------------------------------------------------------
+    def collect_rollouts(  # type: ignore[override]
+        self,
+        env: VecEnv,
+        callback: BaseCallback,
+        train_freq: TrainFreq,
+        replay_buffer: InterventionBuffer,
+        action_noise: ActionNoise | None = None,
+        learning_starts: int = 0,
+        log_interval: int | None = None,
+    ) -> RolloutReturn:
+        """SB3's collection loop: execute the greedy learner (the expert may take over), store
+        each step in its env's open episode, label and aggregate the episodes that close.
+
+        :param env: the VecEnv of ``InterventionWrapper`` envs
+        :param callback: called at every step
+        :param train_freq: how many episodes (counted across envs) or steps to collect (a
+            demonstration lasts until its expert episodes closed)
+        :param replay_buffer: where the labelled rows go
+        :param action_noise: unused (the learner is greedy: the expert's takeovers explore)
+        :param learning_starts: unused (no random warm-up)
+        :param log_interval: unused (logs are dumped per iteration)
+        """
+        self.policy.set_training_mode(False)
+        replay_buffer.stats = IterationStats()
+        self.closed_episodes = []
+        num_collected_steps, num_collected_episodes = 0, 0
+        callback.on_rollout_start()
+        while self._collect_more(train_freq, num_collected_steps, num_collected_episodes):
+            actions, buffer_actions = self._sample_action(learning_starts, action_noise, env.num_envs)
+            new_obs, rewards, dones, infos = env.step(actions)
+            self.num_timesteps += env.num_envs
+            num_collected_steps += 1
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return RolloutReturn(
+                    num_collected_steps * env.num_envs, num_collected_episodes, continue_training=False
+                )
+            self._update_info_buffer(infos, dones)
+            self._store_transition(replay_buffer, buffer_actions, new_obs, rewards, dones, infos)  # type: ignore[arg-type]
+            self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
+            self._on_step()
+            num_collected_episodes += int(np.sum(dones))
+        callback.on_rollout_end()
+        return RolloutReturn(num_collected_steps * env.num_envs, num_collected_episodes, continue_training=True)
+
+    def _collect_more(self, train_freq: TrainFreq, steps: int, episodes: int) -> bool:
+        if self._demonstration_target:  # a demonstration lasts until its expert episodes closed
+            return self.replay_buffer.demonstrations_closed < self._demonstration_target
+        within_budget = self._step_budget is None or self.num_timesteps < self._step_budget
+        return within_budget and should_collect_more_steps(train_freq, steps, episodes)
+
+    def _sample_action(
+        self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The greedy action over the available actions (no exploration: the expert provides it)."""
+        masks = np.stack(self.env.env_method("action_masks")) if self.env.has_attr("action_masks") else None  # type: ignore[union-attr]
+        actions, _ = self.predict(self._last_obs, deterministic=True, action_masks=masks)  # type: ignore[arg-type]
+        return actions, actions
 
     # -- the env -------------------------------------------------------------------------------------
     @staticmethod

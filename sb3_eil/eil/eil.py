@@ -5,11 +5,10 @@ from __future__ import annotations
 from typing import Any, TypeVar
 
 import numpy as np
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
+from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_eil.common.base import InterventionAlgorithm
 from sb3_eil.common.labeling import Alpha, check_alpha, label_episode, settled_steps
-from sb3_eil.common.losses import ClassificationLoss
 from sb3_eil.common.policies import QPolicy
 
 SelfEIL = TypeVar("SelfEIL", bound="EIL")
@@ -31,8 +30,6 @@ class EIL(InterventionAlgorithm):
     :param alpha_e: first expert steps of a takeover also labelled BAD (the paper: 0)
     :param lam: weight of the classification (explicit feedback) term
     :param bound: the level set ``B`` (the paper: 0)
-    :param margin: hinge margin ``m``
-    :param classification_loss: ``"hinge"`` (eq. 13) or ``"cross_entropy"``
     :param kwargs: the shared options of :class:`~sb3_eil.common.base.InterventionAlgorithm`
     """
 
@@ -44,8 +41,6 @@ class EIL(InterventionAlgorithm):
         alpha_e: Alpha = 0,
         lam: float = 1.0,
         bound: float = 0.0,
-        margin: float = 1.0,
-        classification_loss: ClassificationLoss = "hinge",
         **kwargs: Any,
     ) -> None:
         self.alpha_l = check_alpha(alpha_l, "alpha_l")
@@ -54,24 +49,10 @@ class EIL(InterventionAlgorithm):
             raise ValueError(f"lam={lam} is negative: it weighs the classification term, use lam >= 0")
         self.lam = lam
         self.bound = bound
-        super().__init__(policy, env, margin=margin, classification_loss=classification_loss, **kwargs)
+        super().__init__(policy, env, **kwargs)
 
     def label_steps(self, intervened: np.ndarray, failed: bool) -> np.ndarray:
         return label_episode(intervened, self.alpha_l, self.alpha_e, failed)
 
     def settled_steps(self, intervened: np.ndarray) -> int:
         return settled_steps(intervened, self.alpha_l, self.alpha_e)
-
-    def learn(
-        self: SelfEIL,
-        total_timesteps: int | None = None,
-        callback: MaybeCallback = None,
-        log_interval: int = 1,
-        tb_log_name: str = "EIL",
-        reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
-        n_iterations: int | None = None,
-    ) -> SelfEIL:
-        return super().learn(
-            total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar, n_iterations
-        )
