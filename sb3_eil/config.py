@@ -19,11 +19,12 @@ The rules, unlike rl_zoo3's own reader (which ``eval``s some strings):
   anchors and ``<<`` merge keys work, so entries that repeat another write ``<<: *name`` and
   their differences; a file that does not parse is reported with its line and column;
 - objects are named, never evaluated, and a name resolves only to the kind its key expects
-  (:data:`KINDS`): a subclass of the kind's base class, or a factory the package registers as
-  building one (:data:`FACTORIES`), checked before anything is called. Names are
+  (:data:`sb3_eil.names.KINDS`): a subclass of the kind's base class, or a factory the package
+  registers as building one (:data:`sb3_eil.names.FACTORIES`), checked before anything is called
+  (:mod:`sb3_eil.names`, re-exported here). Names are
   ``package.module:attr`` (``attr`` may be dotted, ``DQNExpert.load``) or rl-zoo's
   ``package.module.attr``; they are read at the top-level keys ``env_wrapper``, ``callback`` and
-  ``policy``, and, at any depth, at the keys of :data:`NESTED` (``expert``, ``gate``,
+  ``policy``, and, at any depth, at the keys of :data:`~sb3_eil.names.NESTED` (``expert``, ``gate``,
   ``expert_obs``, ``activation_fn``, ``optimizer_class``, ``features_extractor_class``); a
   ``package.module:attr`` string anywhere else is refused;
 - every key must be a run key (:data:`RUN_KEYS`) or a keyword argument of the algorithm's
@@ -36,10 +37,7 @@ The rules, unlike rl_zoo3's own reader (which ``eval``s some strings):
 from __future__ import annotations
 
 import difflib
-import importlib
-import inspect
 import os
-import re
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from importlib import resources
@@ -52,6 +50,26 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import LinearSchedule
 
 from sb3_eil.config_checks import GATE_NUMBERS, RULES, find_nan
+
+# The name rules live in sb3_eil.names (the YAML env factory uses them too); their former home
+# re-exports them, as the docs and user code name them here (``sb3_eil.config.register_factory``,
+# ``sb3_eil.config.FACTORIES``, ``sb3_eil.config.ConfigError``).
+from sb3_eil.names import (  # noqa: F401
+    DOTTED_NAME,
+    FACTORIES,
+    KINDS,
+    NESTED,
+    OBJECT_NAME,
+    ConfigError,
+    Kind,
+    Located,
+    expected,
+    import_object,
+    key_path,
+    register_factory,
+    resolve_name,
+    resolve_nested,
+)
 
 if TYPE_CHECKING:
     from sb3_eil.common.base import InterventionAlgorithm
@@ -70,10 +88,6 @@ RESERVED = {
     "device": "--device",
     "tensorboard_log": "--tensorboard-log",
 }
-#: ``package.module:attr`` (``attr`` may be dotted).
-OBJECT_NAME = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(\.[A-Za-z_]\w*)*$")
-#: rl-zoo's dotted form, ``package.module.attr``.
-DOTTED_NAME = re.compile(r"^[A-Za-z_]\w*(\.[A-Za-z_]\w*)+$")
 #: The most nodes a document may have once its aliases are expanded (the shipped files: a few
 #: hundred), and the deepest chain of aliases within aliases (theirs: 1).
 MAX_NODES = 10_000
@@ -81,10 +95,6 @@ MAX_ALIAS_DEPTH = 10
 #: Where each value of an entry was written: its path of keys and list indices -> ``file:line:column``
 #: (or the command-line flag that set it).
 Origins = dict[tuple[Any, ...], str]
-
-
-class ConfigError(ValueError):
-    """A hyperparameter file or override that cannot be used, with where and why."""
 
 
 # -- reading YAML ------------------------------------------------------------------------------------
@@ -266,150 +276,7 @@ def override(origins: Origins, new: Origins, under: tuple[Any, ...] = ()) -> Ori
     return {**kept, **{(*under, *path): where for path, where in new.items()}}
 
 
-# -- names ---------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Kind:
-    """What a key's names may resolve to.
-
-    :param description: the kind, for messages
-    :param base: ``package.module:attr`` of the base class: its subclasses are of this kind;
-        ``None``: functions defined in ``sb3_eil`` (``expert_obs``)
-    """
-
-    description: str
-    base: str | None
-
-
-#: The kind of object each key names: its base class's subclasses, or a factory of :data:`FACTORIES`.
-KINDS: dict[str, Kind] = {
-    "env_wrapper": Kind("a Gymnasium wrapper", "gymnasium:Wrapper"),
-    "callback": Kind("an SB3 callback", "stable_baselines3.common.callbacks:BaseCallback"),
-    "policy": Kind("an SB3 policy", "stable_baselines3.common.policies:BasePolicy"),
-    "expert": Kind("an sb3_eil expert", "sb3_eil.experts:Expert"),
-    "gate": Kind("an sb3_eil gate", "sb3_eil.wrappers.gates:Gate"),
-    "expert_obs": Kind("a function defined in sb3_eil", None),
-    "activation_fn": Kind("a torch module class", "torch.nn:Module"),
-    "optimizer_class": Kind("a torch optimizer class", "torch.optim:Optimizer"),
-    "features_extractor_class": Kind(
-        "an SB3 features extractor class", "stable_baselines3.common.torch_layers:BaseFeaturesExtractor"
-    ),
-}
-#: The functions registered as building an object of a kind (names resolving to them are accepted
-#: too, e.g. the former ``sb3_eil.zoo.intervention_wrapper``); :func:`register_factory` adds one.
-FACTORIES: dict[str, list[str]] = {
-    "env_wrapper": ["sb3_eil.wrappers.factory:intervention_wrapper"],
-    "expert": [
-        "sb3_eil.experts:make_expert",
-        "sb3_eil.experts:DQNExpert.load",
-        "sb3_eil.envs.driving:default_expert",
-        "sb3_eil.envs.counter_example:counter_example_expert",
-    ],
-}
-#: Keys whose string value names an object of their kind wherever they appear in an entry (in
-#: ``policy_kwargs``, a wrapper's or a callback's keyword arguments, ...).
-NESTED = ("expert", "gate", "expert_obs", "activation_fn", "optimizer_class", "features_extractor_class")
-
-
-def register_factory(kind: str, name: str) -> None:
-    """Accept ``name``, a function building an object of ``kind``, where a config names that kind.
-
-    For your own factories (e.g. a composed gate): call it in a module that ``sb3-eil train
-    --gym-packages`` imports.
-
-    :param kind: a key of :data:`KINDS` (``expert``, ``gate``, ``env_wrapper``, ``callback``, ...)
-    :param name: the factory as ``package.module:attr``
-    """
-    if kind not in KINDS:
-        raise ValueError(f"unknown kind {kind!r}: one of {', '.join(KINDS)}")
-    if not OBJECT_NAME.match(name):
-        raise ValueError(f"{name!r} is not an object name of the form package.module:attr")
-    FACTORIES.setdefault(kind, []).append(name)
-
-
-def import_object(name: str, dotted: bool = False) -> Any:
-    """The object named ``package.module:attr``, imported (never called, never evaluated).
-
-    Importing runs the module's top-level code: use :func:`resolve_name` for a name from a file,
-    which also checks the object's kind.
-
-    :param name: the name; ``attr`` may be dotted (``sb3_eil.experts:DQNExpert.load``)
-    :param dotted: also accept rl-zoo's ``package.module.attr``
-    :raises ConfigError: when the name is malformed or the import fails
-    """
-    if OBJECT_NAME.match(name):
-        module_name, _, attribute = name.partition(":")
-    elif dotted and DOTTED_NAME.match(name):
-        module_name, _, attribute = name.rpartition(".")
-    else:
-        form = "package.module:attr or package.module.attr" if dotted else "package.module:attr"
-        raise ConfigError(f"{name!r} is not an object name of the form {form}")
-    try:
-        target: Any = importlib.import_module(module_name)
-    except ImportError as error:
-        raise ConfigError(f"{name!r}: cannot import module {module_name!r} ({error})") from error
-    for part in attribute.split("."):
-        try:
-            target = getattr(target, part)
-        except AttributeError as error:
-            raise ConfigError(f"{name!r}: {module_name!r} has no attribute {attribute!r}") from error
-    return target
-
-
-def _same(a: Any, b: Any) -> bool:
-    # a classmethod is a new bound method at each access: compare what it binds
-    if inspect.ismethod(a) and inspect.ismethod(b):
-        return a.__func__ is b.__func__ and a.__self__ is b.__self__
-    return a is b
-
-
-def _in_sb3_eil(module: str) -> bool:
-    return module == "sb3_eil" or module.startswith("sb3_eil.")
-
-
-def _describe(target: Any) -> str:
-    if inspect.ismodule(target):
-        return f"the module {target.__name__}"
-    if isinstance(target, type) or inspect.isroutine(target):
-        what = "the class" if isinstance(target, type) else "the function"
-        return f"{what} {getattr(target, '__module__', None) or '?'}.{getattr(target, '__qualname__', '?')}"
-    return f"an object of type {type(target).__module__}.{type(target).__qualname__}"
-
-
-def expected(kind: str) -> str:
-    """What a name at a key of ``kind`` may resolve to, for messages."""
-    spec = KINDS[kind]
-    if spec.base is None:
-        return f"{spec.description} (e.g. sb3_eil.envs.highway:kinematics_observation)"
-    factories = FACTORIES.get(kind, [])
-    alternatives = f" or a factory registered for it ({', '.join(factories)})" if factories else ""
-    return f"a subclass of {spec.base.replace(':', '.')}{alternatives}"
-
-
-def resolve_name(name: str, kind: str) -> Any:
-    """The object ``name`` names, if it is of ``kind`` (:data:`KINDS`); checked before it is ever called.
-
-    :param name: ``package.module:attr`` or ``package.module.attr``
-    :param kind: a key of :data:`KINDS`
-    :raises ConfigError: when the name does not import or names something else
-    """
-    spec = KINDS[kind]
-    if spec.base is None and not _in_sb3_eil(name.partition(":")[0]):  # not even imported
-        raise ConfigError(f"{kind} {name!r} is not in sb3_eil: {kind} takes {expected(kind)}")
-    target = import_object(name, dotted=True)
-    if spec.base is None:
-        accepted = inspect.isfunction(target) and _in_sb3_eil(target.__module__ or "")
-    else:
-        base = import_object(spec.base)
-        accepted = (isinstance(target, type) and issubclass(target, base)) or any(
-            _same(target, import_object(factory)) for factory in FACTORIES.get(kind, [])
-        )
-    if not accepted:
-        raise ConfigError(
-            f"{kind} {name!r} is {_describe(target)}, not {spec.description}: {kind} takes {expected(kind)}"
-        )
-    return target
-
-
+# -- named objects ---------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Named:
     """An object a config names, of its key's kind, with the keyword arguments to build it with.
@@ -424,73 +291,6 @@ class Named:
     kwargs: dict[str, Any]
     name: str
     origin: str
-
-
-@dataclass(frozen=True)
-class Located:
-    """Where an entry's values were written, for messages: the origin of a path is that of its
-    longest prefix in ``origins``, else ``where``.
-
-    :param where: the entry as a whole (``file [env id]``)
-    :param origins: paths of values -> ``file:line:column`` or a command-line flag
-    """
-
-    where: str
-    origins: Mapping[tuple[Any, ...], str]
-
-    def origin(self, path: tuple[Any, ...]) -> str:
-        """Where the value at ``path`` was written."""
-        for end in range(len(path), 0, -1):
-            if path[:end] in self.origins:
-                return self.origins[path[:end]]
-        return self.where
-
-    def error(self, path: tuple[Any, ...], message: str) -> ConfigError:
-        """A :class:`ConfigError` about the value at ``path``, prefixed with where it was written."""
-        return ConfigError(f"{self.origin(path)}: {message}")
-
-    def resolve(self, name: str, kind: str, path: tuple[Any, ...]) -> Any:
-        """:func:`resolve_name`, its refusal prefixed with where ``path`` was written."""
-        try:
-            return resolve_name(name, kind)
-        except ConfigError as error:
-            raise self.error(path, str(error)) from error
-
-
-def _key(path: tuple[Any, ...]) -> str:
-    """A path as a dotted key for messages (list indices and object names left out)."""
-    return ".".join(p for p in path if isinstance(p, str) and not (OBJECT_NAME.match(p) or DOTTED_NAME.match(p)))
-
-
-def _nested(value: Any, path: tuple[Any, ...], located: Located) -> Any:
-    """``value`` with the names at the keys of :data:`NESTED` resolved; any other name is refused."""
-    if isinstance(value, dict):
-        resolved = {}
-        for key, item in value.items():
-            if key in NESTED and isinstance(item, str):
-                resolved[key] = _nested_name(item, key, (*path, key), located)
-            else:
-                resolved[key] = _nested(item, (*path, key), located)
-        return resolved
-    if isinstance(value, list):
-        return [_nested(item, (*path, index), located) for index, item in enumerate(value)]
-    if isinstance(value, str) and OBJECT_NAME.match(value):
-        raise located.error(
-            path,
-            f"{_key(path) or 'value'}: {value!r} looks like an object name, but names are read only for "
-            f"env_wrapper, callback, policy and at the keys {', '.join(NESTED)}; nothing is imported for any other key",
-        )
-    return value
-
-
-def _nested_name(name: str, key: str, path: tuple[Any, ...], located: Located) -> Any:
-    if key == "expert" and name.endswith(".zip"):
-        return name  # a DQN zip: DQNExpert.load, a registered expert factory, loads it
-    if not (OBJECT_NAME.match(name) or DOTTED_NAME.match(name)):
-        dqn = " or a DQN .zip path" if key == "expert" else ""
-        what = f"{KINDS[key].description} ({expected(key)})"
-        raise located.error(path, f"{_key(path)} must name {what} as package.module:attr{dqn}, got {name!r}")
-    return located.resolve(name, key, path)
 
 
 def named_objects(spec: Any, key: str, located: Located | None = None) -> list[Named]:
@@ -521,7 +321,7 @@ def named_objects(spec: Any, key: str, located: Located | None = None) -> list[N
         if not isinstance(kwargs, dict | None):
             raise located.error(path, f"{key}: the arguments of {name} must be a mapping, got {kwargs!r}")
         target = located.resolve(name, key, path)
-        kwargs = _nested(kwargs or {}, (*path, name), located)
+        kwargs = resolve_nested(kwargs or {}, (*path, name), located)
         if key == "env_wrapper":
             _numbers(kwargs, (*path, name), located, GATE_NUMBERS)
         named.append(Named(target, kwargs, name, located.origin(path)))
@@ -633,7 +433,7 @@ def prepare(
     if nan is not None:
         raise located.error(
             nan,
-            f"{_key(nan)} is NaN: no setting takes NaN (a threshold may be .inf or -.inf: never or always take over)",
+            f"{key_path(nan)} is NaN: no setting takes NaN (a threshold may be .inf or -.inf: never or always take over)",
         )
     values = dict(entry)
     _numbers(values, (), located)
@@ -643,7 +443,7 @@ def prepare(
     env_kwargs = values.pop("env_kwargs", None) or {}
     if not isinstance(env_kwargs, dict):
         raise located.error(("env_kwargs",), f"env_kwargs must be a mapping, got {env_kwargs!r}")
-    run.env_kwargs = _nested(env_kwargs, ("env_kwargs",), located)
+    run.env_kwargs = resolve_nested(env_kwargs, ("env_kwargs",), located)
     run.env_wrapper = named_objects(values.pop("env_wrapper", None), "env_wrapper", located)
     run.callback = named_objects(values.pop("callback", None), "callback", located)
     if "policy" in values:
@@ -657,7 +457,7 @@ def prepare(
     if isinstance(values.get("learning_rate"), str):  # lin_<number>, checked by the rules above
         values["learning_rate"] = LinearSchedule(float(values["learning_rate"][4:]), 0.0, 1.0)
     run.hyperparameters = {
-        key: value if key in ("policy", "learning_rate") else _nested(value, (key,), located)
+        key: value if key in ("policy", "learning_rate") else resolve_nested(value, (key,), located)
         for key, value in values.items()
     }
     return run

@@ -35,7 +35,7 @@ from functools import partial
 from typing import Any
 from unittest import mock
 
-from sb3_eil.cli import ALGOS
+from sb3_eil.algorithms import ALGOS
 from sb3_eil.common.callbacks import OBJECTIVES, InterventionEvalCallback
 from sb3_eil.config import CONFIG_DIR, ConfigError
 from sb3_eil.extras import require_zoo

@@ -14,15 +14,14 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 import sb3_eil.common.callbacks as callbacks
 from sb3_eil import EIL, HGDAgger
 from sb3_eil.common.callbacks import (
-    LABEL_STYLES,
     TIE_BREAK_MAX_STEPS,
     InterventionEvalCallback,
     PolicyRolloutCallback,
     TrajectoryFigureCallback,
-    label_style,
     squash,
     takeover_objective,
 )
+from sb3_eil.common.figures import LABEL_STYLES, label_style
 from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
 from sb3_eil.experts import CallableExpert, make_expert
 from sb3_eil.wrappers import InterventionWrapper

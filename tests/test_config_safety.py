@@ -7,7 +7,7 @@ import pytest
 import torch as th
 from stable_baselines3.common.torch_layers import FlattenExtractor
 
-from sb3_eil import EIL, cli, config
+from sb3_eil import EIL, cli, names
 from sb3_eil.config import CONFIG_DIR, ConfigError, parse_overrides, prepare, read_entry
 from sb3_eil.envs.highway import kinematics_observation
 from sb3_eil.wrappers import DelayedGate, ThresholdGate, intervention_wrapper
@@ -169,8 +169,8 @@ def test_a_registered_factory_is_accepted_for_its_kind_only(monkeypatch):
     entry = {"env_wrapper": [{WRAPPER: {"gate": name, "gate_kwargs": {"threshold": 0.0, "delay": 2}}}]}
     with pytest.raises(ConfigError, match="is the function test_config_safety.composed_gate, not an sb3_eil gate"):
         prepare(entry, EIL, "test")
-    monkeypatch.setitem(config.FACTORIES, "gate", [])
-    config.register_factory("gate", name)
+    monkeypatch.setitem(names.FACTORIES, "gate", [])
+    names.register_factory("gate", name)
     (wrapper,) = prepare(entry, EIL, "test").env_wrapper
     env = wrapper.target(gym.make(HALLWAY), **wrapper.kwargs)
     assert isinstance(env.gate, DelayedGate) and env.gate.delay == 2

@@ -12,11 +12,11 @@ from stable_baselines3 import DQN
 
 import sb3_eil  # noqa: F401  (registers the envs and experts)
 from sb3_eil import EIL
+from sb3_eil.cli.train_expert import main as train_expert
 from sb3_eil.common.evaluation import collect_validation_set, run_episodes
 from sb3_eil.envs.highway import kinematics_observation
 from sb3_eil.experts import DQNExpert, known_experts, make_expert, register_expert, registry
 from sb3_eil.experts.shipped import SHIPPED, ZOO_DIR, shipped_metadata, shipped_path
-from sb3_eil.experts.training import main as train_expert
 from sb3_eil.experts.training import random_policy
 from sb3_eil.wrappers import InterventionWrapper
 

@@ -8,9 +8,10 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_eil import EIL
-from sb3_eil.config import ConfigError, import_object, named_objects, wrapper_chain
+from sb3_eil.config import named_objects, wrapper_chain
 from sb3_eil.envs.counter_example import counter_example_expert
 from sb3_eil.experts import DQNExpert, LinearExpert, registry
+from sb3_eil.names import ConfigError, import_object
 from sb3_eil.wrappers import InterventionWrapper, MinTakeoverGate, ThresholdGate, intervention_wrapper
 
 HALLWAY = "sb3_eil/Hallway-v0"

@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 import sb3_eil
-from sb3_eil.cli import ALGOS
+from sb3_eil.algorithms import ALGOS
 from sb3_eil.config import CONFIG_DIR, ConfigError, load_yaml, prepare
 
 ROOT = Path(__file__).resolve().parent.parent

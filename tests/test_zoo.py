@@ -15,7 +15,7 @@ from stable_baselines3 import DQN
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from sb3_eil import zoo
-from sb3_eil.cli import ALGOS
+from sb3_eil.algorithms import ALGOS
 from sb3_eil.config import valid_keys
 
 HALLWAY = "sb3_eil/Hallway-v0"

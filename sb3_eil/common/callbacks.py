@@ -9,27 +9,23 @@
 - :class:`PolicyRolloutCallback`: every few iterations, rollouts of the current policy alone on
   a fresh copy of the env (the paper's Fig. 7).
 
-The figures are drawn with matplotlib's object API (no pyplot state), recorded as SB3 ``Figure``
-values for TensorBoard only, and written by the logger's next dump (the loop dumps once per
-iteration). Nothing is drawn when the logger has no TensorBoard output.
+The figures are built by :mod:`sb3_eil.common.figures` (matplotlib's object API, no pyplot
+state, over the task's scene), recorded as SB3 ``Figure`` values for TensorBoard only, and
+written by the logger's next dump (the loop dumps once per iteration). Nothing is drawn when the
+logger has no TensorBoard output.
 """
 
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
 import os
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from matplotlib.collections import LineCollection
-from matplotlib.figure import Figure as MplFigure
-from matplotlib.lines import Line2D
-from matplotlib.patches import Rectangle
 from sb3_contrib.common.maskable.evaluation import evaluate_policy
 from sb3_contrib.common.maskable.utils import is_masking_supported
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
@@ -37,8 +33,7 @@ from stable_baselines3.common.logger import Figure, Logger, TensorBoardOutputFor
 from stable_baselines3.common.vec_env import VecEnv, sync_envs_normalization
 
 from sb3_eil.common.env_util import rebuild_env
-from sb3_eil.common.evaluation import model_policy, run_episodes
-from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
+from sb3_eil.common.figures import label_figure, rollout_figure, rollout_poses
 from sb3_eil.common.seeds import FIGURE_SEED
 from sb3_eil.wrappers.intervention import InterventionWrapper
 
@@ -54,74 +49,10 @@ TIE_BREAK_WEIGHT = 0.5 / TIE_BREAK_MAX_STEPS**2
 #: Figures go to TensorBoard only.
 FIGURE_EXCLUDE = ("stdout", "log", "json", "csv")
 
-#: How a step's label bits are drawn, checked in this order (a step can be BAD and INTERVENTION:
-#: the first ``alpha_e`` expert steps of a takeover). Steps labelled 0 are not trained on
-#: (HG-DAgger discards the learner's steps).
-LABEL_STYLES: tuple[tuple[str, int, str], ...] = (
-    ("BAD + INTERVENTION", BAD | INTERVENTION, "tab:purple"),
-    ("BAD", BAD, "tab:red"),
-    ("INTERVENTION", INTERVENTION, "tab:orange"),
-    ("GOOD", GOOD, "tab:green"),
-    ("not used", 0, "tab:gray"),
-)
-
-
-def label_style(label: int) -> tuple[str, str]:
-    """The legend name and colour of a step's label bits (see :data:`LABEL_STYLES`)."""
-    for name, bits, colour in LABEL_STYLES[:-1]:
-        if (label & bits) == bits:
-            return name, colour
-    name, _, colour = LABEL_STYLES[-1]
-    return name, colour
-
 
 def has_tensorboard(logger: Logger) -> bool:
     """Whether ``logger`` writes TensorBoard events."""
     return any(isinstance(output, TensorBoardOutputFormat) for output in logger.output_formats)
-
-
-def draw_scene(ax: Any, config: dict[str, Any]) -> None:
-    """Draw a driving task's free space, obstacles and reference path (its ``config``) on ``ax``.
-
-    :param ax: a matplotlib axes
-    :param config: the env's ``config``; drawn only if it has the driving tasks' ``free`` key
-    """
-    if "free" not in config:
-        return
-    ax.set_facecolor("0.55")
-    for x0, y0, x1, y1 in config["free"]:
-        ax.add_patch(_rectangle(x0, y0, x1, y1, "white"))
-    for x0, y0, x1, y1 in config.get("obstacles", []):
-        ax.add_patch(_rectangle(x0, y0, x1, y1, "0.55"))
-    path = np.asarray(config.get("path", []), dtype=float)
-    if len(path):
-        ax.plot(path[:, 0], path[:, 1], linestyle="--", color="0.35", linewidth=0.8, label="reference path")
-
-
-def _rectangle(x0: float, y0: float, x1: float, y1: float, colour: str) -> Rectangle:
-    return Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor=colour, edgecolor="none", zorder=0)
-
-
-def _new_axes(title: str, config: dict[str, Any] | None) -> tuple[MplFigure, Any]:
-    """A figure sized to the driving scene (when ``config`` has one), with the scene drawn."""
-    size = (6.0, 4.5)
-    free = np.asarray(config.get("free", []), dtype=float) if config else np.empty((0, 4))
-    if len(free):
-        width, height = free[:, 2].max() - free[:, 0].min(), free[:, 3].max() - free[:, 1].min()
-        size = (8.0, float(np.clip(8.0 * height / width + 1.2, 2.5, 8.0)))
-    figure = MplFigure(figsize=size, dpi=100)
-    ax = figure.add_subplot()
-    if config:
-        draw_scene(ax, config)
-    if len(free):
-        ax.set_xlim(free[:, 0].min() - 0.3, free[:, 2].max() + 0.3)
-        ax.set_ylim(free[:, 1].min() - 0.3, free[:, 3].max() + 0.3)
-    ax.set_aspect("equal", adjustable="box" if len(free) else "datalim")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_title(title)
-    figure.tight_layout()
-    return figure, ax
 
 
 def _env_config(env: VecEnv | gym.Env) -> dict[str, Any] | None:
@@ -130,36 +61,6 @@ def _env_config(env: VecEnv | gym.Env) -> dict[str, Any] | None:
     except AttributeError:
         return None
     return config if isinstance(config, dict) else None
-
-
-def label_figure(episodes: Sequence[Any], title: str, config: dict[str, Any] | None = None) -> MplFigure:
-    """The paths of closed episodes coloured by label (Fig. 3).
-
-    The segment from the state ``s_t`` to ``s_{t+1}`` has step ``t``'s colour; the first step
-    (from the reset pose, which the step infos do not hold) is not drawn. A cross marks an
-    episode that ended in a failure.
-
-    :param episodes: :class:`~sb3_eil.common.base.ClosedEpisode` objects with ``pose`` infos
-    :param title: the figure title
-    :param config: the env's ``config``, to draw the scene
-    """
-    figure, ax = _new_axes(title, config)
-    seen: dict[str, str] = {}
-    for episode in episodes:
-        poses = np.array([info["pose"][:2] for info in episode.infos], dtype=float)
-        styles = [label_style(int(label)) for label in episode.labels[1:]]
-        segments = np.stack([poses[:-1], poses[1:]], axis=1)
-        ax.add_collection(LineCollection(segments, colors=[colour for _, colour in styles], linewidths=2.5))
-        seen.update(styles)
-        if episode.failed:
-            ax.plot(*poses[-1], marker="x", color="black", markersize=8)
-    if config is None or "free" not in config:
-        ax.autoscale_view()
-    handles = [Line2D([], [], color=colour, linewidth=2.5, label=name) for name, colour in seen.items()]
-    if any(episode.failed for episode in episodes):
-        handles.append(Line2D([], [], color="black", marker="x", linestyle="none", label="failure"))
-    ax.legend(handles=handles, loc="best", fontsize="small")
-    return figure
 
 
 class TrajectoryFigureCallback(BaseCallback):
@@ -199,66 +100,6 @@ class TrajectoryFigureCallback(BaseCallback):
         title = f"iteration {iteration}" + (" (demonstration)" if iteration == 0 else "") + ": labels"
         figure = label_figure(episodes, title, _env_config(self.training_env))
         self.logger.record(self.tag, Figure(figure, close=True), exclude=FIGURE_EXCLUDE)
-
-
-@dataclasses.dataclass
-class Rollout:
-    """One episode of the learner alone: its poses (from the reset), would-be takeovers, end.
-
-    :param poses: ``(T + 1, 2)`` positions
-    :param would_intervene: ``(T,)`` whether the expert would have been in control at each step
-    :param failed: the episode terminated without success
-    """
-
-    poses: np.ndarray
-    would_intervene: np.ndarray
-    failed: bool
-
-
-def rollout_poses(model: Any, env: gym.Env, n_episodes: int, seed: int) -> list[Rollout]:
-    """Run ``model`` alone for ``n_episodes`` seeded episodes and record where it drove.
-
-    :param model: anything with ``predict(obs, deterministic=True, action_masks=...)``
-    :param env: an env whose infos carry ``pose`` (an ``InterventionWrapper`` in monitor mode
-        also tells where the expert would have taken over)
-    :param n_episodes: episodes; episode ``k`` is reset with ``seed + k``
-    :param seed: first seed
-    """
-    return [
-        Rollout(
-            np.asarray([e.reset_info["pose"][:2]] + [info["pose"][:2] for info in e.infos], dtype=float),
-            np.asarray([bool(info.get("would_intervene", False)) for info in e.infos], dtype=bool),
-            e.failed,
-        )
-        for e in run_episodes(env, model_policy(model), range(seed, seed + n_episodes))
-    ]
-
-
-def rollout_figure(rollouts: Sequence[Rollout], title: str, config: dict[str, Any] | None = None) -> MplFigure:
-    """The learner's paths (Fig. 7), orange where the expert would have taken over.
-
-    :param rollouts: from :func:`rollout_poses`
-    :param title: the figure title
-    :param config: the env's ``config``, to draw the scene
-    """
-    figure, ax = _new_axes(title, config)
-    for rollout in rollouts:
-        segments = np.stack([rollout.poses[:-1], rollout.poses[1:]], axis=1)
-        colours = np.where(rollout.would_intervene, "tab:orange", "tab:blue")
-        ax.add_collection(LineCollection(segments, colors=list(colours), linewidths=2.0))
-        ax.plot(*rollout.poses[0], marker="o", color="tab:blue", markersize=4)
-        end = ("x", "black") if rollout.failed else ("*", "tab:green")
-        ax.plot(*rollout.poses[-1], marker=end[0], color=end[1], markersize=9)
-    if config is None or "free" not in config:
-        ax.autoscale_view()
-    handles = [
-        Line2D([], [], color="tab:blue", linewidth=2, label="learner"),
-        Line2D([], [], color="tab:orange", linewidth=2, label="expert would take over"),
-        Line2D([], [], color="tab:green", marker="*", linestyle="none", label="success / time limit"),
-        Line2D([], [], color="black", marker="x", linestyle="none", label="failure"),
-    ]
-    ax.legend(handles=handles, loc="best", fontsize="small")
-    return figure
 
 
 def fresh_monitor_env(training_env: VecEnv) -> gym.Env:
@@ -417,7 +258,7 @@ class InterventionEvalCallback(EvalCallback):
         elif self.objective == "takeover_rate":
             raise ValueError(
                 "objective='takeover_rate' needs an eval env wrapped in InterventionWrapper "
-                "(rl-zoo: env_wrapper: sb3_eil.zoo.intervention_wrapper)"
+                "(rl-zoo: env_wrapper: sb3_eil.wrappers.intervention_wrapper)"
             )
 
     def _log_success_callback(self, locals_: dict[str, Any], globals_: dict[str, Any]) -> None:

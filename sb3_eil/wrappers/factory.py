@@ -5,7 +5,7 @@ Both readers of the shipped configs use it as an ``env_wrapper`` (rl-zoo's hook,
 ``python -m sb3_eil.zoo``. It needs neither rl_zoo3 nor any other optional dependency; the old
 name ``sb3_eil.zoo.intervention_wrapper`` stays valid for existing files and saved
 ``config.yml`` records. A name given for ``expert``, ``gate`` or ``expert_obs`` resolves only to
-its kind (:func:`sb3_eil.config.resolve_name`: an ``Expert`` or ``Gate`` subclass, a registered
+its kind (:func:`sb3_eil.names.resolve_name`: an ``Expert`` or ``Gate`` subclass, a registered
 factory, a function of ``sb3_eil``), checked before it is called, so the zoo's reader, which
 hands these strings over as written, gets the same refusal as ``sb3-eil train``.
 """
@@ -17,9 +17,9 @@ from typing import Any
 
 import gymnasium as gym
 
-from sb3_eil.config import resolve_name
 from sb3_eil.experts import DQNExpert, Expert, make_expert
 from sb3_eil.experts.registry import expert_view
+from sb3_eil.names import resolve_name
 from sb3_eil.wrappers.gates import Gate, ThresholdGate
 from sb3_eil.wrappers.intervention import InterventionWrapper
 

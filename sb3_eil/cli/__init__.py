@@ -1,0 +1,85 @@
+"""The ``sb3-eil`` command.
+
+- ``sb3-eil demo`` is the main job on a built-in task: it learns with EIL (or a baseline) on a
+  motion-primitive driving task with its simulated expert, printing each iteration as it
+  finishes, then prints what was learned (:mod:`sb3_eil.cli.demo`);
+- ``sb3-eil train`` runs an rl-zoo style hyperparameter file (the shipped
+  ``sb3_eil/zoo_configs/<algo>.yml`` by default) safely: YAML safe-loaded, objects imported by
+  name, unknown hyperparameters refused; it writes the model, a config record, checkpoints, the
+  best model of its evaluations and TensorBoard logs under ``<log-folder>/<algo>/<env>_<n>/``
+  (rl-zoo's layout and file names) and prints a summary. As rl_zoo3 splits ``train.py`` from
+  ``exp_manager.py``, :mod:`sb3_eil.cli.train` turns the arguments into a checked run and
+  :mod:`sb3_eil.cli.experiment` runs it;
+- ``sb3-eil enjoy`` (or ``eval``) runs a trained learner alone and counts the takeovers it would
+  get (:mod:`sb3_eil.cli.enjoy`);
+- ``sb3-eil train-expert ARGS`` forwards to :func:`sb3_eil.cli.train_expert.main` (it needs the
+  ``zoo`` extra; nothing else here does).
+
+``demo``, ``train`` and ``enjoy`` run torch on one thread unless ``--num-threads`` says
+otherwise: the policies are small, and with a thread per core a busy second core slows a run
+several times. Usage errors and bad configs end with a one-line message and exit status 2.
+
+Each subcommand is a parser builder in :data:`PARSERS` (its module's ``add_parser``) and a
+function in :data:`COMMANDS`; more (``benchmark``, ``teleop``) plug in the same way.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import torch as th
+
+import sb3_eil
+from sb3_eil.cli import demo, enjoy, train, train_expert
+from sb3_eil.cli.experiment import INTERRUPTED
+from sb3_eil.cli.parsing import Parser
+from sb3_eil.config import ConfigError
+
+#: The subcommands' parser builders, in the order of the help.
+PARSERS: tuple[Callable[[Any], None], ...] = (
+    demo.add_parser,
+    train.add_parser,
+    enjoy.add_parser,
+    train_expert.add_parser,
+)
+#: subcommand -> what runs it (``train-expert`` forwards its raw arguments instead)
+COMMANDS: dict[str, Callable[[argparse.Namespace], Any]] = {
+    "demo": demo.run,
+    "train": train.train,
+    "enjoy": enjoy.enjoy,
+    "eval": enjoy.enjoy,
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``sb3-eil`` parser with its subcommands."""
+    parser = Parser(prog="sb3-eil", description="Learning from expert interventions with Stable-Baselines3")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {sb3_eil.__version__}")
+    commands = parser.add_subparsers(dest="command", required=True)
+    for add in PARSERS:
+        add(commands)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """``sb3-eil COMMAND ...``.
+
+    :param argv: the arguments (default: ``sys.argv[1:]``)
+    """
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if args.command == "train-expert":
+        train_expert.main(extra)
+        return
+    if extra:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    if args.num_threads > 0:
+        th.set_num_threads(args.num_threads)
+    try:
+        COMMANDS[args.command](args)
+    except ConfigError as error:
+        parser.exit(2, f"sb3-eil {args.command}: error: {error}\n")
+    except KeyboardInterrupt:  # outside train's learning, where it saves the model first
+        parser.exit(INTERRUPTED, f"\nsb3-eil {args.command}: interrupted\n")

@@ -1,0 +1,5 @@
+"""``python -m sb3_eil.cli``: the ``sb3-eil`` command."""
+
+from sb3_eil.cli import main
+
+main()

@@ -1,0 +1,286 @@
+"""The run of ``sb3-eil train``, as rl_zoo3's ``exp_manager.py`` runs ``train.py``'s arguments.
+
+:class:`Experiment` takes a checked run config (:mod:`sb3_eil.cli.train` builds it from the
+command line and the YAML entry) and runs it: the run folder in rl-zoo's layout
+(``<log-folder>/<algo>/<env>_<n>/``), the envs and the model, the config record, the checkpoint
+and evaluation callbacks, ``learn``, the saved model, Ctrl-C, and the summary. The folder
+helpers (:func:`run_dir`, :func:`checkpoints`, ...) serve ``sb3-eil enjoy`` too.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import importlib
+import re
+import shutil
+import signal
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import yaml
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import VecEnv
+
+import sb3_eil
+from sb3_eil.algorithms import ALGOS
+from sb3_eil.common.base import InterventionAlgorithm
+from sb3_eil.common.callbacks import InterventionEvalCallback
+from sb3_eil.common.evaluation import evaluate_interventions
+from sb3_eil.common.seeds import EVALUATION_SEED
+from sb3_eil.config import ConfigError, RunConfig, wrapper_chain
+from sb3_eil.wrappers.intervention import has_wrapper_attr
+
+#: The exit status after Ctrl-C (128 + SIGINT, as shells report it).
+INTERRUPTED = 128 + signal.SIGINT
+#: rl_zoo3's names in a run folder: checkpoints ``rl_model_<steps>_steps.zip``, the best evaluated model.
+CHECKPOINT_PREFIX = "rl_model"
+BEST_MODEL = "best_model.zip"
+
+
+# -- runs on disk (rl-zoo's layout) -----------------------------------------------------------------
+def env_name(env_id: str) -> str:
+    """The file-name form of an env id, as rl-zoo names runs: ``/`` becomes ``-``."""
+    return env_id.replace("/", "-")
+
+
+def checkpoints(folder: Path) -> dict[int, Path]:
+    """The checkpoints of a run folder by their step count, in increasing order."""
+    pattern = re.compile(rf"^{CHECKPOINT_PREFIX}_(\d+)_steps\.zip$")
+    found = {int(m.group(1)): p for p in folder.iterdir() if (m := pattern.match(p.name))}
+    return dict(sorted(found.items()))
+
+
+def run_ids(log_folder: str | Path, algo: str, env_id: str) -> list[int]:
+    """The run numbers ``n`` of ``<log_folder>/<algo>/<env>_<n>`` folders, sorted."""
+    folder, pattern = Path(log_folder) / algo, re.compile(rf"^{re.escape(env_name(env_id))}_(\d+)$")
+    if not folder.is_dir():
+        return []
+    return sorted(int(m.group(1)) for p in folder.iterdir() if p.is_dir() and (m := pattern.match(p.name)))
+
+
+def run_dir(log_folder: str | Path, algo: str, env_id: str, exp_id: int) -> Path:
+    """The folder of run ``exp_id`` (``0``: the latest) of ``algo`` on ``env_id``."""
+    ids = run_ids(log_folder, algo, env_id)
+    if exp_id == 0:
+        if not ids:
+            raise ConfigError(f"no run of {algo} on {env_id} under {Path(log_folder) / algo}: train one first")
+        exp_id = ids[-1]
+    path = Path(log_folder) / algo / f"{env_name(env_id)}_{exp_id}"
+    if not path.is_dir():
+        raise ConfigError(f"{path} does not exist (runs: {', '.join(map(str, ids)) or 'none'})")
+    return path
+
+
+def ensure_registered(env_id: str, packages: Sequence[str] = ()) -> None:
+    """Import ``packages`` (and highway-env, for its ids) until ``env_id`` is a registered env id."""
+    for package in packages:
+        importlib.import_module(package)
+    if env_id not in gym.registry:
+        import highway_env  # noqa: F401  (registers highway-fast-v0 & co.)
+    if env_id not in gym.registry:
+        close = ", ".join(difflib.get_close_matches(env_id, list(gym.registry), n=3)) or "none close"
+        raise ConfigError(
+            f"{env_id!r} is not a registered env id (closest: {close}); register it or use --gym-packages"
+        )
+
+
+def make_env_fn(env_id: str, run: RunConfig) -> Callable[[], gym.Env]:
+    """A function building one env of the run: ``gym.make`` with ``env_kwargs``, then ``env_wrapper``."""
+    wrap = wrapper_chain(run.env_wrapper)
+
+    def make_env() -> gym.Env:
+        env = gym.make(env_id, **run.env_kwargs)
+        return wrap(env) if wrap is not None else env
+
+    return make_env
+
+
+def _write_yaml(path: Path, data: dict[str, Any]) -> None:
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+
+
+# -- the run -----------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class Experiment:
+    """One ``sb3-eil train`` run, from its checked config to the saved model and the summary.
+
+    :param algo: a key of :data:`~sb3_eil.algorithms.ALGOS`
+    :param env_id: a registered env id
+    :param config: the entry, checked and resolved (:func:`sb3_eil.config.prepare`)
+    :param where: where the entry came from (``file [env id]``), for messages and ``args.yml``
+    :param seed: the model's seed; the evaluations' envs are seeded ``seed + EVALUATION_SEED``
+        (:mod:`sb3_eil.common.seeds`)
+    :param callbacks: the entry's callbacks, already built
+    :param log_folder: runs go to ``<log_folder>/<algo>/<env>_<n>/``
+    :param tensorboard_log: TensorBoard folder (``""``: ``<run>/tensorboard``)
+    :param eval_freq: evaluate the learner alone every this many env steps (``0``: 10 times in
+        the run; ``-1``: never), keeping the best as ``best_model.zip``
+    :param eval_episodes: episodes per evaluation and of the summary
+    :param save_freq: a checkpoint every this many env steps (``<= 0``: none)
+    :param device: the model's torch device
+    :param verbose: the model's and the callbacks' verbosity
+    :param progress_bar: show SB3's progress bar while learning
+    :param command_line: the parsed command line, recorded in ``args.yml``
+    """
+
+    algo: str
+    env_id: str
+    config: RunConfig
+    where: str
+    seed: int
+    callbacks: list[BaseCallback] = dataclasses.field(default_factory=list)
+    log_folder: str = "logs"
+    tensorboard_log: str = ""
+    eval_freq: int = 0
+    eval_episodes: int = 5
+    save_freq: int = -1
+    device: str = "auto"
+    verbose: int = 1
+    progress_bar: bool = True
+    command_line: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def run(self) -> Path:
+        """Create the next run folder, learn, save the model, print the summary; return the folder.
+
+        A run whose env or model cannot be built removes the folder it had started (a refused
+        run leaves nothing behind). Ctrl-C while learning saves the last iterate as the run's
+        model (the config record is already written), says where, and exits with status
+        :data:`INTERRUPTED`.
+
+        :raises ConfigError: when the env or the model cannot be built from the config
+        """
+        name = env_name(self.env_id)
+        folder = (
+            Path(self.log_folder)
+            / self.algo
+            / f"{name}_{(run_ids(self.log_folder, self.algo, self.env_id) or [0])[-1] + 1}"
+        )
+        make_env = make_env_fn(self.env_id, self.config)
+        env, model = self._setup(folder, make_env)
+        print(f"{'=' * 10} {self.env_id} {'=' * 10}\nSeed: {self.seed}\nConfig: {self.where}\nLog path: {folder}")
+        config_path = folder / name / "config.yml"
+        config_path.parent.mkdir()
+        _write_yaml(config_path, dict(sorted(self.config.record.items())))
+        _write_yaml(
+            folder / name / "args.yml",
+            {**self.command_line, "seed": self.seed, "conf_file": self.where, "version": sb3_eil.__version__},
+        )
+        model_path = folder / f"{name}.zip"
+        self._learn(model, env, [*self.callbacks, *self._run_callbacks(folder, make_env)], model_path, config_path)
+        print(summary(model, make_env(), self.eval_episodes, self.seed + EVALUATION_SEED, model_path, config_path))
+        return folder
+
+    def _setup(self, folder: Path, make_env: Callable[[], gym.Env]) -> tuple[VecEnv, InterventionAlgorithm]:
+        """The training envs (their monitor files in ``folder``) and the model."""
+        env = None
+        try:
+            env = make_vec_env(make_env, n_envs=self.config.n_envs, seed=self.seed, monitor_dir=str(folder))
+            model = ALGOS[self.algo](
+                env=env,
+                tensorboard_log=self.tensorboard_log or str(folder / "tensorboard"),
+                seed=self.seed,
+                verbose=self.verbose,
+                device=self.device,
+                **self.config.hyperparameters,
+            )
+        except (KeyError, TypeError, ValueError, OSError, gym.error.Error) as error:
+            if env is not None:
+                env.close()
+            shutil.rmtree(folder, ignore_errors=True)  # new, and only the monitor file in it: no run took place
+            raise ConfigError(f"{self.where}: {'cannot build the env: ' if env is None else ''}{error}") from error
+        return env, model
+
+    def _run_callbacks(self, folder: Path, make_env: Callable[[], gym.Env]) -> list[BaseCallback]:
+        """The checkpoints (``save_freq``) and the evaluations of the learner alone (``eval_freq``)."""
+        callbacks: list[BaseCallback] = []
+        n_envs = self.config.n_envs
+        if self.save_freq > 0:  # as rl_zoo3: every save_freq env steps, all envs together
+            callbacks.append(
+                CheckpointCallback(
+                    max(self.save_freq // n_envs, 1), str(folder), name_prefix=CHECKPOINT_PREFIX, verbose=self.verbose
+                )
+            )
+        eval_freq = self.eval_freq if self.eval_freq != 0 else max((self.config.n_timesteps or 10_000) // 10, 1)
+        if eval_freq > 0:
+            eval_env = make_vec_env(make_env, n_envs=1, seed=self.seed + EVALUATION_SEED)
+            callbacks.append(
+                InterventionEvalCallback(
+                    eval_env,
+                    n_eval_episodes=self.eval_episodes,
+                    eval_freq=max(eval_freq // n_envs, 1),
+                    log_path=str(folder),
+                    best_model_save_path=str(folder),
+                    verbose=self.verbose,
+                )
+            )
+        return callbacks
+
+    def _learn(
+        self,
+        model: InterventionAlgorithm,
+        env: VecEnv,
+        callbacks: list[BaseCallback],
+        model_path: Path,
+        config_path: Path,
+    ) -> None:
+        """``model.learn`` over the budget, then the model saved (on Ctrl-C too, then exit 130)."""
+        try:
+            model.learn(
+                total_timesteps=self.config.n_timesteps,
+                callback=callbacks,
+                tb_log_name=type(model).__name__,
+                progress_bar=self.progress_bar,
+            )
+        except KeyboardInterrupt:
+            # as rl_zoo3 on Ctrl-C: keep what was learned; a second Ctrl-C must not cut the save short
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            model.save(model_path)
+            env.close()
+            print(
+                f"\ninterrupted after {model.num_timesteps} env steps: the last iterate is saved in {model_path}, "
+                f"the config record in {config_path} (sb3-eil enjoy loads them)",
+                flush=True,
+            )
+            raise SystemExit(INTERRUPTED) from None
+        model.save(model_path)
+        env.close()
+
+
+def summary(model: Any, env: gym.Env, n_episodes: int, seed: int, model_path: Path, config_path: Path) -> str:
+    """The end-of-run report: samples, takeovers per iteration, suboptimality, the learner alone, paths.
+
+    :param model: the trained model
+    :param env: an env to run the learner alone on (closed here)
+    :param n_episodes: episodes of that run
+    :param seed: seed of its first episode
+    :param model_path: where the model was saved
+    :param config_path: where the config record was written
+    """
+    history = [h for h in model.history if not h["demonstration"]]
+    takeovers = " ".join(str(h["takeovers"]) for h in history) or "-"
+    suboptimality = model.validation_suboptimality()
+    lines = [
+        f"{type(model).__name__} on {env.spec.id if env.spec else env}: {len(history)} iterations, {model.num_timesteps} env steps",
+        f"  expert samples:        {model.expert_samples} ({model.expert_samples / max(model.num_timesteps, 1):.1%} of steps)",
+        f"  takeovers / iteration: {takeovers}",
+        "  final suboptimality:   "
+        + ("n/a (the expert has no cost)" if suboptimality is None else f"{suboptimality:.4f} (validation set D_T)"),
+    ]
+    if has_wrapper_attr(env, "set_mode"):
+        result = evaluate_interventions(model, env, n_episodes, seed=seed)
+        lines.append(
+            f"  the learner alone:     {n_episodes} episodes, mean return {result['mean_reward']:.3f}, "
+            f"{result['takeovers']:.0f} would-be takeovers ({result['takeover_rate']:.1%} of steps), "
+            f"{result['failures']:.0f} failures"
+        )
+    env.close()
+    lines += [
+        f"  model:                 {model_path}",
+        f"  config record:         {config_path}",
+        f"  TensorBoard:           tensorboard --logdir {model.logger.dir}",
+    ]
+    return "\n".join(lines)

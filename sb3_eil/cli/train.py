@@ -1,0 +1,156 @@
+"""``sb3-eil train``'s arguments, as rl_zoo3's ``train.py``: the command line and the YAML entry
+become a checked run (:class:`~sb3_eil.cli.experiment.Experiment`), which
+:mod:`sb3_eil.cli.experiment` runs.
+
+The entry is the ``--env`` entry of ``-conf FILE`` (default: the shipped
+``sb3_eil/zoo_configs/<algo>.yml``; without an entry for the env there, the algorithm's
+defaults), under :data:`ENTRY_DEFAULTS`, with ``-params``, ``--env-kwargs`` and ``-n`` on top.
+Everything in it is checked, and its callbacks built, before any run folder exists.
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+from pathlib import Path
+from typing import Any
+
+from sb3_eil.algorithms import ALGOS
+from sb3_eil.cli.experiment import Experiment, ensure_registered
+from sb3_eil.cli.parsing import add_num_threads, at_least
+from sb3_eil.config import (
+    CONFIG_DIR,
+    Origins,
+    load_yaml,
+    make_callbacks,
+    override,
+    parse_overrides,
+    prepare,
+    read_entry,
+)
+
+#: What every ``sb3-eil train`` entry gets unless it sets the key: the env's default expert in
+#: an InterventionWrapper, and the TensorBoard figures (``sb3-eil enjoy`` reads saved records
+#: under the same defaults).
+ENTRY_DEFAULTS: dict[str, Any] = {
+    "env_wrapper": ["sb3_eil.wrappers.intervention_wrapper"],
+    "callback": [
+        "sb3_eil.common.callbacks.TrajectoryFigureCallback",
+        "sb3_eil.common.callbacks.PolicyRolloutCallback",
+    ],
+}
+
+
+def read_run_entry(args: argparse.Namespace) -> tuple[dict[str, Any], Origins, str]:
+    """The run's entry as ``sb3-eil train`` uses it: the file's (or the defaults), with the
+    command line's overrides; where each value was written; where the entry came from.
+
+    :param args: ``sb3-eil train``'s parsed arguments (:func:`add_parser`)
+    :raises ConfigError: for a file or an override that cannot be read
+    """
+    if args.conf_file:
+        (entry, origins), where = read_entry(args.conf_file, args.env), f"{args.conf_file} [{args.env}]"
+    else:
+        path = CONFIG_DIR / f"{args.algo}.yml"
+        content = load_yaml(path) if path.is_file() else None
+        if isinstance(content, dict) and args.env in content:
+            (entry, origins), where = read_entry(path, args.env), f"{path} [{args.env}]"
+        else:
+            print(f"no entry for {args.env} in {path}: the algorithm's defaults and the env's default expert")
+            entry, origins, where = {}, {}, f"defaults [{args.env}]"
+    overrides, override_origins = parse_overrides(args.hyperparams or [], "-params")
+    entry, origins = {**ENTRY_DEFAULTS, **entry, **overrides}, override(origins, override_origins)
+    if args.env_kwargs:
+        env_kwargs, env_origins = parse_overrides(args.env_kwargs, "--env-kwargs")
+        entry["env_kwargs"] = {**(entry.get("env_kwargs") or {}), **env_kwargs}
+        origins = override(origins, env_origins, ("env_kwargs",))
+    if args.n_timesteps > 0:
+        entry["n_timesteps"] = args.n_timesteps
+        origins = override(origins, {("n_timesteps",): f"-n {args.n_timesteps}"})
+    return entry, origins, where
+
+
+def experiment(args: argparse.Namespace) -> Experiment:
+    """The run ``sb3-eil train ARGS`` describes, checked, its callbacks built; nothing created yet.
+
+    :param args: ``sb3-eil train``'s parsed arguments (:func:`add_parser`)
+    :raises ConfigError: for an env id, entry or override that cannot be used
+    """
+    ensure_registered(args.env, args.gym_packages)
+    entry, origins, where = read_run_entry(args)
+    run = prepare(entry, ALGOS[args.algo], where, origins)
+    callbacks = make_callbacks(run.callback)
+    return Experiment(
+        algo=args.algo,
+        env_id=args.env,
+        config=run,
+        where=where,
+        seed=args.seed if args.seed >= 0 else random.randrange(2**31),
+        callbacks=callbacks,
+        log_folder=args.log_folder,
+        tensorboard_log=args.tensorboard_log,
+        eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes,
+        save_freq=args.save_freq,
+        device=args.device,
+        verbose=args.verbose,
+        progress_bar=not args.no_progress,
+        command_line=vars(args),
+    )
+
+
+def train(args: argparse.Namespace) -> Path:
+    """Train ``--algo`` on ``--env`` from its config entry; return the run folder.
+
+    Everything in the entry is checked, and its callbacks built, before the run folder is
+    created; the run is :meth:`Experiment.run <sb3_eil.cli.experiment.Experiment.run>` (Ctrl-C
+    saves the last iterate and exits with status 130).
+
+    :param args: ``sb3-eil train``'s parsed arguments (:func:`add_parser`)
+    """
+    return experiment(args).run()
+
+
+def add_parser(commands: Any) -> None:
+    """Add ``train`` and its flags (rl_zoo3's names) to the subcommands of ``sb3-eil``.
+
+    :param commands: the ``sb3-eil`` parser's subparsers
+    """
+    parser = commands.add_parser(
+        "train",
+        help="train from an rl-zoo style hyperparameter file (read safely)",
+        description="Train from the shipped sb3_eil/zoo_configs/<algo>.yml (or -conf FILE); see docs/zoo.md.",
+    )
+    parser.add_argument("--algo", choices=sorted(ALGOS), default="eil", help="algorithm (default: eil)")
+    parser.add_argument("--env", required=True, help="env id, e.g. sb3_eil/RightTurn-v0")
+    parser.add_argument(
+        "-conf", "--conf-file", default=None, help="hyperparameter YAML (default: sb3_eil/zoo_configs/<algo>.yml)"
+    )
+    parser.add_argument("-n", "--n-timesteps", type=int, default=-1, help="override n_timesteps (env steps)")
+    parser.add_argument("--seed", type=int, default=-1, help="random seed (default: a random one, recorded)")
+    parser.add_argument("-tb", "--tensorboard-log", default="", help="TensorBoard folder (default: <run>/tensorboard)")
+    parser.add_argument("-f", "--log-folder", default="logs", help="runs go to <log-folder>/<algo>/<env>_<n>/")
+    parser.add_argument(
+        "-params", "--hyperparams", nargs="+", default=None, metavar="KEY:VALUE", help="override hyperparameters"
+    )
+    parser.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY:VALUE", help="gym.make keyword arguments")
+    parser.add_argument(
+        "--eval-freq",
+        type=int,
+        default=0,
+        help="evaluate the learner alone every N steps, keeping the best as best_model.zip (0: 10 times; -1: never)",
+    )
+    parser.add_argument(
+        "--eval-episodes", type=at_least(1), default=5, help="episodes per evaluation and for the summary"
+    )
+    parser.add_argument(
+        "--save-freq",
+        type=int,
+        default=-1,
+        help="save a checkpoint rl_model_<steps>_steps.zip every N env steps (default -1: none)",
+    )
+    parser.add_argument("--gym-packages", nargs="+", default=[], help="modules to import to register env ids")
+    parser.add_argument("--device", default="auto")
+    add_num_threads(parser)
+    parser.add_argument("--verbose", type=int, default=1, help="0: summary only, 1: iteration logs")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -1,0 +1,227 @@
+"""``sb3-eil train-expert``: train a DQN expert the rl-zoo way and write it with its metadata.
+
+The DQN is trained by rl_zoo3's own training entry (``rl_zoo3.train.train``) with the
+hyperparameters of the shipped ``sb3_eil/zoo_configs/dqn_experts.yml`` (rl-zoo format, one entry
+per env id); the env ids are registered by the zoo's ``--gym-packages sb3_eil``. rl_zoo3 is the
+``zoo`` extra, imported only when training starts; without it the command says how to install
+it. The trained model is then
+
+- re-saved as ``<output-dir>/<name>.zip`` (``name`` is the env id with ``/`` replaced by ``-``)
+  holding each weight once (:func:`~sb3_eil.experts.training.save_compact`);
+- evaluated on ``--eval-episodes`` episodes seeded from ``--eval-seed`` (default
+  :data:`~sb3_eil.common.seeds.EVALUATION_SEED`), and a random policy on the same seeds;
+- given its default gate threshold (:func:`~sb3_eil.experts.training.gate_threshold`): the
+  ``--quantile`` quantile of its cost ``-Q(s, a_E)`` of its own greedy action over the states it
+  visits in those episodes;
+- described in ``<output-dir>/<name>.json``: env id and config, algorithm, hyperparameters,
+  timesteps, seed, both evaluations with their seeds, the threshold and how it was computed,
+  library versions, training wall time and the command that reproduces it.
+
+The expert's side (the compact zip, the threshold, the metadata's parts) is
+:mod:`sb3_eil.experts.training`. Equivalent entry points: ``sb3-eil train-expert ARGS`` and
+``python -m sb3_eil.experts.training ARGS`` (the command the shipped experts' metadata record).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import platform
+import shlex
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+from unittest import mock
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+import yaml
+from stable_baselines3 import DQN
+
+from sb3_eil.cli.experiment import env_name
+from sb3_eil.common.evaluation import run_episodes
+from sb3_eil.common.seeds import EVALUATION_SEED
+from sb3_eil.config import CONFIG_DIR
+from sb3_eil.experts.dqn import DQNExpert
+from sb3_eil.experts.training import (
+    env_config,
+    gate_threshold,
+    library_versions,
+    random_policy,
+    return_summary,
+    save_compact,
+)
+from sb3_eil.extras import require_zoo
+
+#: The rl-zoo hyperparameter file of the shipped experts.
+DEFAULT_CONF = CONFIG_DIR / "dqn_experts.yml"
+
+
+def load_hyperparams(conf: str | os.PathLike, env_id: str) -> dict[str, Any]:
+    """The rl-zoo hyperparameters of ``env_id`` in the YAML file ``conf`` (safe-loaded).
+
+    :param conf: an rl-zoo hyperparameter YAML file
+    :param env_id: the entry to read
+    """
+    with open(conf) as file:
+        entries = yaml.safe_load(file) or {}
+    if env_id not in entries:
+        raise KeyError(f"{conf} has no hyperparameters for {env_id!r}; it has: {', '.join(sorted(entries)) or 'none'}")
+    return dict(entries[env_id])
+
+
+def train_with_zoo(env_id: str, conf: Path, timesteps: int, seed: int, log_folder: Path, verbose: int) -> Path:
+    """Train a DQN on ``env_id`` with rl_zoo3's training entry; return the path of its saved zip.
+
+    :param env_id: a registered env id (``sb3_eil`` is imported by the zoo to register ours)
+    :param conf: rl-zoo hyperparameter YAML with an entry for ``env_id``
+    :param timesteps: training budget (overrides ``n_timesteps``)
+    :param seed: the zoo's seed
+    :param log_folder: the zoo's log folder (``-f``)
+    :param verbose: the zoo's verbosity
+    """
+    from huggingface_sb3 import EnvironmentName
+    from rl_zoo3.train import train
+    from rl_zoo3.utils import get_latest_run_id
+
+    zoo_argv = [
+        "rl_zoo3.train",
+        *("--algo", "dqn", "--env", env_id, "--gym-packages", "sb3_eil", "-conf", str(conf)),
+        *("-n", str(timesteps), "--seed", str(seed), "--eval-freq", "-1", "--num-threads", "1"),
+        *("--device", "cpu", "-f", str(log_folder), "--verbose", str(verbose)),
+    ]
+    with mock.patch.object(sys, "argv", zoo_argv):  # rl_zoo3's train() parses sys.argv
+        train()
+    name = EnvironmentName(env_id)
+    run_dir = log_folder / "dqn" / f"{name}_{get_latest_run_id(str(log_folder / 'dqn'), name)}"
+    return run_dir / f"{name}.zip"
+
+
+def _relative(path: Path) -> str:
+    with contextlib.suppress(ValueError):
+        return str(path.resolve().relative_to(Path.cwd()))
+    return str(path)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The arguments of ``sb3-eil train-expert``."""
+    parser = argparse.ArgumentParser(
+        prog="sb3-eil train-expert",
+        description="Train a DQN expert with rl_zoo3 and write <name>.zip and <name>.json (evaluation, gate threshold)",
+    )
+    parser.add_argument("--env", required=True, help="env id with an entry in the hyperparameter file")
+    parser.add_argument(
+        "--conf", type=Path, default=DEFAULT_CONF, help="rl-zoo hyperparameter YAML (default: %(default)s)"
+    )
+    parser.add_argument("--timesteps", type=int, default=None, help="training steps (default: n_timesteps of --conf)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--output-dir", type=Path, default=Path("experts"), help="where the zip and json go")
+    parser.add_argument("--log-folder", type=Path, default=None, help="the zoo's log folder (default: a temporary one)")
+    parser.add_argument("--eval-episodes", type=int, default=20)
+    parser.add_argument(
+        "--eval-seed",
+        type=int,
+        default=EVALUATION_SEED,
+        help="episode i is seeded eval_seed + i (default: %(default)s)",
+    )
+    parser.add_argument("--quantile", type=float, default=0.95, help="of the expert's own cost, for the threshold")
+    parser.add_argument("--verbose", type=int, default=1)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``sb3-eil train-expert``: train, evaluate and write one DQN expert (see the module docstring).
+
+    :param argv: the arguments (default: ``sys.argv[1:]``)
+    """
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not args.conf.is_file():
+        parser.error(f"no hyperparameter file at {args.conf}: pass --conf {DEFAULT_CONF}")
+    if not 0.0 < args.quantile < 1.0:
+        parser.error(f"--quantile={args.quantile} must be in (0, 1)")
+    try:
+        hyperparams = load_hyperparams(args.conf, args.env)
+    except KeyError as error:
+        parser.error(error.args[0])
+    require_zoo(parser.prog)
+    th.set_num_threads(1)
+    os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")  # highway-env: "dummy" renders black frames
+    timesteps = int(args.timesteps if args.timesteps is not None else hyperparams["n_timesteps"])
+    command_args = [
+        *("--env", args.env, "--conf", _relative(args.conf), "--timesteps", str(timesteps), "--seed", str(args.seed)),
+        *("--eval-episodes", str(args.eval_episodes), "--eval-seed", str(args.eval_seed)),
+        *("--quantile", str(args.quantile), "--output-dir", _relative(args.output_dir)),
+    ]
+
+    with contextlib.ExitStack() as stack:
+        log_folder = args.log_folder or Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="sb3_eil_zoo_")))
+        start = time.perf_counter()
+        trained = train_with_zoo(args.env, args.conf, timesteps, args.seed, log_folder, args.verbose)
+        wall_time = time.perf_counter() - start
+        model = DQN.load(trained, buffer_size=1, device="cpu")
+
+    args.output_dir.mkdir(parents=True, exist_ok=True)
+    name = env_name(args.env)
+    zip_path = args.output_dir / f"{name}.zip"
+    save_compact(model, zip_path)
+    expert = DQNExpert.load(zip_path)
+
+    env = gym.make(args.env)
+    seeds = [args.eval_seed + i for i in range(args.eval_episodes)]
+    expert_runs = run_episodes(env, lambda obs, mask: expert.act(obs), seeds)  # the DQN's own argmax
+    random_runs = run_episodes(env, random_policy(env.action_space, args.eval_seed), seeds)
+    expert_returns = [episode.total_reward for episode in expert_runs]
+    random_returns = [episode.total_reward for episode in random_runs]
+    visited = [obs for episode in expert_runs for obs in episode.observations]
+    random_visited = [obs for episode in random_runs for obs in episode.observations]
+    random_actions = [action for episode in random_runs for action in episode.actions]
+    threshold = gate_threshold(expert, visited, args.quantile, random_visited, random_actions)
+    metadata = {
+        "env_id": args.env,
+        "env_config": env_config(env),
+        "algorithm": "DQN",
+        "trained_with": "rl_zoo3.train.train",
+        "hyperparameters": hyperparams,
+        "timesteps": timesteps,
+        "seed": args.seed,
+        "training_wall_time_s": round(wall_time, 1),
+        "hardware": f"{platform.machine()}, {os.cpu_count()} CPU cores, torch on CPU with 1 thread",
+        "eval": {
+            "episodes": args.eval_episodes,
+            "expert": return_summary(expert_returns, seeds),
+            "random": {**return_summary(random_returns, seeds), "action_seed": args.eval_seed},
+        },
+        "default_threshold": threshold,
+        "versions": library_versions(),
+        "command": shlex.join(["sb3-eil", "train-expert", *command_args]),
+        "command_without_cli": shlex.join(["python", "-m", "sb3_eil.experts.training", *command_args]),
+        "zip_bytes": zip_path.stat().st_size,
+    }
+    env.close()
+    (args.output_dir / f"{name}.json").write_text(json.dumps(metadata, indent=2) + "\n")
+    if args.verbose:
+        print(
+            f"{zip_path} ({metadata['zip_bytes']} bytes, trained in {wall_time:.0f} s): return over "
+            f"{args.eval_episodes} episodes {np.mean(expert_returns):.1f} +- {np.std(expert_returns):.1f} "
+            f"(random {np.mean(random_returns):.1f} +- {np.std(random_returns):.1f}); "
+            f"default threshold {threshold['value']:.4f}"
+        )
+
+
+def add_parser(commands: Any) -> None:
+    """Add ``train-expert`` to the subcommands of ``sb3-eil``: its arguments are parsed by
+    :func:`build_parser`, so the ``sb3-eil`` parser only names it.
+
+    :param commands: the ``sb3-eil`` parser's subparsers
+    """
+    commands.add_parser(
+        "train-expert",
+        add_help=False,
+        help="train a DQN expert (arguments go to sb3_eil.cli.train_expert; needs the zoo extra)",
+    )
