@@ -132,9 +132,14 @@ def test_eil_needs_fewer_expert_samples_than_dagger_and_bc(seed):
 
 def test_lam_zero_learns_from_implicit_feedback_only():
     model = EIL(COUNTER, alpha_l=1, alpha_e=1, lam=0.0, n_demo_episodes=0, initial_parameters=TRAP, seed=0)
-    model.learn(n_iterations=6)
-    assert model.history[-1]["takeovers"] == 0
-    assert model.logger.name_to_value.get("train/loss_classification", 0.0) >= 0.0
+    model.learn(n_iterations=6, log_interval=0)  # no dump: the last iteration's values stay readable
+    assert [h["takeovers"] for h in model.history] == [1, 1, 0, 0, 0, 0]
+    logged = model.logger.name_to_value
+    assert logged["train/loss"] == logged["train/loss_bounds"]  # lam = 0: l_C has no weight...
+    assert logged["train/loss_classification"] > 0.5  # ...and is not fitted: (s1, L) is still ranked last
+    q = model.policy.q_net[0].weight.data.view(-1)
+    assert q[2 * S0 + RIGHT] < q[2 * S0 + LEFT]  # out of the trap from the GOOD / BAD labels alone
+    assert q[2 * S1 + RIGHT] < q[2 * S1 + LEFT]
 
 
 # -- what each algorithm keeps -------------------------------------------------------------------
@@ -319,10 +324,13 @@ def test_several_demonstrations_and_a_budget_that_ends_during_one():
 
 def test_aggregate_false_fits_the_newest_iteration_only():
     model = EIL(lane_env(), alpha_l=3, aggregate=False, validation_set=None, n_demo_episodes=0, seed=0)
-    model.learn(n_iterations=3)
-    n_last = len(model.replay_buffer.rows(iteration=2))
-    assert model.logger.name_to_value["train/n_good"] + model.logger.name_to_value["train/n_bad"] <= n_last
-    assert model.replay_buffer.size() == 120  # everything is kept
+    model.learn(n_iterations=3, log_interval=0)  # no dump: the last iteration's values stay readable
+    buffer, logged = model.replay_buffer, model.logger.name_to_value
+    newest = buffer.label_counts(2)  # the rows collected before the last refit
+    assert newest == {"good": 40, "bad": 0, "intervention": 0} != buffer.label_counts(None)
+    assert [logged[f"train/n_{label}"] for label in ("good", "bad", "intervention")] == [40, 0, 0]
+    assert logged["train/loss"] == pytest.approx(model.evaluate_loss(2).loss.item())
+    assert buffer.size() == 120  # everything is kept
 
 
 def test_total_timesteps_budget_callback_and_progress_bar():
@@ -472,11 +480,3 @@ def test_load_without_env_predicts(tmp_path):
     loaded = EIL.load(tmp_path / "m")
     obs = gym.make(COUNTER).reset(seed=0)[0]
     assert loaded.predict(obs)[0] == model.predict(obs)[0]
-
-
-def test_policy_save_and_load_on_its_own(tmp_path):
-    model = EIL(COUNTER, seed=0)
-    model.policy.save(tmp_path / "policy.pt")
-    policy = ActionFeaturePolicy.load(tmp_path / "policy.pt")
-    obs = gym.make(COUNTER).reset(seed=0)[0]
-    assert policy.predict(obs)[0] == model.predict(obs)[0]

@@ -62,6 +62,7 @@ def test_a_model_learning_on_a_data_dir_in_use_is_refused(tmp_path):
     assert not other.replay_buffer.data.locked  # released when learn() returns
 
 
+@pytest.mark.slow
 def test_a_killed_holder_never_blocks_the_next_run(tmp_path):
     script = f"""
         import os, signal, gymnasium as gym
@@ -180,12 +181,13 @@ def test_a_resumed_run_with_aggregate_false_trains_on_its_own_newest_rows(tmp_pa
     resumed = EIL(RIGHT_TURN, aggregate=False, data_dir=str(tmp_path), seed=1)
     assert resumed.iteration_offset == newest
     before = resumed.replay_buffer.size()
-    resumed.learn(n_iterations=1)
+    resumed.learn(n_iterations=1, log_interval=0)  # no dump: the last iteration's values stay readable
     new_rows = resumed.replay_buffer.rows(newest + 1)
     assert len(new_rows) == resumed.replay_buffer.size() - before > 0  # numbered past the resumed ones
     fitted = resumed.logger.name_to_value
     counts = resumed.replay_buffer.label_counts(newest + 1)
-    assert fitted["train/n_good"] + fitted["train/n_bad"] == counts["good"] + counts["bad"]
+    assert [fitted[f"train/n_{label}"] for label in counts] == list(counts.values())
+    assert sum(counts.values()) >= len(new_rows) > 0 and counts != resumed.replay_buffer.label_counts(None)
 
 
 def test_a_killed_writers_temporary_files_are_cleaned_and_chunks_get_the_usual_permissions(tmp_path):
@@ -252,6 +254,7 @@ EIL("sb3_eil/RightTurn-v0", data_dir=sys.argv[1], validation_set=None, seed=0).l
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("point", "when"), [("before link", 3), ("during write", 2), ("mid episode", 150)])
 def test_a_sigkill_at_any_point_loses_no_closed_episode(point, when, tmp_path):
     result = subprocess.run(
@@ -266,6 +269,7 @@ def test_a_sigkill_at_any_point_loses_no_closed_episode(point, when, tmp_path):
     assert not [p for p in tmp_path.iterdir() if p.suffix == ".tmp"]
 
 
+@pytest.mark.slow
 def test_model_save_is_atomic_under_sigkill(tmp_path):
     script = f"""
         import os, signal

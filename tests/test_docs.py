@@ -148,6 +148,7 @@ def test_parse_blocks_refuses_a_misplaced_marker(text: str, message: str):
         parse_blocks(text)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("code", doc_params())
 def test_doc_block_runs(code: str, tmp_path: Path):
     env = {
