@@ -1,8 +1,13 @@
 """Wrappers: the expert gate, the observation/action wrappers of the tasks, and the YAML env factory."""
 
-from sb3_eil.wrappers.factory import intervention_wrapper
+from typing import TYPE_CHECKING
+
+from sb3_eil.lazy import lazy_attributes
 from sb3_eil.wrappers.gates import DelayedGate, Gate, GateWrapper, HumanGate, MinTakeoverGate, NoisyGate, ThresholdGate
 from sb3_eil.wrappers.intervention import MODES, InterventionWrapper
+
+if TYPE_CHECKING:
+    from sb3_eil.wrappers.factory import intervention_wrapper
 
 __all__ = [
     "MODES",
@@ -16,3 +21,8 @@ __all__ = [
     "ThresholdGate",
     "intervention_wrapper",
 ]
+
+# The YAML env factory resolves names and may load a DQN zip (torch, SB3), so it is imported on
+# first access of intervention_wrapper (PEP 562): the wrapper and the gates need numpy and
+# gymnasium only (tests/test_imports.py).
+__getattr__, __dir__ = lazy_attributes(__name__, {"intervention_wrapper": "sb3_eil.wrappers.factory"})
