@@ -49,11 +49,13 @@ def loaded_after(code: str) -> dict[str, object]:
     return json.loads(result.stdout.splitlines()[-1])
 
 
+@pytest.mark.slow  # a fresh interpreter
 def test_import_sb3_eil_wrappers_loads_no_torch_opencv_scipy_box2d_or_highway_env():
     out = loaded_after("import sb3_eil.wrappers\nresult = sb3_eil.wrappers.InterventionWrapper.__module__")
     assert out == {"loaded": [], "result": "sb3_eil.wrappers.intervention"}
 
 
+@pytest.mark.slow  # a fresh interpreter
 def test_import_sb3_eil_registers_every_id_and_imports_no_task():
     out = loaded_after(
         "import gymnasium as gym, sb3_eil\nresult = sorted(i for i in gym.registry if i.startswith('sb3_eil/'))"
@@ -61,6 +63,7 @@ def test_import_sb3_eil_registers_every_id_and_imports_no_task():
     assert out == {"loaded": [], "result": SB3_EIL_IDS}
 
 
+@pytest.mark.slow  # a fresh interpreter
 def test_making_an_expert_imports_its_factorys_module_only():
     out = loaded_after(
         "from sb3_eil.experts import make_expert\nresult = type(make_expert('sb3_eil/CounterExample-v0')).__name__"
