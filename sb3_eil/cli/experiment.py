@@ -154,11 +154,8 @@ class Experiment:
         :raises ConfigError: when the env or the model cannot be built from the config
         """
         name = env_name(self.env_id)
-        folder = (
-            Path(self.log_folder)
-            / self.algo
-            / f"{name}_{(run_ids(self.log_folder, self.algo, self.env_id) or [0])[-1] + 1}"
-        )
+        number = (run_ids(self.log_folder, self.algo, self.env_id) or [0])[-1] + 1
+        folder = Path(self.log_folder) / self.algo / f"{name}_{number}"
         make_env = make_env_fn(self.env_id, self.config)
         env, model = self._setup(folder, make_env)
         print(f"{'=' * 10} {self.env_id} {'=' * 10}\nSeed: {self.seed}\nConfig: {self.where}\nLog path: {folder}")
