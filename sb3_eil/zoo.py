@@ -91,9 +91,9 @@ def sample_dagger_params(trial: Any, n_actions: int, n_envs: int, additional_arg
     return {**_sample_shared(trial), "p": trial.suggest_float("p", 0.1, 0.9)}
 
 
-def convert_params(params: dict[str, Any]) -> dict[str, Any]:
+def convert_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
     """A trial's parameters as hyperparameters (the samplers use the hyperparameters' names)."""
-    return dict(params)
+    return dict(sampled_params)
 
 
 SAMPLERS: dict[str, Callable[..., dict[str, Any]]] = {
@@ -171,13 +171,17 @@ def _zoo_evaluation(objective: str) -> Iterator[None]:
     """rl_zoo3's eval callbacks replaced by the intervention-aware ones while the zoo runs."""
     from rl_zoo3 import exp_manager
 
-    saved = exp_manager.EvalCallback, exp_manager.TrialEvalCallback
-    exp_manager.EvalCallback = partial(InterventionEvalCallback, objective=objective)
-    exp_manager.TrialEvalCallback = partial(InterventionTrialEvalCallback, objective=objective)
+    # the module's globals, replaced in its namespace (the names are classes to the type checker)
+    replacements = {
+        "EvalCallback": partial(InterventionEvalCallback, objective=objective),
+        "TrialEvalCallback": partial(InterventionTrialEvalCallback, objective=objective),
+    }
+    saved = {name: vars(exp_manager)[name] for name in replacements}
+    vars(exp_manager).update(replacements)
     try:
         yield
     finally:
-        exp_manager.EvalCallback, exp_manager.TrialEvalCallback = saved
+        vars(exp_manager).update(saved)
 
 
 def _has_flag(argv: Sequence[str], *flags: str) -> bool:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 import difflib
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 from stable_baselines3.common.callbacks import BaseCallback
@@ -20,6 +20,9 @@ from sb3_eil.config import ConfigError
 from sb3_eil.eil import EIL
 from sb3_eil.envs.driving import FEATURE_NAMES, PrimitiveDrivingEnv
 from sb3_eil.experts import LinearExpert, known_experts
+
+if TYPE_CHECKING:
+    from sb3_eil.common.base import InterventionAlgorithm
 
 #: The demo's table: a column's title and width.
 COLUMNS = (("iteration", 9), ("takeovers", 9), ("expert samples", 14), ("total samples", 13), ("suboptimality", 13))
@@ -48,6 +51,8 @@ class IterationPrinter(BaseCallback):
     An iteration's record joins ``model.history`` after its refit and validation, so the line is
     printed when the next iteration's collection starts, and the last one when training ends.
     """
+
+    model: InterventionAlgorithm
 
     def __init__(self) -> None:
         super().__init__()
@@ -81,7 +86,8 @@ def describe_weights(model: Any, env: gym.Env, expert: Any) -> str | None:
     policy = model.policy
     if not isinstance(policy, ActionFeaturePolicy) or policy.net_arch:
         return None
-    theta = policy.q_net[0].weight.detach().view(-1).tolist()
+    (weight,) = policy.q_net.parameters()  # the linear head's (1, d) weights, no bias
+    theta = weight.detach().view(-1).tolist()
     driving = isinstance(env.unwrapped, PrimitiveDrivingEnv)
     features = f"the features ({', '.join(FEATURE_NAMES)})" if driving else "the env's features"
     lines = [f"cost weights theta over {features}:", f"  learner: {[round(w, 3) for w in theta]}"]

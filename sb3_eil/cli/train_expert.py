@@ -34,7 +34,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 from unittest import mock
 
 import gymnasium as gym
@@ -175,7 +175,8 @@ def main(argv: list[str] | None = None) -> None:
     env = gym.make(args.env)
     seeds = [args.eval_seed + i for i in range(args.eval_episodes)]
     expert_runs = run_episodes(env, lambda obs, mask: expert.act(obs), seeds)  # the DQN's own argmax
-    random_runs = run_episodes(env, random_policy(env.action_space, args.eval_seed), seeds)
+    discrete = cast(gym.spaces.Discrete, env.action_space)  # the DQN expert's env
+    random_runs = run_episodes(env, random_policy(discrete, args.eval_seed), seeds)
     expert_returns = [episode.total_reward for episode in expert_runs]
     random_returns = [episode.total_reward for episode in random_runs]
     visited = [obs for episode in expert_runs for obs in episode.observations]

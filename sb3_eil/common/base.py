@@ -126,13 +126,13 @@ class InterventionAlgorithm(SB3Base):
     ) -> None:
         if unknown:
             self.reject_unknown(unknown)
-        policy, env = policy_and_env(policy, env, self.policy_aliases, type(self).__name__)
+        chosen_policy, wrapped_env = policy_and_env(policy, env, self.policy_aliases, type(self).__name__)
         check_choice(classification_loss, "classification_loss", ("hinge", "cross_entropy"))
         if isinstance(train_freq, int):
             train_freq = (train_freq, "episode")
         super().__init__(
-            policy,
-            env,  # type: ignore[arg-type]
+            chosen_policy,
+            wrapped_env,  # type: ignore[arg-type]  # None when loading: SB3's load passes env=None too
             learning_rate,
             batch_size=batch_size,
             train_freq=train_freq,
@@ -221,7 +221,7 @@ class InterventionAlgorithm(SB3Base):
         :param n_iterations: iterations to run (after the demonstration)
         :return: the trained model
         """
-        check_env_to_learn_on(self.env, type(self).__name__)
+        env = check_env_to_learn_on(self.env, type(self).__name__)
         total_timesteps, n_iterations = check_budget(total_timesteps, n_iterations)
         if total_timesteps is None and n_iterations is None:
             n_iterations = self.default_iterations
@@ -233,7 +233,7 @@ class InterventionAlgorithm(SB3Base):
             if reset_num_timesteps or self._last_obs is None or not self.replay_buffer.episodes:
                 # the env is about to be reset: episodes still open are kept, as truncated
                 labeler = (self.label_steps, self.settled_steps)
-                self.replay_buffer.start_episodes(self.env.num_envs, labeler, self._row_iteration)
+                self.replay_buffer.start_episodes(env.num_envs, labeler, self._row_iteration)
             total_timesteps, callback = self._setup_learn(
                 budget, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
             )
@@ -254,7 +254,9 @@ class InterventionAlgorithm(SB3Base):
         data = self.replay_buffer.data
         if data is not None and data.skipped:
             self.logger.record("data/skipped_chunks", len(data.skipped))
-        self._validation = self._validation or validation_set_of(self.env, self.validation_set, self.validation_seed)
+        self._validation = self._validation or validation_set_of(
+            self._training_env, self.validation_set, self.validation_seed
+        )
         self._validate()  # theta_1 is a candidate too
         if self.n_refits == 0 and self.replay_buffer.size() > 0:  # resumed data: fit it first
             self.train(self._gradient_steps(self.replay_buffer.size()), self.batch_size)
@@ -279,7 +281,7 @@ class InterventionAlgorithm(SB3Base):
         self._set_mode(self.wrapper_mode)
         self._on_iteration_start()
         self._start_demonstrations(self.n_demo_episodes if demonstration else 0)
-        rollout = self.collect_rollouts(self.env, callback, self.train_freq, self.replay_buffer)  # type: ignore[arg-type]
+        rollout = self.collect_rollouts(self._training_env, callback, self._train_frequency, self.replay_buffer)
         if not rollout.continue_training:
             return False
         if demonstration or not self.online:  # online: refitted after every step already
@@ -310,10 +312,10 @@ class InterventionAlgorithm(SB3Base):
     ) -> None:
         """Add each env's step to its open episode; label and aggregate the episodes that closed
         (a termination without ``is_success`` is a failure), and settled rows in step mode."""
-        settle_each_step = self.online or self.train_freq.unit == TrainFrequencyUnit.STEP
+        settle_each_step = self.online or self._train_frequency.unit == TrainFrequencyUnit.STEP
         for i, info in enumerate(infos):
             self.expert_samples += int(info["expert_sample"])
-            replay_buffer.add_step(i, obs_at(self._last_obs, i), info, info.get("action_mask"))
+            replay_buffer.add_step(i, obs_at(self._current_obs, i), info, info.get("action_mask"))
             if not dones[i]:
                 if settle_each_step:
                     replay_buffer.settle(i, self._row_iteration)
@@ -325,7 +327,7 @@ class InterventionAlgorithm(SB3Base):
             self._episode_num += 1
             if closed.demonstration and not replay_buffer.demonstrating(i):  # its last: join the algorithm
                 self._set_mode(self.wrapper_mode, [i])
-        self._last_obs = new_obs  # type: ignore[assignment]
+        self._last_obs = new_obs
 
     def _on_step(self) -> None:
         """Online: refit after every env step, on the rows whose labels are settled."""
@@ -346,7 +348,8 @@ class InterventionAlgorithm(SB3Base):
         if self.reinit:
             # a copy: the parameters become views of the vector, which the refit then changes
             th.nn.utils.vector_to_parameters(self._first_weights.clone(), self.policy.parameters())
-            self.policy.optimizer = self.policy.optimizer_class(
+            # SB3 types optimizer_class as type[Optimizer] (no lr argument) and ignores it as here
+            self.policy.optimizer = self.policy.optimizer_class(  # type: ignore[call-arg]
                 self.policy.parameters(), lr=self.lr_schedule(1), **self.policy.optimizer_kwargs
             )
         self._update_learning_rate(self.policy.optimizer)

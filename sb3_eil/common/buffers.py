@@ -19,7 +19,7 @@ import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 import torch as th
@@ -32,7 +32,7 @@ from sb3_eil.common.files import atomic_pickle
 from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
 
 #: the labelled-row fields besides the observations, and their dtypes
-ROW_DTYPES = {
+ROW_DTYPES: dict[str, type[np.integer]] = {
     "actions": np.int64,
     "learner_actions": np.int64,
     "expert_actions": np.int64,
@@ -46,6 +46,12 @@ BLOCK_ROWS = 65_536
 #: the last block's capacity grows by this factor (bounds the memory held beyond the rows' bytes)
 GROWTH = 1.125
 _LABEL_BITS = {"good": GOOD, "bad": BAD, "intervention": INTERVENTION}
+
+
+def _field_shape(space: spaces.Space) -> tuple[int, ...]:
+    """SB3's ``get_obs_shape`` of one stored field's space (a ``Dict`` space's fields are its
+    sub-spaces, never ``Dict`` themselves: SB3 refuses nested ones)."""
+    return cast("tuple[int, ...]", get_obs_shape(space))
 
 
 def stack_obs(observations: list[Any]) -> np.ndarray | dict[str, np.ndarray]:
@@ -125,11 +131,13 @@ class InterventionBuffer(ReplayBuffer):
     :param n_envs: ignored (rows are flat across envs)
     """
 
+    action_space: spaces.Discrete
+
     def __init__(
         self,
         buffer_size: int,
         observation_space: spaces.Space,
-        action_space: spaces.Space,
+        action_space: spaces.Discrete,
         device: th.device | str = "auto",
         n_envs: int = 1,
         **_sb3_options: Any,
@@ -141,7 +149,7 @@ class InterventionBuffer(ReplayBuffer):
         self.observation_space = observation_space
         self.obs_shape = get_obs_shape(observation_space)  # type: ignore[assignment]
         self.buffer_size = 0
-        self.n_actions = int(action_space.n)  # type: ignore[attr-defined]
+        self.n_actions = int(action_space.n)
         if isinstance(observation_space, spaces.Dict):
             self.obs_fields = {f"obs:{key}": space for key, space in observation_space.spaces.items()}
         else:
@@ -360,9 +368,11 @@ class InterventionBuffer(ReplayBuffer):
         """
         self.data = data
         before = self.pos
-        fields = {name: (tuple(get_obs_shape(space)), space.dtype) for name, space in self.obs_fields.items()}
+        fields: dict[str, tuple[tuple[int, ...], Any]] = {
+            name: (_field_shape(space), space.dtype) for name, space in self.obs_fields.items()
+        }
         fields |= {name: ((), dtype) for name, dtype in ROW_DTYPES.items()}
-        for rows in data.read(fields, self.n_actions):  # type: ignore[arg-type]
+        for rows in data.read(fields, self.n_actions):
             self._append(rows)
         return self.pos - before
 
@@ -379,13 +389,13 @@ class InterventionBuffer(ReplayBuffer):
         return self.pos
 
     def reset(self) -> None:
-        self.__init__(0, self.observation_space, self.action_space, self.device)  # type: ignore[misc]
+        type(self).__init__(self, 0, self.observation_space, self.action_space, self.device)
 
     # -- reading -----------------------------------------------------------------------------------
     def _empty(self, name: str) -> np.ndarray:
         if name in self.obs_fields:
             space = self.obs_fields[name]
-            return np.zeros((0, *get_obs_shape(space)), dtype=space.dtype)  # type: ignore[misc]
+            return np.zeros((0, *_field_shape(space)), dtype=space.dtype)
         shape = (self.n_actions,) if name == "action_masks" else ()
         dtype = ROW_DTYPES.get(name, np.bool_)
         return np.zeros((0, *shape), dtype=dtype)
@@ -408,10 +418,10 @@ class InterventionBuffer(ReplayBuffer):
         a slice inside one full block is a view (full blocks never move; do not write to it)."""
         if isinstance(indices, slice):
             start, stop, _ = indices.indices(self.pos)
-            blocks = self._blocks.get(name, [])
-            block = start // BLOCK_ROWS
-            if stop > start and block == (stop - 1) // BLOCK_ROWS and block < len(blocks) - 1:
-                return blocks[block][start - block * BLOCK_ROWS : stop - block * BLOCK_ROWS]
+            stored = self._blocks.get(name, [])
+            first = start // BLOCK_ROWS
+            if stop > start and first == (stop - 1) // BLOCK_ROWS and first < len(stored) - 1:
+                return stored[first][start - first * BLOCK_ROWS : stop - first * BLOCK_ROWS]
             indices = np.arange(start, stop)
         indices = np.asarray(indices, dtype=np.int64)
         blocks = self._blocks.get(name)
@@ -468,13 +478,12 @@ class InterventionBuffer(ReplayBuffer):
         :param batch_size: minibatch size
         :param n_epochs: passes over the rows instead of ``gradient_steps``
         """
-        everything = iteration is None
-        rows = None if everything else self.rows(iteration)
-        n = self.pos if everything else len(rows)  # type: ignore[arg-type]
+        rows = None if iteration is None else self.rows(iteration)  # None: all rows
+        n = self.pos if rows is None else len(rows)
         if n == 0:
             return
         if n <= batch_size:
-            batch = self.samples(slice(0, n) if everything else rows)  # type: ignore[arg-type]
+            batch = self.samples(slice(0, n) if rows is None else rows)
             for _ in range(n_epochs if n_epochs is not None else gradient_steps):
                 yield batch, 1.0
             return
@@ -483,11 +492,11 @@ class InterventionBuffer(ReplayBuffer):
                 order = np.random.permutation(n)
                 for start in range(0, n, batch_size):
                     batch_rows = order[start : start + batch_size]
-                    yield self.samples(batch_rows if everything else rows[batch_rows]), n / len(batch_rows)  # type: ignore[index]
+                    yield self.samples(batch_rows if rows is None else rows[batch_rows]), n / len(batch_rows)
             return
         for _ in range(gradient_steps):
             draw = np.random.randint(0, n, size=batch_size)
-            yield self.samples(draw if everything else rows[draw]), n / batch_size  # type: ignore[index]
+            yield self.samples(draw if rows is None else rows[draw]), n / batch_size
 
     def chunks(self, iteration: int | None, max_rows: int = 8192) -> Iterator[InterventionSamples]:
         """All rows (or one iteration's) in order, a bounded part at a time: at most ``max_rows``

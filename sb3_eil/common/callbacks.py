@@ -22,7 +22,7 @@ import math
 import os
 import warnings
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -96,7 +96,7 @@ class TrajectoryFigureCallback(BaseCallback):
         ]
         if not episodes:
             return
-        iteration = len(self.model.history)  # type: ignore[attr-defined]
+        iteration = len(getattr(self.model, "history", []))  # an intervention algorithm's, as closed_episodes
         title = f"iteration {iteration}" + (" (demonstration)" if iteration == 0 else "") + ": labels"
         figure = label_figure(episodes, title, _env_config(self.training_env))
         self.logger.record(self.tag, Figure(figure, close=True), exclude=FIGURE_EXCLUDE)
@@ -282,8 +282,8 @@ class InterventionEvalCallback(EvalCallback):
         self._steps = self._would_steps = self._would_takeovers = self._cost_steps = 0
         self._cost_sum = 0.0
         self._previous[:] = False
-        episode_rewards, episode_lengths = evaluate_policy(
-            self.model,
+        evaluation = evaluate_policy(
+            self.model,  # type: ignore[arg-type]  # typed MaskablePPO: only its predict(action_masks=) is used
             self.eval_env,
             n_eval_episodes=self.n_eval_episodes,
             render=self.render,
@@ -293,6 +293,8 @@ class InterventionEvalCallback(EvalCallback):
             callback=self._log_success_callback,
             use_masking=is_masking_supported(self.eval_env),
         )
+        # return_episode_rewards=True: the per-episode lists (sb3-contrib's return type is both forms' union)
+        episode_rewards, episode_lengths = cast("tuple[list[float], list[int]]", evaluation)
         mean_reward, mean_length = float(np.mean(episode_rewards)), float(np.mean(episode_lengths))
         self.last_takeover_rate = self._would_steps / max(self._steps, 1) if self._monitored else None
         self.last_mean_expert_cost = self._cost_sum / self._cost_steps if self._monitored and self._cost_steps else None

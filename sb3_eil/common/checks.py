@@ -8,13 +8,15 @@ from __future__ import annotations
 
 import io
 import json
-import numbers
 import os
 import zipfile
 from difflib import get_close_matches
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.vec_env import VecEnv
 
 
 def check_choice(value: Any, name: str, choices: tuple[str, ...]) -> None:
@@ -23,13 +25,14 @@ def check_choice(value: Any, name: str, choices: tuple[str, ...]) -> None:
         raise ValueError(f"{name}={value!r} is unknown: use one of {', '.join(map(repr, choices))}")
 
 
-def check_env_to_learn_on(env: Any, algorithm: str) -> None:
-    """A model loaded without an env predicts; ``learn`` needs one."""
+def check_env_to_learn_on(env: VecEnv | None, algorithm: str) -> VecEnv:
+    """A model loaded without an env predicts; ``learn`` needs one. Returns the env."""
     if env is None:
         raise ValueError(
             f"this {algorithm} has no env to learn on (it was loaded without one): "
             f"pass it, {algorithm}.load(path, env=env), or call model.set_env(env)"
         )
+    return env
 
 
 def check_budget(total_timesteps: Any, n_iterations: Any) -> tuple[int | None, int | None]:
@@ -50,7 +53,9 @@ def check_budget(total_timesteps: Any, n_iterations: Any) -> tuple[int | None, i
 def _whole(value: Any, name: str, unit: str, least: int) -> int | None:
     if value is None:
         return None
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(value) or value != int(value):
+    # the real numbers np.isfinite takes (it refused a Fraction or Decimal with a TypeError too)
+    real = isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
+    if not real or not np.isfinite(value) or value != int(value):
         raise TypeError(f"{name}={value!r} is not a whole number of {unit}: pass an int, e.g. {name}=20")
     if value < least:
         raise ValueError(f"{name}={value!r}: learn() needs at least {least} {unit}")

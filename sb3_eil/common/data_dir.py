@@ -162,8 +162,9 @@ class DataDir:
         """Write one chunk of rows under a new number (taking the lock first if needed)."""
         self.lock()
         start = self._next
-        path = write_new_file(self.path, lambda k: f"chunk_{start + k:08d}.npz", lambda f: np.savez(f, **rows))
-        self._next = int(CHUNK.fullmatch(path.name).group(1)) + 1  # type: ignore[union-attr]
+        # numpy's stubs let **rows fill savez's allow_pickle flag; rows holds arrays only
+        path = write_new_file(self.path, lambda k: f"chunk_{start + k:08d}.npz", lambda f: np.savez(f, **rows))  # type: ignore[arg-type]
+        self._next = int(path.stem.removeprefix("chunk_")) + 1  # the number write_new_file took
         return path
 
     def read(self, fields: dict[str, tuple[tuple[int, ...], Any]], n_actions: int) -> list[dict[str, np.ndarray]]:

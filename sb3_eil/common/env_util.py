@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, overload
 
 import gymnasium as gym
 from gymnasium import spaces
 from gymnasium.envs.registration import WrapperSpec, load_env_creator
 from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.preprocessing import is_image_space
 from stable_baselines3.common.vec_env import VecEnv
 
@@ -34,7 +35,9 @@ def split_policy_and_env(policy: Any, env: Any, policy_aliases: dict[str, type])
     return policy, env
 
 
-def policy_and_env(policy: Any, env: Any, policy_aliases: dict[str, type], algorithm: str) -> tuple[Any, Any]:
+def policy_and_env(
+    policy: Any, env: Any, policy_aliases: dict[str, type], algorithm: str
+) -> tuple[str | type[BasePolicy], gym.Env | VecEnv | None]:
     """The constructor's first two arguments read (:func:`split_policy_and_env`), the env wrapped
     (:func:`intervention_env`) and checked, and the default policy for it when none is given.
 
@@ -55,6 +58,10 @@ def policy_and_env(policy: Any, env: Any, policy_aliases: dict[str, type], algor
     return policy, env
 
 
+@overload
+def intervention_env(env: str) -> InterventionWrapper: ...
+@overload
+def intervention_env(env: Any) -> gym.Env | VecEnv: ...
 def intervention_env(env: Any) -> gym.Env | VecEnv:
     """The env to learn on: an env id gets its default expert; a bare env is checked for a wrapper.
 

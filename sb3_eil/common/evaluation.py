@@ -24,6 +24,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from sb3_eil.common.env_util import rebuild_env
 from sb3_eil.common.seeds import VALIDATION_SEED
 from sb3_eil.experts.base import Expert
+from sb3_eil.wrappers.checks import n_discrete_actions
 
 #: ``(obs, action_mask or None) -> action``
 Policy = Callable[[Any, np.ndarray | None], Any]
@@ -134,7 +135,7 @@ def collect_validation_set(
     :param seed: first seed
     :param expert_obs: the expert's own view of the env, where it differs from the observation
     """
-    n_actions = int(env.action_space.n)  # type: ignore[attr-defined]
+    n_actions = n_discrete_actions(env.action_space, "collect_validation_set")
     costs: list[np.ndarray] = []
 
     def act(obs: Any, mask: np.ndarray | None) -> int:

@@ -25,7 +25,7 @@ from sb3_eil.envs.figures import scene_axes
 #: How a step's label bits are drawn, checked in this order (a step can be BAD and INTERVENTION:
 #: the first ``alpha_e`` expert steps of a takeover). Steps labelled 0 are not trained on
 #: (HG-DAgger discards the learner's steps).
-LABEL_STYLES: tuple[tuple[str, int, str], ...] = (
+LABEL_STYLES: tuple[tuple[str, int | np.uint8, str], ...] = (
     ("BAD + INTERVENTION", BAD | INTERVENTION, "tab:purple"),
     ("BAD", BAD, "tab:red"),
     ("INTERVENTION", INTERVENTION, "tab:orange"),
@@ -60,7 +60,7 @@ def label_figure(episodes: Sequence[Any], title: str, config: dict[str, Any] | N
         poses = np.array([info["pose"][:2] for info in episode.infos], dtype=float)
         styles = [label_style(int(label)) for label in episode.labels[1:]]
         segments = np.stack([poses[:-1], poses[1:]], axis=1)
-        ax.add_collection(LineCollection(segments, colors=[colour for _, colour in styles], linewidths=2.5))
+        ax.add_collection(LineCollection(list(segments), colors=[colour for _, colour in styles], linewidths=2.5))
         seen.update(styles)
         if episode.failed:
             ax.plot(*poses[-1], marker="x", color="black", markersize=8)
@@ -117,7 +117,7 @@ def rollout_figure(rollouts: Sequence[Rollout], title: str, config: dict[str, An
     for rollout in rollouts:
         segments = np.stack([rollout.poses[:-1], rollout.poses[1:]], axis=1)
         colours = np.where(rollout.would_intervene, "tab:orange", "tab:blue")
-        ax.add_collection(LineCollection(segments, colors=list(colours), linewidths=2.0))
+        ax.add_collection(LineCollection(list(segments), colors=list(colours), linewidths=2.0))
         ax.plot(*rollout.poses[0], marker="o", color="tab:blue", markersize=4)
         end = ("x", "black") if rollout.failed else ("*", "tab:green")
         ax.plot(*rollout.poses[-1], marker=end[0], color=end[1], markersize=9)

@@ -8,12 +8,13 @@ permissions (``0o666`` less the umask) rather than ``mkstemp``'s private ``0o600
 
 from __future__ import annotations
 
+import io
 import os
 import pickle
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 
 def _umask() -> int:
@@ -22,7 +23,7 @@ def _umask() -> int:
     return mask
 
 
-def _write_temporary(folder: Path, write: Callable[[BinaryIO], Any]) -> str:
+def _write_temporary(folder: Path, write: Callable[[io.BufferedWriter], Any]) -> str:
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=".sb3_eil.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
@@ -41,7 +42,7 @@ def is_temporary(path: Path) -> bool:
     return path.name.startswith(".sb3_eil.") and path.name.endswith(".tmp")
 
 
-def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], Any]) -> Path:
+def atomic_write(path: str | os.PathLike, write: Callable[[io.BufferedWriter], Any]) -> Path:
     """Write ``path`` through a temporary file renamed over it: the old file or the new one, never half.
 
     :param path: the file
@@ -57,7 +58,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], Any]) -> P
     return target
 
 
-def write_new_file(folder: Path, name_for: Callable[[int], str], write: Callable[[BinaryIO], Any]) -> Path:
+def write_new_file(folder: Path, name_for: Callable[[int], str], write: Callable[[io.BufferedWriter], Any]) -> Path:
     """Write a new file named ``name_for(k)`` for the first ``k >= 0`` whose name is free.
 
     ``os.link`` never replaces a file, so two writers can never overwrite each other's file.

@@ -7,7 +7,7 @@ takeovers provide the off-policy states.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch as th
@@ -78,7 +78,8 @@ class QPolicy(BasePolicy):
         self.activation_fn = activation_fn
         self.features_extractor = self.make_features_extractor()
         self.q_net = self.make_q_net()
-        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+        # SB3 types optimizer_class as type[Optimizer] (no lr argument) and ignores it as here
+        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
 
     def make_q_net(self) -> nn.Module:
         """The head from features to one cost per action."""
@@ -110,7 +111,9 @@ class QPolicy(BasePolicy):
             return super().predict(observation, state, episode_start, deterministic)
         self.set_training_mode(False)
         obs_tensor, vectorized = self.obs_to_tensor(observation)
-        masks = th.as_tensor(np.asarray(action_masks, dtype=bool), device=self.device).reshape(-1, self.action_space.n)
+        masks = th.as_tensor(np.asarray(action_masks, dtype=bool), device=self.device).reshape(
+            -1, int(self.action_space.n)
+        )
         with th.no_grad():
             actions = greedy(self(obs_tensor), masks).cpu().numpy()
         return (actions if vectorized else actions.squeeze(axis=0)), state
@@ -225,4 +228,5 @@ class ActionFeaturePolicy(QPolicy):
         return nn.Sequential(*layers, nn.Flatten(start_dim=-2))
 
     def extract_features(self, obs: PyTorchObs, features_extractor: BaseFeaturesExtractor) -> th.Tensor:
-        return features_extractor(obs.float())  # type: ignore[union-attr]
+        # SB3's signature takes dict observations too; these are a Box's (check_action_features)
+        return features_extractor(cast(th.Tensor, obs).float())

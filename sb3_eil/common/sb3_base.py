@@ -16,7 +16,7 @@ import os
 from collections.abc import Iterable
 from difflib import get_close_matches
 from pathlib import Path
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, TypeVar, cast
 
 import numpy as np
 import torch as th
@@ -24,12 +24,13 @@ from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, RolloutReturn, TrainFreq, TrainFrequencyUnit
 from stable_baselines3.common.utils import should_collect_more_steps
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_eil.common.buffers import ClosedEpisode, InterventionBuffer, IterationStats
-from sb3_eil.common.checks import check_saved_class
+from sb3_eil.common.checks import check_env_to_learn_on, check_saved_class
 from sb3_eil.common.data_dir import DataDir, describe_space
 from sb3_eil.common.env_util import intervention_env
 from sb3_eil.common.files import atomic_pickle, atomic_write
@@ -41,7 +42,7 @@ SelfSB3Base = TypeVar("SelfSB3Base", bound="SB3Base")
 class SB3Base(OffPolicyAlgorithm):
     """SB3's off-policy algorithm, for a greedy cost-minimising policy on an intervention env."""
 
-    policy_aliases: ClassVar[dict[str, type[QPolicy]]] = {  # type: ignore[assignment]
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
         "MlpPolicy": MlpPolicy,
         "CnnPolicy": CnnPolicy,
         "MultiInputPolicy": MultiInputPolicy,
@@ -79,7 +80,7 @@ class SB3Base(OffPolicyAlgorithm):
         names: set[str] = set()
         for klass in cls.__mro__[: cls.__mro__.index(SB3Base)]:
             if "__init__" in vars(klass):
-                parameters = inspect.signature(klass.__init__).parameters.values()
+                parameters = inspect.signature(vars(klass)["__init__"]).parameters.values()
                 names |= {p.name for p in parameters if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)}
         return sorted(name for name in names - {"self"} if not name.startswith("_"))
 
@@ -102,6 +103,21 @@ class SB3Base(OffPolicyAlgorithm):
             self._set_weights(self.initial_parameters)
         #: the first weights, which ``reinit`` returns to (a flat tensor: SB3 saves and restores it)
         self._first_weights = th.nn.utils.parameters_to_vector(self.policy.parameters()).detach().clone()
+
+    @property
+    def _training_env(self) -> VecEnv:
+        """The env to learn on; a model loaded without one says how to give it one."""
+        return check_env_to_learn_on(self.env, type(self).__name__)
+
+    @property
+    def _train_frequency(self) -> TrainFreq:
+        # SB3's _setup_model converts train_freq (an int or a tuple) to a TrainFreq
+        return cast(TrainFreq, self.train_freq)
+
+    @property
+    def _current_obs(self) -> np.ndarray | dict[str, np.ndarray]:
+        # SB3's _last_obs: None only until _setup_learn resets the env, before any step
+        return cast("np.ndarray | dict[str, np.ndarray]", self._last_obs)
 
     @property
     def _row_iteration(self) -> int:
@@ -136,11 +152,10 @@ class SB3Base(OffPolicyAlgorithm):
 
     def _estimated_steps(self, n_iterations: int) -> int:
         """A step budget for SB3's progress bar and schedules when the budget is in iterations."""
-        spec = self.env.get_attr("spec", indices=[0])[0]  # type: ignore[union-attr]
+        spec = self._training_env.get_attr("spec", indices=[0])[0]
         episode = (spec.max_episode_steps if spec is not None else None) or 1000
-        per_iteration = self.train_freq.frequency * (
-            episode if self.train_freq.unit == TrainFrequencyUnit.EPISODE else self.n_envs
-        )
+        frequency = self._train_frequency
+        per_iteration = frequency.frequency * (episode if frequency.unit == TrainFrequencyUnit.EPISODE else self.n_envs)
         demo = 0 if self.n_refits else self.n_demo_episodes * episode
         return max(1, demo + n_iterations * per_iteration)
 
@@ -200,8 +215,9 @@ class SB3Base(OffPolicyAlgorithm):
         self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
     ) -> tuple[np.ndarray, np.ndarray]:
         """The greedy action over the available actions (no exploration: the expert provides it)."""
-        masks = np.stack(self.env.env_method("action_masks")) if self.env.has_attr("action_masks") else None  # type: ignore[union-attr]
-        actions, _ = self.predict(self._last_obs, deterministic=True, action_masks=masks)  # type: ignore[arg-type]
+        env = self._training_env
+        masks = np.stack(env.env_method("action_masks")) if env.has_attr("action_masks") else None
+        actions, _ = self.predict(self._current_obs, deterministic=True, action_masks=masks)
         return actions, actions
 
     # -- the env -------------------------------------------------------------------------------------
@@ -211,22 +227,22 @@ class SB3Base(OffPolicyAlgorithm):
         # with a default expert is wrapped the same way, anything else is refused
         return OffPolicyAlgorithm._wrap_env(intervention_env(env), verbose, monitor_wrapper)
 
-    def set_env(self, env: GymEnv | str, force_reset: bool = True) -> None:  # type: ignore[override]
+    def set_env(self, env: GymEnv | str, force_reset: bool = True) -> None:
         """Set the env to learn on: an intervention env (or VecEnv of them), or an env id / bare env
         with a default expert, as the constructor accepts.
 
         :param env: the env
         :param force_reset: reset the env before the next ``learn`` (SB3's default)
         """
-        super().set_env(env, force_reset)  # type: ignore[arg-type]
-        self._check_mode(self.env)  # type: ignore[arg-type]
+        super().set_env(env, force_reset)  # type: ignore[arg-type]  # an env id: our _wrap_env takes it
+        self._check_mode(self._training_env)
 
     def _check_mode(self, env: VecEnv) -> None:
         """The env's wrappers can run in this algorithm's mode (e.g. gated mode needs a gate)."""
         env.env_method("check_mode", self.wrapper_mode)
 
     def _set_mode(self, mode: str, indices: list[int] | None = None) -> None:
-        self.env.env_method("set_mode", mode, indices=indices)  # type: ignore[union-attr]
+        self._training_env.env_method("set_mode", mode, indices=indices)
 
     def predict(
         self,
@@ -282,12 +298,12 @@ class SB3Base(OffPolicyAlgorithm):
         target = Path(path)
         if not target.suffix:
             target = target.with_suffix(".zip")
-        atomic_write(target, lambda f: super(SB3Base, self).save(f, exclude, include))  # type: ignore[arg-type]
+        atomic_write(target, lambda f: super(SB3Base, self).save(f, exclude, include))
 
     @classmethod
-    def load(  # type: ignore[override]
+    def load(
         cls: type[SelfSB3Base],
-        path: str | os.PathLike | io.BufferedIOBase,
+        path: str | Path | io.BufferedIOBase,
         env: GymEnv | str | None = None,
         device: th.device | str = "auto",
         custom_objects: dict[str, Any] | None = None,
@@ -306,13 +322,14 @@ class SB3Base(OffPolicyAlgorithm):
         :param kwargs: attributes to change after loading
         """
         check_saved_class(path, cls)
+        # SB3's load is typed without env ids: it hands env to our _wrap_env, which makes one of it
         return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)  # type: ignore[arg-type]
 
     def save_replay_buffer(self, path: str | os.PathLike) -> None:  # type: ignore[override]
         """Save the aggregated, labelled data (only the filled rows), atomically."""
         atomic_pickle(self.replay_buffer, path)
 
-    def load_replay_buffer(self, path: str | os.PathLike, truncate_last_traj: bool = True) -> None:  # type: ignore[override]
+    def load_replay_buffer(self, path: str | Path, truncate_last_traj: bool = True) -> None:  # type: ignore[override]
         """Load aggregated data saved by ``save_replay_buffer``. It never writes into the saving
         model's ``data_dir``; with a ``data_dir`` of this model's, new episodes go there.
 

@@ -45,5 +45,5 @@ class DAgger(InterventionAlgorithm):
 
     def _on_iteration_start(self) -> None:
         beta = self.beta(self.n_refits + 1)
-        self.env.env_method("set_beta", beta)
+        self._training_env.env_method("set_beta", beta)
         self.logger.record("rollout/beta", beta)

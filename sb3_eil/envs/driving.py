@@ -7,7 +7,7 @@ default expert, a :class:`~sb3_eil.experts.LinearExpert` over the same features 
 from __future__ import annotations
 
 import math
-from typing import Any, SupportsFloat
+from typing import Any, SupportsFloat, cast
 
 import gymnasium as gym
 import numpy as np
@@ -80,6 +80,8 @@ class PrimitiveDrivingEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 5, "action_features": True}
+    action_space: spaces.Discrete
+    observation_space: spaces.Box
 
     def __init__(self, config: dict[str, Any] | None = None, render_mode: str | None = None) -> None:
         self.config = self.default_config()
@@ -360,4 +362,4 @@ def action_features(env: gym.Env) -> np.ndarray:
 
     :param env: a driving env, possibly wrapped
     """
-    return env.unwrapped.action_features()  # type: ignore[attr-defined]
+    return cast(PrimitiveDrivingEnv, env.unwrapped).action_features()

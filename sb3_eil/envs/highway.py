@@ -18,10 +18,14 @@ display; ``SDL_VIDEODRIVER=dummy`` makes highway-env's frames all black.
 from __future__ import annotations
 
 import copy
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
+
+if TYPE_CHECKING:
+    from highway_env.envs.common.abstract import AbstractEnv
 
 #: The Kinematics observation of both presets (the pixel preset's expert view): the ego vehicle
 #: and its 4 nearest neighbours, ``[presence, x, y, vx, vy]`` relative to the ego, normalised.
@@ -54,8 +58,10 @@ class HighwayActionMasks(gym.Wrapper):
 
     def action_masks(self) -> np.ndarray:
         """A bool mask over the meta-actions; unavailable ones (executed as ``IDLE``) are false."""
-        mask = np.zeros(self.action_space.n, dtype=bool)
-        mask[self.env.unwrapped.action_type.get_available_actions()] = True  # type: ignore[attr-defined]
+        # what the class needs: DiscreteMetaAction actions (a Discrete space) of a highway-env env
+        highway = cast("AbstractEnv", self.env.unwrapped)
+        mask = np.zeros(int(cast(spaces.Discrete, self.action_space).n), dtype=bool)
+        mask[highway.action_type.get_available_actions()] = True
         return mask
 
 
@@ -68,7 +74,7 @@ def kinematics_observation(env: gym.Env) -> np.ndarray:
     """
     from highway_env.envs.common.observation import KinematicObservation
 
-    view = KinematicObservation(env.unwrapped, **KINEMATICS_OBSERVATION)  # type: ignore[arg-type]
+    view = KinematicObservation(env.unwrapped, **KINEMATICS_OBSERVATION)
     return view.observe()
 
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -140,7 +140,7 @@ class LinearExpert(Expert):
     :param default_threshold: the takeover threshold ``B_E``
     """
 
-    def __init__(self, theta: np.ndarray | list[float], default_threshold: float | None = None) -> None:
+    def __init__(self, theta: np.ndarray | Sequence[float], default_threshold: float | None = None) -> None:
         super().__init__(default_threshold)
         self.theta = np.asarray(theta, dtype=np.float64)
         if self.theta.ndim != 1:

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import os
-from typing import Any, Literal
+from pathlib import Path
+from typing import Any, Literal, cast
 
 import numpy as np
 import torch as th
+from gymnasium import spaces
 from stable_baselines3 import DQN
 
 from sb3_eil.experts.base import Expert, masked_argmin
@@ -33,11 +34,11 @@ class DQNExpert(Expert):
             raise ValueError(f"cost={cost!r} is unknown: use 'value' (-Q) or 'advantage' (max Q - Q)")
         self.model = model
         self.cost_kind = cost
-        self.n_actions = int(model.action_space.n)
+        self.n_actions = int(cast(spaces.Discrete, model.action_space).n)  # SB3's DQN acts in Discrete spaces only
 
     @classmethod
     def load(
-        cls, path: str | os.PathLike, cost: CostKind = "value", default_threshold: float | None = None, **kwargs: Any
+        cls, path: str | Path, cost: CostKind = "value", default_threshold: float | None = None, **kwargs: Any
     ) -> DQNExpert:
         """Load any SB3 DQN zip; ``buffer_size=1`` so no replay buffer is allocated."""
         model = DQN.load(path, buffer_size=1, device=kwargs.pop("device", "cpu"), **kwargs)

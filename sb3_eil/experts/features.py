@@ -62,7 +62,7 @@ class ExpertFeaturesExtractor(BaseFeaturesExtractor):
         if not isinstance(head, nn.Sequential) or len(head) < 2 or not isinstance(head[-1], nn.Linear):
             raise ValueError(f"the expert {expert!r} has no hidden layer: its Q-network is {head}")
         super().__init__(observation_space, features_dim=head[-1].in_features)
-        self.hidden = copy.deepcopy(nn.Sequential(q_net.features_extractor, *head[:-1]))
+        self.hidden = copy.deepcopy(nn.Sequential(q_net.features_extractor, *list(head)[:-1]))
         self.hidden.requires_grad_(False)
 
     def forward(self, observations: th.Tensor) -> th.Tensor:

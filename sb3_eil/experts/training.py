@@ -49,7 +49,9 @@ def save_compact(model: DQN, path: Path) -> None:
     policy = model.policy
     for target, online in zip(policy.q_net_target.parameters(), policy.q_net.parameters(), strict=True):
         target.data = online.data
-    policy.optimizer = policy.optimizer_class(  # as DQNPolicy builds it: over the online network only
+    # as DQNPolicy builds it, over the online network only (and with its ignore: SB3 types
+    # optimizer_class as type[Optimizer], which takes no lr)
+    policy.optimizer = policy.optimizer_class(  # type: ignore[call-arg]
         policy.q_net.parameters(), lr=model.lr_schedule(1), **policy.optimizer_kwargs
     )
     model.save(path)
@@ -112,6 +114,8 @@ def gate_threshold(
 def env_config(env: gym.Env) -> dict[str, Any]:
     """What defines the env: its spec, the entry point's defaults, and highway-env's ``config``."""
     spec = env.spec
+    if spec is None:
+        raise ValueError("the env has no spec to record: make it with gym.make(env_id)")
     config: dict[str, Any] = {"id": spec.id, "max_episode_steps": spec.max_episode_steps, "kwargs": dict(spec.kwargs)}
     entry_point = spec.entry_point
     if isinstance(entry_point, str):

@@ -24,6 +24,13 @@ def check_discrete(action_space: spaces.Space, who: str) -> None:
         )
 
 
+def n_discrete_actions(action_space: spaces.Space, who: str) -> int:
+    """The number of actions of a ``Discrete`` space: what action masks and expert costs run over."""
+    if not isinstance(action_space, spaces.Discrete):
+        raise TypeError(f"{who} needs a Discrete action space, got {action_space}")
+    return int(action_space.n)
+
+
 def check_observation(obs: Any, step: int, where: str) -> None:
     """Refuse NaN and inf in (float parts of) an observation."""
     parts = obs.items() if isinstance(obs, dict) else [("", obs)]

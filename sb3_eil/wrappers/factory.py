@@ -58,12 +58,15 @@ def intervention_wrapper(
         registered view (as ``EIL(env_id)`` wraps the env), else the learner's observation
     :param mode: the starting mode
     """
+    view: Callable[[gym.Env], Any] | None
     if isinstance(expert_obs, str):
-        expert_obs = resolve_name(expert_obs, "expert_obs")
+        view = resolve_name(expert_obs, "expert_obs")
     elif expert_obs is None and expert is None and env.spec is not None:
-        expert_obs = expert_view(env.spec.id)
+        view = expert_view(env.spec.id)
+    else:
+        view = expert_obs
     expert_, gate_ = _expert(expert, expert_kwargs, env), _gate(gate, gate_kwargs, threshold, release)
-    return InterventionWrapper(env, expert_, gate_, mode=mode, expert_obs=expert_obs)
+    return InterventionWrapper(env, expert_, gate_, mode=mode, expert_obs=view)
 
 
 def _expert(expert: Any, kwargs: dict[str, Any] | None, env: gym.Env) -> Expert:

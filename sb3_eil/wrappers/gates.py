@@ -16,8 +16,11 @@ import numpy as np
 class Gate:
     """Base gate. Subclasses implement :meth:`__call__`; stateful ones also :meth:`reset`."""
 
-    #: Whether the gate reads the expert's cost (checked when the wrapper is built).
-    needs_cost: bool = True
+    @property
+    def needs_cost(self) -> bool:
+        """Whether the gate reads the expert's cost (checked when the wrapper is built); a
+        subclass that reads none sets ``needs_cost = False``."""
+        return True
 
     def reset(self, seed: int | None = None) -> None:
         """Start of an episode; a seed re-seeds any randomness."""
@@ -61,7 +64,7 @@ class GateWrapper(Gate):
         self.gate = gate
 
     @property
-    def needs_cost(self) -> bool:  # type: ignore[override]
+    def needs_cost(self) -> bool:
         return self.gate.needs_cost
 
     def reset(self, seed: int | None = None) -> None:

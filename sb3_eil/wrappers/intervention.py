@@ -17,6 +17,7 @@ from sb3_eil.wrappers.checks import (
     check_gate,
     check_mask,
     check_observation,
+    n_discrete_actions,
 )
 from sb3_eil.wrappers.gates import Gate, ThresholdGate
 
@@ -163,7 +164,7 @@ class InterventionWrapper(gym.Wrapper):
         mask = None
         if self._has_masks:
             raw_mask = np.asarray(self.env.get_wrapper_attr("action_masks")(), dtype=bool)
-            mask = check_mask(raw_mask, int(self.action_space.n), step)  # type: ignore[attr-defined]
+            mask = check_mask(raw_mask, n_discrete_actions(self.action_space, "an env with action_masks()"), step)
         view = self.expert_obs(self.env) if self.expert_obs is not None else self._obs
         expert_action = self._expert_action(view, mask)
         cost = check_cost(self.expert.cost(view, learner_action), step, self.expert) if self.expert.has_cost else None
