@@ -21,6 +21,7 @@ from typing import Any, ClassVar, TypeVar, cast
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from sb3_contrib.common.maskable.utils import get_action_masks, is_masking_supported
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
@@ -216,7 +217,7 @@ class SB3Base(OffPolicyAlgorithm):
     ) -> tuple[np.ndarray, np.ndarray]:
         """The greedy action over the available actions (no exploration: the expert provides it)."""
         env = self._training_env
-        masks = np.stack(env.env_method("action_masks")) if env.has_attr("action_masks") else None
+        masks = get_action_masks(env) if is_masking_supported(env) else None  # sb3-contrib's convention
         actions, _ = self.predict(self._current_obs, deterministic=True, action_masks=masks)
         return actions, actions
 
