@@ -348,10 +348,7 @@ class InterventionAlgorithm(SB3Base):
         if self.reinit:
             # a copy: the parameters become views of the vector, which the refit then changes
             th.nn.utils.vector_to_parameters(self._first_weights.clone(), self.policy.parameters())
-            # SB3 types optimizer_class as type[Optimizer] (no lr argument) and ignores it as here
-            self.policy.optimizer = self.policy.optimizer_class(  # type: ignore[call-arg]
-                self.policy.parameters(), lr=self.lr_schedule(1), **self.policy.optimizer_kwargs
-            )
+            self.policy.optimizer = self.policy.make_optimizer(self.lr_schedule(1))
         self._update_learning_rate(self.policy.optimizer)
         counts = buffer.label_counts(iteration)
         self.policy.set_training_mode(True)

@@ -78,8 +78,12 @@ class QPolicy(BasePolicy):
         self.activation_fn = activation_fn
         self.features_extractor = self.make_features_extractor()
         self.q_net = self.make_q_net()
+        self.optimizer = self.make_optimizer(lr_schedule(1))
+
+    def make_optimizer(self, learning_rate: float) -> th.optim.Optimizer:
+        """A fresh optimizer over the policy's parameters (built again by ``reinit`` refits)."""
         # SB3 types optimizer_class as type[Optimizer] (no lr argument) and ignores it as here
-        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)  # type: ignore[call-arg]
+        return self.optimizer_class(self.parameters(), lr=learning_rate, **self.optimizer_kwargs)  # type: ignore[call-arg]
 
     def make_q_net(self) -> nn.Module:
         """The head from features to one cost per action."""
