@@ -73,3 +73,25 @@ def test_minibatch_weights_are_unbiased():
         for j in range(4)
     ]
     assert th.stack(estimates).mean().item() == pytest.approx(full.item())
+
+
+def test_ranking_hinge_averaged_over_the_other_actions():
+    q = th.tensor([[1.0, 0.0, 3.0], [2.0, 2.0, 2.0]])
+    a_e = th.tensor([0, 2])
+    # the sums of test_ranking_hinge_by_hand (2, 2) over the 2 other actions
+    assert ranking_loss(q, a_e, margin=1.0, reduction="mean").tolist() == pytest.approx([1.0, 1.0])
+    # masked: row 0 has one other available action (2: hinge 0), row 1 one (1: hinge 1)
+    masks = th.tensor([[True, False, True], [False, True, True]])
+    assert ranking_loss(q, a_e, 1.0, masks, reduction="mean").tolist() == pytest.approx([0.0, 1.0])
+
+
+def test_pooled_mean_weighs_each_set_by_its_count():
+    q = th.tensor([[0.5, 0.0], [-2.0, 0.0], [1.0, 0.0], [1.0, 3.0]])
+    actions = th.tensor([0, 0, 0, 1])
+    expert = th.tensor([1, 1, 1, 0])
+    labels = th.tensor([G, G, B, B | I], dtype=th.uint8)
+    result = eil_loss(q, actions, expert, labels, 4, 1, lam=2.0, margin=3.0, loss_mean="pooled")
+    # the sums of test_eil_loss_is_one_mean_per_set (l_B: 6.5, l_C: 1) over the 4 + 1 rows
+    assert result.bounds.item() == pytest.approx(6.5 / 5)
+    assert result.classification.item() == pytest.approx(1.0 / 5)
+    assert result.loss.item() == pytest.approx((6.5 + 2.0 * 1.0) / 5)

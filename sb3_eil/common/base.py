@@ -29,15 +29,16 @@ from stable_baselines3.common.type_aliases import (
 )
 from stable_baselines3.common.utils import configure_logger
 
-from sb3_eil.common.buffers import ClosedEpisode, InterventionBuffer, InterventionSamples, obs_at
+from sb3_eil.common.buffers import ClosedEpisode, InterventionBuffer, InterventionSamples, Labeler, obs_at
 from sb3_eil.common.checks import check_budget, check_choice, check_env_to_learn_on
 from sb3_eil.common.env_util import policy_and_env
 from sb3_eil.common.evaluation import ValidationSet, validation_set_of
 from sb3_eil.common.labeling import label_all
-from sb3_eil.common.losses import ClassificationLoss, EILLoss, eil_loss
+from sb3_eil.common.losses import ClassificationLoss, EILLoss, LossMean, RankingReduction, eil_loss
 from sb3_eil.common.policies import QPolicy
 from sb3_eil.common.sb3_base import SB3Base
 from sb3_eil.common.seeds import VALIDATION_SEED
+from sb3_eil.experts.base import Expert
 
 SelfInterventionAlgorithm = TypeVar("SelfInterventionAlgorithm", bound="InterventionAlgorithm")
 
@@ -58,6 +59,8 @@ class InterventionAlgorithm(SB3Base):
         ``(n, "step")`` for ``n`` vectorised steps
     :param n_demo_episodes: expert episodes demonstrated before the first iteration (the paper
         gives every algorithm one)
+    :param demonstrator: the expert who demonstrates and whose rollouts and cost make ``D_T``,
+        when it is not the env's (acting) expert: every algorithm gets the same example
     :param initial_parameters: the policy's starting weights, a ``state_dict`` or a flat vector of
         its trainable parameters (the paper starts every algorithm from the same bad weights)
     :param reinit: refit from ``initial_parameters`` (or the first weights) each time instead of
@@ -68,6 +71,8 @@ class InterventionAlgorithm(SB3Base):
         iteration only (online gradient descent). All data is kept either way
     :param margin: the hinge margin ``m``
     :param classification_loss: ``"hinge"`` (the paper's ranking hinge) or ``"cross_entropy"``
+    :param ranking_reduction: the hinge ``l_C`` summed over the other actions (eq. 13) or ``"mean"``
+    :param loss_mean: ``"per_set"`` (eq. 14: a mean per set) or ``"pooled"`` (sets weighed by counts)
     :param l2: weight of an L2 penalty on the parameters (keeps the refit strongly convex)
     :param keep_best: restore the iterate with the lowest validation suboptimality at the end
         of ``learn()`` (Algorithm 1, last line)
@@ -92,6 +97,7 @@ class InterventionAlgorithm(SB3Base):
     # the objective's weights; EIL exposes them as hyperparameters
     lam: float = 1.0
     bound: float = 0.0
+    label_rejected: bool = False
 
     def __init__(
         self,
@@ -103,12 +109,15 @@ class InterventionAlgorithm(SB3Base):
         n_epochs: int | None = None,
         train_freq: int | tuple[int, str] = 1,
         n_demo_episodes: int = 1,
+        demonstrator: Expert | None = None,
         initial_parameters: dict[str, th.Tensor] | np.ndarray | list[float] | None = None,
         reinit: bool = False,
         online: bool = False,
         aggregate: bool = True,
         margin: float = 1.0,
         classification_loss: ClassificationLoss = "hinge",
+        ranking_reduction: RankingReduction = "sum",
+        loss_mean: LossMean = "per_set",
         l2: float = 0.0,
         keep_best: bool = True,
         validation_set: ValidationSet | int | None = 3,
@@ -128,6 +137,8 @@ class InterventionAlgorithm(SB3Base):
             self.reject_unknown(unknown)
         chosen_policy, wrapped_env = policy_and_env(policy, env, self.policy_aliases, type(self).__name__)
         check_choice(classification_loss, "classification_loss", ("hinge", "cross_entropy"))
+        check_choice(ranking_reduction, "ranking_reduction", ("sum", "mean"))
+        check_choice(loss_mean, "loss_mean", ("per_set", "pooled"))
         if isinstance(train_freq, int):
             train_freq = (train_freq, "episode")
         super().__init__(
@@ -154,6 +165,9 @@ class InterventionAlgorithm(SB3Base):
         self.aggregate = aggregate
         self.margin = margin
         self.classification_loss = classification_loss
+        self.ranking_reduction = ranking_reduction
+        self.loss_mean = loss_mean
+        self.demonstrator = demonstrator
         self.l2 = l2
         self.keep_best = keep_best
         # an int is a setting (saved); a ValidationSet is data (kept out of the zip)
@@ -232,7 +246,7 @@ class InterventionAlgorithm(SB3Base):
         try:
             if reset_num_timesteps or self._last_obs is None or not self.replay_buffer.episodes:
                 # the env is about to be reset: episodes still open are kept, as truncated
-                labeler = (self.label_steps, self.settled_steps)
+                labeler = Labeler(self.label_steps, self.settled_steps, self.label_rejected)
                 self.replay_buffer.start_episodes(env.num_envs, labeler, self._row_iteration)
             total_timesteps, callback = self._setup_learn(
                 budget, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
@@ -255,7 +269,7 @@ class InterventionAlgorithm(SB3Base):
         if data is not None and data.skipped:
             self.logger.record("data/skipped_chunks", len(data.skipped))
         self._validation = self._validation or validation_set_of(
-            self._training_env, self.validation_set, self.validation_seed
+            self._training_env, self.validation_set, self.validation_seed, self.demonstrator
         )
         self._validate()  # theta_1 is a candidate too
         if self.n_refits == 0 and self.replay_buffer.size() > 0:  # resumed data: fit it first
@@ -300,6 +314,8 @@ class InterventionAlgorithm(SB3Base):
         experts = self.replay_buffer.start_demonstrations(n_episodes)
         if experts:
             self._set_mode("expert", experts)
+            if self.demonstrator is not None:
+                self._training_env.env_method("set_demonstrator", self.demonstrator, indices=experts)
 
     def _store_transition(  # type: ignore[override]
         self,
@@ -327,6 +343,8 @@ class InterventionAlgorithm(SB3Base):
             self._episode_num += 1
             if closed.demonstration and not replay_buffer.demonstrating(i):  # its last: join the algorithm
                 self._set_mode(self.wrapper_mode, [i])
+                if self.demonstrator is not None:
+                    self._training_env.env_method("set_demonstrator", None, indices=[i])
         self._last_obs = new_obs
 
     def _on_step(self) -> None:
@@ -380,6 +398,8 @@ class InterventionAlgorithm(SB3Base):
             classification_loss=self.classification_loss,
             action_masks=batch.action_masks,
             scale=scale,
+            ranking_reduction=self.ranking_reduction,
+            loss_mean=self.loss_mean,
         )
 
     def evaluate_loss(self, iteration: int | None = None) -> EILLoss:
@@ -393,6 +413,7 @@ class InterventionAlgorithm(SB3Base):
             for part in self.replay_buffer.chunks(iteration):
                 value = self._objective(part, counts, 1.0)
                 total = EILLoss(*(a + b.cpu() for a, b in zip(total, value, strict=True)))
+                del part  # one chunk in memory at a time
         return total
 
     # -- validation ----------------------------------------------------------------------------------
@@ -409,37 +430,3 @@ class InterventionAlgorithm(SB3Base):
         if suboptimality is not None and self.keep_best and (self._best is None or suboptimality <= self._best[0]):
             self._best = (suboptimality, copy.deepcopy(self.policy.state_dict()))
         return suboptimality
-
-    # -- logging -------------------------------------------------------------------------------------
-    def _log_iteration(self, suboptimality: float | None, demonstration: bool, log_interval: int) -> None:
-        stats = self.replay_buffer.stats
-        record = {
-            "iteration": sum(not h["demonstration"] for h in self.history) + (not demonstration),
-            "demonstration": demonstration,
-            "steps": stats.steps,
-            "expert_samples": self.expert_samples,
-            "total_samples": self.num_timesteps,
-            "takeovers": stats.takeovers,
-            "intervention_rate": stats.intervened_steps / max(stats.steps, 1),
-            "suboptimality": suboptimality,
-        }
-        self.history.append(record)
-        fitted = None if self.aggregate else self._row_iteration - 1  # the data of the last refit
-        final, counts = self.evaluate_loss(fitted), self.replay_buffer.label_counts(fitted)
-        scalars = {
-            "train/loss": final.loss.item(),
-            "train/loss_bounds": final.bounds.item(),
-            "train/loss_classification": final.classification.item(),
-            **{f"train/n_{label}": n for label, n in counts.items()},
-            "rollout/expert_samples": self.expert_samples,
-            "rollout/total_samples": self.num_timesteps,
-            "rollout/interventions": stats.takeovers,  # the contract's name: takeovers, events
-            "rollout/intervention_rate": record["intervention_rate"],
-            **({"eval/suboptimality": suboptimality} if suboptimality is not None else {}),
-        }
-        for key, value in scalars.items():
-            self.logger.record(key, value)
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("time/iterations", len(self.history), exclude="tensorboard")
-        if log_interval and len(self.history) % log_interval == 0:
-            self.dump_logs()

@@ -113,8 +113,18 @@ class ClosedEpisode:
     demonstration: bool = False
 
 
-#: ``label_steps(intervened, failed) -> label bits`` and ``settled_steps(intervened) -> n``
-Labeler = tuple[Callable[[np.ndarray, bool], np.ndarray], Callable[[np.ndarray], int]]
+class Labeler(NamedTuple):
+    """How an algorithm labels its episodes.
+
+    :param label_steps: ``(intervened, failed) -> label bits`` of an episode's steps
+    :param settled_steps: ``intervened -> n``, the leading steps of an open episode whose labels are final
+    :param rejected_bad: also keep, at each takeover, the learner's rejected proposal ``(s, a_L)``
+        as a BAD row (the gate judged it outside G; it was never executed)
+    """
+
+    label_steps: Callable[[np.ndarray, bool], np.ndarray]
+    settled_steps: Callable[[np.ndarray], int]
+    rejected_bad: bool = False
 
 
 class InterventionBuffer(ReplayBuffer):
@@ -253,22 +263,29 @@ class InterventionBuffer(ReplayBuffer):
         else those whose labels are settled). Returns the episode's labels."""
         if self._labeler is None:
             raise RuntimeError("InterventionBuffer.start_episodes(...) must be called before steps are added")
-        label_steps, settled_steps = self._labeler
         intervened = np.asarray(episode.intervened, dtype=bool)
-        end = len(intervened) if final else settled_steps(intervened)
-        labels = label_steps(intervened, failed)
+        end = len(intervened) if final else self._labeler.settled_steps(intervened)
+        labels = self._labeler.label_steps(intervened, failed)
         if episode.demonstration:  # expert data only: no state in it was judged bad
             labels[:] = INTERVENTION
         if end > episode.written:
-            rows = slice(episode.written, end)
+            steps = np.arange(episode.written, end)
+            row_labels = labels[steps]
+            executed = np.asarray(episode.actions)[steps]
+            if self._labeler.rejected_bad and not episode.demonstration:
+                takeover = intervened[steps] & ~np.concatenate([[False], intervened])[steps]
+                rejected = steps[takeover & (np.asarray(episode.learner_actions)[steps] != executed)]
+                steps = np.concatenate([steps, rejected])  # one more row per rejected proposal
+                row_labels = np.concatenate([row_labels, np.full(len(rejected), BAD, dtype=np.uint8)])
+                executed = np.concatenate([executed, np.asarray(episode.learner_actions)[rejected]])
             self.add_episode(
-                stack_obs(episode.observations[rows]),
-                np.asarray(episode.actions[rows]),
-                np.asarray(episode.learner_actions[rows]),
-                np.asarray(episode.expert_actions[rows]),
-                labels[rows],
+                stack_obs([episode.observations[t] for t in steps]),
+                executed,
+                np.asarray(episode.learner_actions)[steps],
+                np.asarray(episode.expert_actions)[steps],
+                row_labels,
                 iteration=iteration,
-                action_masks=np.stack(episode.action_masks[rows]) if episode.action_masks else None,
+                action_masks=np.stack([episode.action_masks[t] for t in steps]) if episode.action_masks else None,
             )
             episode.written = end
         return labels

@@ -153,7 +153,9 @@ def collect_validation_set(
     )
 
 
-def validation_set_of(env: VecEnv, n_episodes: Any, seed: int = VALIDATION_SEED) -> ValidationSet | None:
+def validation_set_of(
+    env: VecEnv, n_episodes: Any, seed: int = VALIDATION_SEED, reference: Expert | None = None
+) -> ValidationSet | None:
     """``D_T`` for a model's training env: seeded expert episodes on a fresh copy of it (rebuilt
     from its spec, not counted as samples); ``None`` without a cost, or with a warning when the
     env cannot be rebuilt.
@@ -161,6 +163,8 @@ def validation_set_of(env: VecEnv, n_episodes: Any, seed: int = VALIDATION_SEED)
     :param env: the VecEnv of ``InterventionWrapper`` envs
     :param n_episodes: expert episodes (an int > 0; anything else: no validation set)
     :param seed: seed of the first episode
+    :param reference: the expert whose rollouts and cost make ``D_T`` (default: the env's), e.g.
+        the task's default expert when the acting expert's action is not the argmin of its cost
     """
     if not isinstance(n_episodes, int) or n_episodes <= 0:
         return None
@@ -169,6 +173,7 @@ def validation_set_of(env: VecEnv, n_episodes: Any, seed: int = VALIDATION_SEED)
     except (AttributeError, TypeError, pickle.PicklingError) as error:  # a subprocess env's expert may not pickle
         warnings.warn(f"no validation set: cannot read the env's expert ({error}); pass validation_set=...")
         return None
+    expert = reference if reference is not None else expert
     if not expert.has_cost:
         return None
     try:

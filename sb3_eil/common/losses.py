@@ -19,6 +19,11 @@ import torch.nn.functional as F
 from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
 
 ClassificationLoss = Literal["hinge", "cross_entropy"]
+#: ``l_C`` summed over the other actions (eq. 13) or averaged over them
+RankingReduction = Literal["sum", "mean"]
+#: eq. (14): one mean per set (``mean l_B + lam mean l_C``), or one mean over the rows of both
+#: (``(sum l_B + lam sum l_C) / (n_B + n_C)``: each set weighted by its count)
+LossMean = Literal["per_set", "pooled"]
 
 
 def bounds_loss(q_sa: th.Tensor, labels: th.Tensor, bound: float = 0.0, margin: float = 1.0) -> th.Tensor:
@@ -35,7 +40,11 @@ def bounds_loss(q_sa: th.Tensor, labels: th.Tensor, bound: float = 0.0, margin: 
 
 
 def ranking_loss(
-    q_values: th.Tensor, expert_actions: th.Tensor, margin: float = 1.0, action_masks: th.Tensor | None = None
+    q_values: th.Tensor,
+    expert_actions: th.Tensor,
+    margin: float = 1.0,
+    action_masks: th.Tensor | None = None,
+    reduction: RankingReduction = "sum",
 ) -> th.Tensor:
     """Per-sample ranking hinge ``l_C`` (eq. 13): ``sum_{a' != a_E} max(0, Q(s, a_E) - Q(s, a') + m)``.
 
@@ -45,14 +54,19 @@ def ranking_loss(
     :param expert_actions: ``a_E``, shape ``(batch,)``
     :param margin: the hinge margin ``m``
     :param action_masks: ``True`` where an action is available, shape ``(batch, n_actions)``
+    :param reduction: ``"sum"`` over the other actions (eq. 13), or their ``"mean"``
     """
     q_expert = q_values.gather(1, expert_actions.long().view(-1, 1))
     hinge = F.relu(q_expert - q_values + margin)
     # the a' = a_E term is max(0, m): subtracted rather than masked out (fewer operations)
     if action_masks is None:
-        return hinge.sum(dim=1) - max(margin, 0.0)
-    expert_available = action_masks.gather(1, expert_actions.long().view(-1, 1)).squeeze(1)
-    return (hinge * action_masks).sum(dim=1) - max(margin, 0.0) * expert_available
+        total = hinge.sum(dim=1) - max(margin, 0.0)
+        others = q_values.new_full(total.shape, q_values.shape[1] - 1)
+    else:
+        expert_available = action_masks.gather(1, expert_actions.long().view(-1, 1)).squeeze(1)
+        total = (hinge * action_masks).sum(dim=1) - max(margin, 0.0) * expert_available
+        others = action_masks.sum(dim=1) - expert_available.long()
+    return total if reduction == "sum" else total / others.clamp(min=1)
 
 
 def cross_entropy_loss(
@@ -87,6 +101,8 @@ def eil_loss(
     classification_loss: ClassificationLoss = "hinge",
     action_masks: th.Tensor | None = None,
     scale: float = 1.0,
+    ranking_reduction: RankingReduction = "sum",
+    loss_mean: LossMean = "per_set",
 ) -> EILLoss:
     """Eq. (14): one mean of ``l_B`` over GOOD and BAD rows plus ``lam`` times one mean of ``l_C``
     over INTERVENTION rows.
@@ -108,16 +124,20 @@ def eil_loss(
     :param classification_loss: ``"hinge"`` (eq. 13) or ``"cross_entropy"``
     :param action_masks: available actions, ``True`` = available
     :param scale: ``N / batch_size`` for a minibatch estimate
+    :param ranking_reduction: ``l_C`` summed over the other actions (eq. 13) or averaged
+    :param loss_mean: ``"per_set"`` (eq. 14) or ``"pooled"``: both sums over ``n_bounds + n_intervention``
     """
+    pooled = n_bounds + n_intervention if loss_mean == "pooled" else None
     q_sa = q_values.gather(1, actions.long().view(-1, 1)).squeeze(1)
-    l_b = bounds_loss(q_sa, labels, bound, margin).sum() * (scale / n_bounds) if n_bounds else q_values.new_zeros(())
+    zero = q_values.new_zeros(())
+    l_b = bounds_loss(q_sa, labels, bound, margin).sum() * (scale / (pooled or n_bounds)) if n_bounds else zero
     if n_intervention:
         expert_rows = (labels & int(INTERVENTION)) > 0
         if classification_loss == "hinge":
-            per_sample = ranking_loss(q_values, expert_actions, margin, action_masks)
+            per_sample = ranking_loss(q_values, expert_actions, margin, action_masks, ranking_reduction)
         else:
             per_sample = cross_entropy_loss(q_values, expert_actions, action_masks)
-        l_c = th.where(expert_rows, per_sample, 0.0).sum() * (scale / n_intervention)
+        l_c = th.where(expert_rows, per_sample, 0.0).sum() * (scale / (pooled or n_intervention))
     else:
-        l_c = q_values.new_zeros(())
+        l_c = zero
     return EILLoss(l_b + lam * l_c, l_b, l_c)

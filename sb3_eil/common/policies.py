@@ -189,13 +189,23 @@ class LinearPolicy(QPolicy):
 
 
 class ActionFeaturesExtractor(BaseFeaturesExtractor):
-    """Passes the per-action feature matrix ``(batch, n_actions, d)`` through unchanged."""
+    """Passes the per-action feature matrix ``(batch, n_actions, d)`` through, or some of its columns.
 
-    def __init__(self, observation_space: spaces.Box) -> None:
-        super().__init__(observation_space, features_dim=int(observation_space.shape[-1]))
+    :param observation_space: the ``(n_actions, d)`` feature matrices
+    :param columns: the feature columns the learner sees (default: all); e.g. leave out the
+        driving tasks' constant bias (column 4), so the level of ``Q`` must come from the features
+    """
+
+    def __init__(self, observation_space: spaces.Box, columns: list[int] | None = None) -> None:
+        d = int(observation_space.shape[-1])
+        self.columns = list(range(d)) if columns is None else [int(c) for c in columns]
+        if not self.columns or any(not 0 <= c < d for c in self.columns):
+            raise ValueError(f"columns={columns} must be a non-empty list of feature columns in [0, {d})")
+        self._all = self.columns == list(range(d))
+        super().__init__(observation_space, features_dim=len(self.columns))
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
-        return observations
+        return observations if self._all else observations[..., self.columns]
 
 
 def check_action_features(observation_space: spaces.Space, action_space: spaces.Space) -> None:
@@ -217,6 +227,7 @@ class ActionFeaturePolicy(QPolicy):
     (also without biases) maps each ``f(s, a)`` to its cost. With one-hot features it is tabular.
 
     :param net_arch: hidden layers of the MLP over ``f(s, a)`` (default ``[]``: linear)
+    :param features_extractor_kwargs: ``{"columns": [...]}`` to learn on some feature columns only
     """
 
     def __init__(

@@ -30,6 +30,8 @@ class EIL(InterventionAlgorithm):
     :param alpha_e: first expert steps of a takeover also labelled BAD (the paper: 0)
     :param lam: weight of the classification (explicit feedback) term
     :param bound: the level set ``B`` (the paper: 0)
+    :param label_rejected: also label the learner's rejected proposal ``(s_t, a^L_t)`` at each
+        takeover BAD (beyond the paper: the gate judged it bad, but it was never executed)
     :param kwargs: the shared options of :class:`~sb3_eil.common.base.InterventionAlgorithm`
     """
 
@@ -41,6 +43,7 @@ class EIL(InterventionAlgorithm):
         alpha_e: Alpha = 0,
         lam: float = 1.0,
         bound: float = 0.0,
+        label_rejected: bool = False,
         **kwargs: Any,
     ) -> None:
         self.alpha_l = check_alpha(alpha_l, "alpha_l")
@@ -49,6 +52,7 @@ class EIL(InterventionAlgorithm):
             raise ValueError(f"lam={lam} is negative: it weighs the classification term, use lam >= 0")
         self.lam = lam
         self.bound = bound
+        self.label_rejected = label_rejected
         super().__init__(policy, env, **kwargs)
 
     def label_steps(self, intervened: np.ndarray, failed: bool) -> np.ndarray:

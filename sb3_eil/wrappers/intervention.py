@@ -90,6 +90,7 @@ class InterventionWrapper(gym.Wrapper):
             )
         self.gate = gate
         self.expert_obs = expert_obs
+        self.demonstrator: Expert | None = None
         self._mode = "monitor"
         self.set_mode(mode)
         self.beta = check_probability(beta, "beta")
@@ -129,6 +130,14 @@ class InterventionWrapper(gym.Wrapper):
                 f"mode={mode!r} needs a gate and none could be derived from {self.expert!r}: "
                 f"pass gate={hint} to InterventionWrapper"
             )
+
+    def set_demonstrator(self, demonstrator: Expert | None) -> None:
+        """Let ``demonstrator`` act instead of the expert in expert mode (``None``: the expert again).
+
+        The algorithms set it for their demonstration: every algorithm gets the same example
+        trajectory even when the acting expert is another (a jerky, human-like one).
+        """
+        self.demonstrator = demonstrator
 
     def set_beta(self, beta: float) -> None:
         """Set label mode's probability of executing the expert's action."""
@@ -214,14 +223,16 @@ class InterventionWrapper(gym.Wrapper):
         return action
 
     def _expert_action(self, view: Any, mask: np.ndarray | None) -> Any:
-        raw = self.expert.act_masked(view, mask)  # act(view) for experts that ignore masks
+        # in expert mode a demonstrator, when set, gives the action (the demonstration)
+        expert = self.demonstrator if self.demonstrator is not None and self._mode == "expert" else self.expert
+        raw = expert.act_masked(view, mask)  # act(view) for experts that ignore masks
         action = self._normalise(raw)
         if not self.action_space.contains(action):
             raise ValueError(
-                f"step {self.total_steps}: expert {self.expert!r} returned action {raw!r}, which is not in the "
+                f"step {self.total_steps}: expert {expert!r} returned action {raw!r}, which is not in the "
                 f"env's action space {self.action_space}: make its act(obs) return an element of that space"
             )
-        check_expert_action(action, mask, self.total_steps, self.expert)
+        check_expert_action(action, mask, self.total_steps, expert)
         return action
 
 
