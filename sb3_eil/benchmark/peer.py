@@ -1,0 +1,370 @@
+"""The peer: the ``imitation`` library's DAgger and BC against ours, on CartPole with one expert.
+
+``imitation`` 1.0.x cannot share our venv (it pins gymnasium 0.29 and SB3 2.2), so it gets its
+own, built once in a cache folder (:func:`ensure_imitation_venv`), where
+``peer_imitation_script.py`` runs it (:func:`run_imitation_peer`). Both sides measure the same
+thing with the same hand-coded expert (``a = int(theta + 0.5 * theta_dot > 0)``, return 500):
+the expert samples until the learner alone reaches a mean return >= 475 on fixed evaluation
+seeds, scored after every iteration (ours: :func:`our_cartpole`) or round (theirs).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from importlib.metadata import version
+from pathlib import Path
+from typing import Any, cast
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_eil import __version__
+from sb3_eil.algorithms import ALGOS
+from sb3_eil.common.base import InterventionAlgorithm
+from sb3_eil.common.checks import check_choice
+from sb3_eil.common.evaluation import model_policy, run_episodes
+from sb3_eil.common.seeds import EVALUATION_SEED
+from sb3_eil.experts import CallableExpert
+from sb3_eil.wrappers import InterventionWrapper, ThresholdGate
+
+#: the venv's home when none is given
+DEFAULT_CACHE_DIR = Path.home() / ".cache" / "sb3_eil" / "imitation-venv"
+#: what the peer's venv installs: torch first, so pip takes the local CPU wheel (STACK.md: an
+#: unpinned torch pulls a CUDA build of gigabytes); imitation pinned to the measured release
+PEER_REQUIREMENTS = ("torch==2.13.0", "imitation==1.0.1")
+#: written last, with the venv's ``pip freeze``: a venv without it is incomplete and rebuilt
+MARKER = "sb3_eil-peer-ready.txt"
+#: lines of a failed command's output shown in the error
+ERROR_TAIL_LINES = 30
+#: the distributions whose versions each record names (besides sb3-eil, or imitation's)
+VERSIONED = ("stable-baselines3", "gymnasium", "torch")
+
+
+def venv_python(venv: Path) -> Path:
+    """The interpreter of the venv at ``venv``."""
+    return venv / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
+
+
+def pip_install_command(python: Path) -> list[str]:
+    """The command that installs the peer's requirements with ``python``'s pip (torch named first).
+
+    :param python: the peer venv's interpreter
+    """
+    return [str(python), "-I", "-m", "pip", "install", *PEER_REQUIREMENTS]
+
+
+def _run_or_explain(command: list[str], what: str, venv: Path) -> str:
+    """Run ``command``; its output, or a ``RuntimeError`` with its tail and what to try."""
+    result = subprocess.run(command, capture_output=True, text=True)
+    output = result.stdout + result.stderr
+    if result.returncode != 0:
+        tail = "\n".join(output.splitlines()[-ERROR_TAIL_LINES:])
+        raise RuntimeError(
+            f"building the imitation peer's venv failed while {what} (exit code {result.returncode}):\n"
+            f"  {' '.join(command)}\n--- last lines of its output ---\n{tail}\n---\n"
+            f"Try: run that command by hand to see the whole output; check that the package index is "
+            f"reachable (pip config list); delete {venv} to start afresh, or pass another cache_dir."
+        )
+    return output
+
+
+def ensure_imitation_venv(cache_dir: str | os.PathLike[str] | None = None) -> Path:
+    """The ``imitation`` library's own venv: built once in ``cache_dir``, reused when complete.
+
+    The venv counts as complete when its marker file (its ``pip freeze``) exists; a folder
+    without it (an interrupted build) is rebuilt from scratch.
+
+    :param cache_dir: the venv's folder (default ``~/.cache/sb3_eil/imitation-venv``)
+    :return: the venv's folder
+    :raises RuntimeError: when creating the venv or installing into it fails, with the tail of
+        the output and what to try
+    """
+    venv = Path(cache_dir).expanduser() if cache_dir is not None else DEFAULT_CACHE_DIR
+    marker = venv / MARKER
+    if marker.is_file() and venv_python(venv).is_file():
+        return venv
+    venv.parent.mkdir(parents=True, exist_ok=True)
+    _run_or_explain([sys.executable, "-m", "venv", "--clear", str(venv)], "creating the venv", venv)
+    python = venv_python(venv)
+    _run_or_explain(pip_install_command(python), "installing " + " ".join(PEER_REQUIREMENTS), venv)
+    freeze = _run_or_explain([str(python), "-I", "-m", "pip", "freeze"], "listing what it installed", venv)
+    temporary = marker.with_suffix(".tmp")
+    temporary.write_text(freeze)
+    temporary.replace(marker)  # atomic: a marker is never half written
+    return venv
+
+
+# -- the measurement, both sides --------------------------------------------------------------------
+#: the learner alone is scored on one episode per seed (the same seeds on both sides)
+EVAL_SEEDS = tuple(range(EVALUATION_SEED, EVALUATION_SEED + 10))
+#: the mean return that counts as solved (CartPole-v1's maximum is 500)
+TARGET_RETURN = 475.0
+#: a run stops once it has used this many expert samples without reaching the target
+MAX_EXPERT_SAMPLES = 5000
+#: our algorithms, by their ``--algo`` keys; the imitation side runs the two it has
+OUR_ALGORITHMS = ("eil", "hg_dagger", "dagger", "bc")
+PEER_ALGORITHMS = ("dagger", "bc")
+#: the keys every run's record carries (both sides)
+RECORD_KEYS = ("algorithm", "library", "seed", "reached", "expert_samples", "total_samples", "curve")
+SCRIPT = Path(__file__).with_name("peer_imitation_script.py")
+
+
+def cartpole_expert_action(obs: np.ndarray) -> int:
+    """The hand-coded expert of README.md: push toward where the pole is falling (return 500)."""
+    return int(obs[2] + 0.5 * obs[3] > 0)
+
+
+def cartpole_cost(obs: np.ndarray, action: int) -> float:
+    """README.md's cost: ``|theta|`` for disagreeing with the expert, 0 for agreeing."""
+    return abs(float(obs[2])) * float(action != cartpole_expert_action(obs))
+
+
+def cartpole_env() -> InterventionWrapper:
+    """CartPole-v1 with README.md's expert gate (``ThresholdGate(0.05)`` on :func:`cartpole_cost`)."""
+    expert = CallableExpert(cartpole_expert_action, cartpole_cost)
+    return InterventionWrapper(gym.make("CartPole-v1"), expert, ThresholdGate(0.05))
+
+
+class ScoreEachIteration(BaseCallback):
+    """Scores the learner alone after each refit and stops ``learn()`` at the target or the budget.
+
+    A refit ends an iteration, so the learner is scored when the next iteration's collection
+    starts (the last refit of ``learn()`` is scored by :meth:`score` afterwards).
+
+    :param score: the current learner's mean return
+    :param target: the mean return that ends the run
+    :param max_expert_samples: expert samples after which the run ends
+    """
+
+    def __init__(self, score: Callable[[], float], target: float, max_expert_samples: int) -> None:
+        super().__init__()
+        self.score_learner = score
+        self.target = target
+        self.max_expert_samples = max_expert_samples
+        #: ``[expert samples, total samples, mean return]`` per score
+        self.curve: list[list[float]] = []
+        self.scored_refits = 0
+        self.finished = False
+
+    def score(self) -> None:
+        """Score the current iterate, unless it has been already."""
+        model = cast(InterventionAlgorithm, self.model)
+        if model.n_refits == self.scored_refits:
+            return
+        mean = self.score_learner()
+        self.curve.append([model.expert_samples, model.num_timesteps, mean])
+        self.scored_refits = model.n_refits
+        self.finished = mean >= self.target or model.expert_samples >= self.max_expert_samples
+
+    def _on_rollout_start(self) -> None:
+        self.score()
+
+    def _on_step(self) -> bool:
+        return not self.finished
+
+
+def result_of(curve: list[list[float]], target: float) -> dict[str, Any]:
+    """``reached``, and the samples at the first score >= ``target`` (``None`` when never)."""
+    first = next((point for point in curve if point[2] >= target), None)
+    return {
+        "reached": first is not None,
+        "expert_samples": None if first is None else int(first[0]),
+        "total_samples": None if first is None else int(first[1]),
+        "curve": curve,
+    }
+
+
+def our_cartpole(
+    seeds: Sequence[int],
+    algorithms: Sequence[str] = OUR_ALGORITHMS,
+    eval_seeds: Sequence[int] = EVAL_SEEDS,
+    target: float = TARGET_RETURN,
+    max_expert_samples: int = MAX_EXPERT_SAMPLES,
+    max_iterations: int = 50,
+    algorithm_kwargs: dict[str, Any] | None = None,
+) -> list[dict[str, Any]]:
+    """Our algorithms on :func:`cartpole_env`: expert samples until the learner alone reaches ``target``.
+
+    Each algorithm runs with its defaults (one expert demonstration first, as the paper gives
+    every algorithm; on CartPole that is 500 expert samples) in one ``learn()``; after every
+    refit the learner alone (greedy, on a bare CartPole-v1) plays one episode per evaluation
+    seed. ``keep_best=False`` only stops ``learn()`` from restoring the best validated iterate
+    at its end, so that the last iterate is the one scored; the iterates are the same. About
+    1-3 s per algorithm and seed on one core.
+
+    :param seeds: model seeds, one run per seed and algorithm
+    :param algorithms: ``--algo`` keys of :data:`~sb3_eil.algorithms.ALGOS`
+    :param eval_seeds: the evaluation episodes' seeds
+    :param target: the mean return that counts as reached
+    :param max_expert_samples: a run ends once it used this many without reaching ``target``
+    :param max_iterations: iterations after the demonstration, at most (a run whose learner never
+        asks for the expert again would otherwise not end)
+    :param algorithm_kwargs: constructor arguments for every algorithm, e.g. ``{"n_demo_episodes": 0}``
+        for a documented variant (the defaults otherwise)
+    :return: one record per run (:data:`RECORD_KEYS`, plus ``seconds``, ``settings``, ``versions``)
+    """
+    check_runs(seeds, algorithms, OUR_ALGORITHMS, eval_seeds)
+    evaluation_env = gym.make("CartPole-v1")
+    records = []
+    for seed in seeds:
+        for key in algorithms:
+            start = time.perf_counter()
+            model = ALGOS[key]("MlpPolicy", cartpole_env(), seed=seed, keep_best=False, **(algorithm_kwargs or {}))
+
+            def mean_return(model: InterventionAlgorithm = model) -> float:
+                episodes = run_episodes(evaluation_env, model_policy(model), eval_seeds)
+                return float(np.mean([episode.total_reward for episode in episodes]))
+
+            callback = ScoreEachIteration(mean_return, target, max_expert_samples)
+            model.learn(n_iterations=max_iterations, callback=callback)
+            callback.score()  # the last refit, when the iterations ran out
+            records.append(
+                {
+                    "algorithm": key,
+                    "library": "sb3-eil",
+                    "seed": int(seed),
+                    **result_of(callback.curve, target),
+                    "seconds": time.perf_counter() - start,
+                    "settings": {"max_iterations": max_iterations, **(algorithm_kwargs or {})},
+                    "versions": {"sb3-eil": __version__, **{name: version(name) for name in VERSIONED}},
+                }
+            )
+    evaluation_env.close()
+    return records
+
+
+def check_runs(
+    seeds: Sequence[int], algorithms: Sequence[str], known: tuple[str, ...], eval_seeds: Sequence[int]
+) -> None:
+    """At least one seed, one algorithm and one evaluation seed; only ``known`` algorithms."""
+    if not len(seeds) or not len(algorithms) or not len(eval_seeds):
+        raise ValueError(
+            f"seeds={list(seeds)}, algorithms={list(algorithms)} and eval_seeds={list(eval_seeds)} "
+            "each need at least one entry"
+        )
+    for key in algorithms:
+        check_choice(key, "algorithm", known)
+
+
+# -- the imitation side -----------------------------------------------------------------------------
+def peer_command(
+    python: Path,
+    out: Path,
+    seeds: Sequence[int],
+    algorithms: Sequence[str] = PEER_ALGORITHMS,
+    eval_seeds: Sequence[int] = EVAL_SEEDS,
+    target: float = TARGET_RETURN,
+    max_expert_samples: int = MAX_EXPERT_SAMPLES,
+) -> list[str]:
+    """The command that runs ``peer_imitation_script.py`` in the peer's venv.
+
+    ``-I`` (isolated): our ``PYTHONPATH`` and user site-packages stay out of the other venv.
+
+    :param python: the peer venv's interpreter
+    :param out: the JSON-lines file the script appends its runs to
+    """
+    return [
+        str(python), "-I", str(SCRIPT), "--out", str(out),
+        "--seeds", *map(str, seeds), "--algorithms", *algorithms, "--eval-seeds", *map(str, eval_seeds),
+        "--target", str(target), "--max-expert-samples", str(max_expert_samples),
+    ]  # fmt: skip
+
+
+def parse_peer_lines(text: str) -> list[dict[str, Any]]:
+    """The runs of the script's JSON-lines output (blank lines skipped).
+
+    :raises ValueError: naming the line that is not a JSON object, or the keys it lacks
+    """
+    records = []
+    for number, line in enumerate(text.splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError as error:
+            raise ValueError(f"line {number} of the peer's output is not JSON ({error}): {line[:200]!r}") from None
+        if not isinstance(record, dict):
+            raise ValueError(f"line {number} of the peer's output is not a JSON object: {line[:200]!r}")
+        missing = [key for key in RECORD_KEYS if key not in record]
+        if missing:
+            raise ValueError(f"line {number} of the peer's output lacks {', '.join(missing)}: {line[:200]!r}")
+        records.append(record)
+    return records
+
+
+def run_imitation_peer(
+    seeds: Sequence[int],
+    algorithms: Sequence[str] = PEER_ALGORITHMS,
+    eval_seeds: Sequence[int] = EVAL_SEEDS,
+    target: float = TARGET_RETURN,
+    max_expert_samples: int = MAX_EXPERT_SAMPLES,
+    cache_dir: str | os.PathLike[str] | None = None,
+) -> list[dict[str, Any]]:
+    """imitation's DAgger and BC on CartPole with our expert, in its own venv (built once).
+
+    DAgger: rounds of >= 200 env steps (every step expert-labelled), 4 BC epochs per round on
+    all data so far, scored after every round; BC: from the first ``k`` expert transitions,
+    ``k`` = 250, 500, 1000, ... 5000, 2000 batches each (``peer_imitation_script.py``). About 20 s
+    per seed for both on one core (BC's grid is most of it), plus the venv's first build
+    (about 1.5 min, 1.7 GB).
+
+    :param seeds: one run per seed and algorithm
+    :param algorithms: ``"dagger"`` and/or ``"bc"``
+    :param eval_seeds: the evaluation episodes' seeds (those of :func:`our_cartpole`)
+    :param target: the mean return that counts as reached
+    :param max_expert_samples: a run ends once it used this many without reaching ``target``
+    :param cache_dir: the peer venv's folder (default ``~/.cache/sb3_eil/imitation-venv``)
+    :return: one record per run, as :func:`our_cartpole`'s
+    :raises RuntimeError: when the venv cannot be built or the script fails (with its output's tail)
+    """
+    check_runs(seeds, algorithms, PEER_ALGORITHMS, eval_seeds)
+    python = venv_python(ensure_imitation_venv(cache_dir))
+    with tempfile.TemporaryDirectory() as folder:
+        out = Path(folder) / "runs.jsonl"
+        command = peer_command(python, out, seeds, algorithms, eval_seeds, target, max_expert_samples)
+        # one thread each for torch's pools: two shared cores
+        result = subprocess.run(command, capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+        if result.returncode != 0:
+            tail = "\n".join((result.stdout + result.stderr).splitlines()[-ERROR_TAIL_LINES:])
+            raise RuntimeError(
+                f"the imitation peer failed (exit code {result.returncode}):\n  {' '.join(command)}\n"
+                f"--- last lines of its output ---\n{tail}\n---\n"
+                f"Try: run that command by hand; if imports fail, delete {python.parents[1]} to rebuild the venv."
+            )
+        return parse_peer_lines(out.read_text()) if out.exists() else []
+
+
+# -- the report -------------------------------------------------------------------------------------
+def peer_table(ours: Sequence[dict[str, Any]], theirs: Sequence[dict[str, Any]]) -> str:
+    """A markdown table of expert samples to the target, one row per algorithm and library.
+
+    The median counts a seed that never reached the target as infinitely many samples, so it
+    says "not reached" when half the seeds or more did not; the range is over the seeds that did.
+
+    :param ours: :func:`our_cartpole`'s records
+    :param theirs: :func:`run_imitation_peer`'s records
+    """
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for record in [*ours, *theirs]:
+        groups.setdefault((record["algorithm"], record["library"]), []).append(record)
+    lines = [
+        "| algorithm | library | median expert samples | range | seeds reached |",
+        "|---|---|---|---|---|",
+    ]
+    for (key, library), records in groups.items():
+        reached = sorted(r["expert_samples"] for r in records if r["reached"])
+        median = float(np.median(reached + [math.inf] * (len(records) - len(reached))))
+        name = ALGOS[key].__name__ if key in ALGOS else key
+        lines.append(
+            f"| {name} | {library} | {'not reached' if math.isinf(median) else f'{median:g}'} "
+            f"| {f'{reached[0]}-{reached[-1]}' if reached else '-'} | {len(reached)}/{len(records)} |"
+        )
+    return "\n".join(lines)
