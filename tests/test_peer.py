@@ -66,6 +66,14 @@ def test_a_complete_venv_is_reused_without_running_anything(tmp_path, monkeypatc
     assert peer.ensure_imitation_venv(tmp_path) == tmp_path
 
 
+def test_a_folder_that_is_not_a_venv_is_never_emptied(tmp_path, monkeypatch):
+    (tmp_path / "notes.txt").write_text("mine")
+    monkeypatch.setattr(subprocess, "run", lambda *a, **k: pytest.fail(f"ran {a}"))
+    with pytest.raises(ValueError, match=f"cache_dir {tmp_path} is not empty and not a venv: pass a new or empty"):
+        peer.ensure_imitation_venv(tmp_path)
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
 def test_a_failed_pip_install_says_what_failed_and_what_to_try(tmp_path, monkeypatch):
     commands = []
 

@@ -26,7 +26,7 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_eil import __version__
+import sb3_eil
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.common.base import InterventionAlgorithm
 from sb3_eil.common.checks import check_choice
@@ -54,7 +54,8 @@ def venv_python(venv: Path) -> Path:
 
 
 def pip_install_command(python: Path) -> list[str]:
-    """The command that installs the peer's requirements with ``python``'s pip (torch named first).
+    """The command that installs the peer's requirements with ``python``'s pip (torch named first;
+    ``-I``: our ``PYTHONPATH`` cannot make pip think something is installed already).
 
     :param python: the peer venv's interpreter
     """
@@ -86,11 +87,17 @@ def ensure_imitation_venv(cache_dir: str | os.PathLike[str] | None = None) -> Pa
     :return: the venv's folder
     :raises RuntimeError: when creating the venv or installing into it fails, with the tail of
         the output and what to try
+    :raises ValueError: when ``cache_dir`` holds something other than a venv (it would be emptied)
     """
     venv = Path(cache_dir).expanduser() if cache_dir is not None else DEFAULT_CACHE_DIR
     marker = venv / MARKER
     if marker.is_file() and venv_python(venv).is_file():
         return venv
+    if venv.exists() and any(venv.iterdir()) and not (venv / "pyvenv.cfg").is_file():
+        # ``venv --clear`` empties the folder: never one that holds something else
+        raise ValueError(
+            f"cache_dir {venv} is not empty and not a venv: pass a new or empty folder for the peer's venv"
+        )
     venv.parent.mkdir(parents=True, exist_ok=True)
     _run_or_explain([sys.executable, "-m", "venv", "--clear", str(venv)], "creating the venv", venv)
     python = venv_python(venv)
@@ -198,7 +205,7 @@ def our_cartpole(
     refit the learner alone (greedy, on a bare CartPole-v1) plays one episode per evaluation
     seed. ``keep_best=False`` only stops ``learn()`` from restoring the best validated iterate
     at its end, so that the last iterate is the one scored; the iterates are the same. About
-    1-3 s per algorithm and seed on one core.
+    1-5 s per algorithm and seed on one core (all four on 5 seeds: 30 s).
 
     :param seeds: model seeds, one run per seed and algorithm
     :param algorithms: ``--algo`` keys of :data:`~sb3_eil.algorithms.ALGOS`
@@ -234,7 +241,7 @@ def our_cartpole(
                     **result_of(callback.curve, target),
                     "seconds": time.perf_counter() - start,
                     "settings": {"max_iterations": max_iterations, **(algorithm_kwargs or {})},
-                    "versions": {"sb3-eil": __version__, **{name: version(name) for name in VERSIONED}},
+                    "versions": {"sb3-eil": sb3_eil.__version__, **{name: version(name) for name in VERSIONED}},
                 }
             )
     evaluation_env.close()
@@ -339,7 +346,7 @@ def run_imitation_peer(
                 f"--- last lines of its output ---\n{tail}\n---\n"
                 f"Try: run that command by hand; if imports fail, delete {python.parents[1]} to rebuild the venv."
             )
-        return parse_peer_lines(out.read_text()) if out.exists() else []
+        return parse_peer_lines(out.read_text())
 
 
 # -- the report -------------------------------------------------------------------------------------
