@@ -11,6 +11,7 @@ import gymnasium as gym
 #: The motion-primitive driving tasks: env id -> entry point.
 DRIVING_ENVS = {
     "sb3_eil/Hallway-v0": "sb3_eil.envs.driving:HallwayEnv",
+    "sb3_eil/HallwayHard-v0": "sb3_eil.envs.driving:HallwayHardEnv",
     "sb3_eil/RightTurn-v0": "sb3_eil.envs.driving:RightTurnEnv",
     "sb3_eil/Track-v0": "sb3_eil.envs.driving:TrackEnv",
 }

@@ -1,4 +1,4 @@
-"""Motion-primitive driving (the paper's MuSHR setup, section 5.1): Hallway, RightTurn, Track.
+"""Motion-primitive driving (the paper's MuSHR setup, section 5.1): Hallway, HallwayHard, RightTurn, Track.
 
 ``gymnasium.make("sb3_eil/RightTurn-v0", config={...})`` builds a task; ``make_expert`` gives its
 default expert, a :class:`~sb3_eil.experts.LinearExpert` over the same features as the learner.
@@ -15,7 +15,7 @@ from gymnasium import spaces
 
 from sb3_eil.envs import DRIVING_ENVS  # noqa: F401  (the ids, registered by the package; read by the benchmarks)
 from sb3_eil.envs.primitives import build_library
-from sb3_eil.envs.scenarios import HALLWAY, RIGHT_TURN, TRACK, DrivingMap
+from sb3_eil.envs.scenarios import HALLWAY, HALLWAY_HARD, RIGHT_TURN, TRACK, DrivingMap
 from sb3_eil.experts.base import LinearExpert
 
 #: Column names of the feature matrix, in order.
@@ -26,6 +26,15 @@ EXPERT_THETA = (10.0, 0.2, 2.0, 1.0, -2.0)
 
 #: The simulated expert's takeover threshold ``B_E`` on ``theta_E . f(s, a_learner)``.
 EXPERT_THRESHOLD = 0.0
+
+#: The paper's "very bad initial parameters, the same for every algorithm" (section 5.1):
+#: ``-theta_E / |theta_E|``, which prefers everything the expert avoids (walls and obstacles,
+#: their proximity, curvature, leaving the path), so the learner alone drives into a wall within
+#: 4-8 steps on every seed of every driving task. Unit norm, because the greedy action does not
+#: depend on the scale while the refit moves each weight by about ``learning_rate`` per gradient
+#: step (about 1.0 per default refit): at the expert's norm (10.4) the first nine refits would
+#: go to undoing the start whatever the data says (docs/tasks.md has the measurements).
+BAD_THETA: tuple[float, ...] = tuple(-w / math.hypot(*EXPERT_THETA) for w in EXPERT_THETA)
 
 
 class PrimitiveDrivingEnv(gym.Env):
@@ -334,6 +343,20 @@ class PrimitiveDrivingEnv(gym.Env):
 
 class HallwayEnv(PrimitiveDrivingEnv):
     """``sb3_eil/Hallway-v0``: a straight 1.6 m corridor, 12 m of path (about 60 steps); repetitive."""
+
+
+class HallwayHardEnv(PrimitiveDrivingEnv):
+    """``sb3_eil/HallwayHard-v0``: a long straight 2.4 m corridor whose 12.5 m reference path runs
+    through the edge of an obstacle (the paper's Fig. 4: the path may pass through obstacles).
+
+    Repetitive, so the key states (the box ahead, about a quarter of the ~63 steps) are rare; a
+    pure path follower hits the box. Success is reaching the end of the path, as on the other
+    tasks; ``max_steps`` stays 70 (the paper's short iterations).
+    """
+
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        return {**super().default_config(), **HALLWAY_HARD}
 
 
 class RightTurnEnv(PrimitiveDrivingEnv):

@@ -5,10 +5,12 @@ it (``obstacles``), and a reference path of waypoints (``path``, ``closed_path``
 all in metres. :class:`DrivingMap` rasterises it once into an occupancy grid and the distance
 fields the features and the collision check look up.
 
-The three scenarios follow the paper's Fig. 4 with 1.6 m wide corridors: a straight hallway, a
-sharp right turn whose reference path cuts the tip of the inner corner by 0.14 m (a pure path
-follower hits it, while the distance-to-path feature barely notices the difference), and a
-rectangular lap with four such corners.
+The first three scenarios follow the paper's Fig. 4 with 1.6 m wide corridors: a straight
+hallway, a sharp right turn whose reference path cuts the tip of the inner corner by 0.14 m (a
+pure path follower hits it, while the distance-to-path feature barely notices the difference),
+and a rectangular lap with four such corners. The fourth, the hard hallway, is the paper's
+hallway with its Fig. 4 remark taken literally ("the reference path may ... pass through
+obstacles"): a long straight corridor whose path runs through the edge of one obstacle.
 """
 
 from __future__ import annotations
@@ -24,6 +26,17 @@ HALLWAY: dict[str, Any] = {
     "free": [[-1.0, -0.8, 16.5, 0.8]],
     "obstacles": [],
     "path": [[0.0, 0.0], [12.0, 0.0]],
+    "closed_path": False,
+}
+
+#: A straight 2.4 m corridor (y in [-1.2, 1.2], room to pass an obstacle) with a 12.5 m reference path
+#: along its centre that runs 0.15 m deep through the edge of one box, x in [7.0, 7.4], y in
+#: [-0.15, 0.6]: about 63 steps of which the quarter that see the box are the key states (a
+#: pure path follower hits it; the way round is the 1.05 m gap below it).
+HALLWAY_HARD: dict[str, Any] = {
+    "free": [[-1.0, -1.2, 16.5, 1.2]],
+    "obstacles": [[7.0, -0.15, 7.4, 0.6]],
+    "path": [[0.0, 0.0], [12.5, 0.0]],
     "closed_path": False,
 }
 

@@ -51,6 +51,7 @@ _KINEMATICS_VIEW = "sb3_eil.envs.highway:kinematics_observation"
 #: those added by :func:`register_expert`.
 _EXPERTS: dict[str, DefaultExpert] = {
     "sb3_eil/Hallway-v0": _DRIVING,
+    "sb3_eil/HallwayHard-v0": _DRIVING,
     "sb3_eil/RightTurn-v0": _DRIVING,
     "sb3_eil/Track-v0": _DRIVING,
     "sb3_eil/CounterExample-v0": DefaultExpert("sb3_eil.envs.counter_example:counter_example_expert"),
