@@ -7,6 +7,7 @@ The DQN experts (torch, SB3) are imported on first access of ``DQNExpert`` or
 from typing import TYPE_CHECKING
 
 from sb3_eil.experts.base import CallableExpert, Expert, LinearExpert, PolicyExpert, masked_argmin
+from sb3_eil.experts.human_like import HumanLikeExpert, human_like_gate
 from sb3_eil.experts.registry import known_experts, make_expert, register_expert
 from sb3_eil.lazy import lazy_attributes
 
@@ -19,8 +20,10 @@ __all__ = [
     "DQNExpert",
     "Expert",
     "ExpertFeaturesExtractor",
+    "HumanLikeExpert",
     "LinearExpert",
     "PolicyExpert",
+    "human_like_gate",
     "known_experts",
     "make_expert",
     "masked_argmin",
