@@ -94,7 +94,7 @@ def expert_report(n_seeds: int) -> None:
     for env_id in DRIVING_ENVS:
         expert_alone(env_id, n_seeds)
         env = gym.make(env_id)
-        gated_env = InterventionWrapper(gym.make(env_id), make_expert(env_id))
+        gated_env = InterventionWrapper(gym.make(env_id), make_expert(env_id), mode="gated")
         for name, policies in learners.items():
             alone = [episode_infos(env, policy, seed) for policy in policies for seed in range(n_seeds)]
             gated = [episode_infos(gated_env, policy, seed) for policy in policies for seed in range(n_seeds)]

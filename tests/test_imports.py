@@ -32,6 +32,7 @@ SB3_EIL_IDS = [
     "sb3_eil/CarRacingSteer-v0",
     "sb3_eil/CounterExample-v0",
     "sb3_eil/Hallway-v0",
+    "sb3_eil/HallwayHard-v0",
     "sb3_eil/HighwayKinematics-v0",
     "sb3_eil/HighwayPixels-v0",
     "sb3_eil/RightTurn-v0",

@@ -201,3 +201,9 @@ def test_cartpole_expert_rescue_is_not_scored():
     bare.seed(0)
     alone, _ = evaluate_policy(model, bare, n_eval_episodes=3)
     assert with_env == alone
+
+
+def test_initial_parameters_are_copied_never_trained_in_place():
+    start = np.full(5, 0.5, dtype=np.float32)
+    EIL("sb3_eil/RightTurn-v0", initial_parameters=start, seed=0).learn(n_iterations=1)
+    assert start.tolist() == [0.5] * 5  # a second model given the same array starts from it too

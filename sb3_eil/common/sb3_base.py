@@ -134,7 +134,8 @@ class SB3Base(OffPolicyAlgorithm):
         if isinstance(weights, dict):
             self.policy.load_state_dict(weights)
             return
-        vector = th.as_tensor(np.asarray(weights, dtype=np.float32).ravel(), device=self.device)
+        # a copy: the parameters become views of this vector, and the user's array must not change
+        vector = th.tensor(np.asarray(weights, dtype=np.float32).ravel(), device=self.device)
         n = sum(p.numel() for p in self.trainable_parameters())
         if vector.numel() != n:
             raise ValueError(f"initial_parameters has {vector.numel()} values, the policy has {n} trainable parameters")
