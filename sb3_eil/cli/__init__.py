@@ -12,6 +12,8 @@
   :mod:`sb3_eil.cli.experiment` runs it;
 - ``sb3-eil enjoy`` (or ``eval``) runs a trained learner alone and counts the takeovers it would
   get (:mod:`sb3_eil.cli.enjoy`);
+- ``sb3-eil benchmark`` runs the paper's experiments as a resumable grid (a process pool, or a
+  Ray cluster with ``--ray``) and writes a report with plots (:mod:`sb3_eil.cli.benchmark`);
 - ``sb3-eil train-expert ARGS`` forwards to :func:`sb3_eil.cli.train_expert.main` (it needs the
   ``zoo`` extra; nothing else here does).
 
@@ -20,7 +22,7 @@ otherwise: the policies are small, and with a thread per core a busy second core
 several times. Usage errors and bad configs end with a one-line message and exit status 2.
 
 Each subcommand is a parser builder in :data:`PARSERS` (its module's ``add_parser``) and a
-function in :data:`COMMANDS`; more (``benchmark``, ``teleop``) plug in the same way.
+function in :data:`COMMANDS`; more (``teleop``) plug in the same way.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from typing import Any
 import torch as th
 
 import sb3_eil
-from sb3_eil.cli import demo, enjoy, train, train_expert
+from sb3_eil.cli import benchmark, demo, enjoy, train, train_expert
 from sb3_eil.cli.experiment import INTERRUPTED
 from sb3_eil.cli.parsing import Parser
 from sb3_eil.config import ConfigError
@@ -43,6 +45,7 @@ PARSERS: tuple[Callable[[Any], None], ...] = (
     train.add_parser,
     enjoy.add_parser,
     train_expert.add_parser,
+    benchmark.add_parser,
 )
 #: subcommand -> what runs it (``train-expert`` forwards its raw arguments instead)
 COMMANDS: dict[str, Callable[[argparse.Namespace], Any]] = {
@@ -50,6 +53,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], Any]] = {
     "train": train.train,
     "enjoy": enjoy.enjoy,
     "eval": enjoy.enjoy,
+    "benchmark": benchmark.run,
 }
 
 

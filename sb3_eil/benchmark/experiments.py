@@ -1,0 +1,269 @@
+"""The experiments of the report (issue 12, section 3): each a named list of runs.
+
+Each experiment is a function ``(seeds) -> list[RunSpec]`` (``seeds``: how many, default the
+experiment's own: 10 on the motion-primitive tasks, 5 on CarRacing and highway); its docstring
+says what it reproduces. Experiments share runs: a run is identified by its key, so the paper
+preset's EIL and HG-DAgger runs of Fig. 5 are also the ablations' baselines, run once. The
+sizes fit the full report (every experiment but ``quick``) in about 90 minutes on 2 cores; see
+docs/benchmarks.md for the measured times.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from sb3_eil.algorithms import ALGOS
+from sb3_eil.benchmark.runs import RunSpec
+
+HALLWAY_HARD, RIGHT_TURN = "sb3_eil/HallwayHard-v0", "sb3_eil/RightTurn-v0"
+CAR_RACING, HIGHWAY = "sb3_eil/CarRacingSteer-v0", "sb3_eil/HighwayKinematics-v0"
+COUNTER_EXAMPLE = "sb3_eil/CounterExample-v0"
+#: The tasks of Fig. 5 and of the ablations.
+MOTION_TASKS = (HALLWAY_HARD, RIGHT_TURN)
+ALL_ALGORITHMS = tuple(ALGOS)
+PAIR = ("eil", "hg_dagger")
+#: Seeds on the motion-primitive tasks and on CarRacing / highway (the issue's numbers).
+MOTION_SEEDS, DQN_SEEDS = 10, 5
+#: Iterations after the demonstration (the paper's Table 2: 24 iterations of 70 steps).
+ITERATIONS = 24
+#: Learner-alone episodes per evaluation on the motion-primitive tasks.
+EVAL_EPISODES = 10
+#: Fig. 6: the B_E values (the paper's -1..1 scale) and the step budget.
+B_E_SWEEP = (-1.0, -0.75, -0.5, -0.25, 0.0, 0.25, 0.5, 0.75, 1.0)
+FIG6_STEPS = 200
+#: Fig. 8: CarRacing episodes end after this many learner steps (``max_episode_steps``; the
+#: registered limit is 950 after the zoom-in): a 5-seed grid of the four algorithms fits the
+#: time budget, and 250 steps (about 5 s of driving) already contain the first curves.
+CAR_RACING_STEPS = 250
+#: Fig. 8: iterations on CarRacing (episodes of up to 250 steps) and highway (up to 30 steps).
+FIG8_ITERATIONS = {CAR_RACING: 12, HIGHWAY: 24}
+#: Fig. 8: the learner is scored every this many iterations, on this many episodes.
+FIG8_EVAL_EVERY, FIG8_EVAL_EPISODES = 4, 3
+#: Inconsistency: gate setting -> increasing levels (``NoisyGate``'s miss and false-alarm
+#: probabilities per step, its threshold jitter on the B_E scale; ``DelayedGate``'s delay in steps).
+INCONSISTENCY: dict[str, tuple[float, ...]] = {
+    "gate.p_miss": (0.2, 0.5, 0.8),
+    "gate.p_false": (0.02, 0.05, 0.1),
+    "gate.jitter_b_e": (0.1, 0.25, 0.5),
+    "gate.delay": (2, 4, 8),
+}
+#: Appendix B: iterations from the trap.
+APPENDIX_B_ITERATIONS = 10
+#: Learn on the driving features without the constant bias (column 4).
+NO_BIAS = {"policy_kwargs": {"features_extractor_kwargs": {"columns": [0, 1, 2, 3]}}}
+
+Overrides = dict[str, Any]
+#: One factor at a time from the paper preset: factor -> (the baseline's value, the algorithms
+#: it applies to, ``(label, overrides)`` of each other value).
+ABLATIONS: dict[str, tuple[str, tuple[str, ...], tuple[tuple[str, Overrides], ...]]] = {
+    "lam": ("1", ("eil",), (("0", {"lam": 0.0}), ("0.1/63", {"lam": 0.1 / 63}), ("10", {"lam": 10.0}))),
+    "ranking_reduction": ("sum", PAIR, (("mean", {"ranking_reduction": "mean"}),)),
+    "bias feature": ("on", PAIR, (("off", NO_BIAS),)),
+    "alpha_l": ("15 steps", ("eil",), (("0.25 of the segment", {"alpha_l": 0.25}),)),
+    "margin": ("1", PAIR, (("0.1", {"margin": 0.1}), ("10", {"margin": 10.0}))),
+    "label_failures": ("on", ("eil",), (("off", {"label_failures": False}),)),
+    "refit": (
+        "warm start (FTL, 100 gradient steps)",
+        PAIR,
+        (
+            ("FTL from the initial weights (reinit=True)", {"reinit": True}),
+            ("online gradient descent (aggregate=False)", {"aggregate": False}),
+            # 100 gradient steps after each of ~1,600 steps would take minutes a run
+            ("fully online (online=True, gradient_steps=10)", {"online": True, "gradient_steps": 10}),
+        ),
+    ),
+    # the default threshold (0.0) is B_E = -0.91 on RightTurn and -0.69 on HallwayHard: one step
+    # to each side of it on both tasks
+    "expert threshold": (
+        "the expert's default",
+        PAIR,
+        (("B_E = -1 (more aggressive)", {"gate.b_e": -1.0}), ("B_E = -0.5 (more passive)", {"gate.b_e": -0.5})),
+    ),
+}
+#: Beyond the paper: EIL variants its theory suggests make implicit feedback count.
+BEYOND: tuple[tuple[str, Overrides], ...] = (
+    ("no bias feature", NO_BIAS),
+    ("BAD label on the rejected proposal (label_rejected=True)", {"label_rejected": True}),
+    ("GOOD/BAD weighed by their counts (loss_mean='pooled')", {"loss_mean": "pooled"}),
+)
+
+
+def _seeds(seeds: int | None, default: int) -> range:
+    n = default if seeds is None else seeds
+    if n < 1:
+        raise ValueError(f"seeds={n}: at least one seed")
+    return range(n)
+
+
+def paper_run(algorithm: str, task: str, seed: int, overrides: Overrides | None = None, **spec: Any) -> RunSpec:
+    """A run in the paper preset for ``ITERATIONS`` iterations, scored alone after every refit."""
+    options = {"n_iterations": ITERATIONS, "eval_every": 1, "eval_episodes": EVAL_EPISODES, **spec}
+    return RunSpec(algorithm, task, "paper", seed, overrides=tuple((overrides or {}).items()), **options)
+
+
+def final_run(algorithm: str, task: str, seed: int, overrides: Overrides | None = None) -> RunSpec:
+    """A paper-preset run whose learner is scored alone only at the end (ablations, sweeps)."""
+    return paper_run(algorithm, task, seed, overrides, eval_every=0)
+
+
+def fig5(seeds: int | None = None) -> list[RunSpec]:
+    """Fig. 5: validation suboptimality against expert and total samples, the four algorithms on
+    HallwayHard and RightTurn in the paper preset, 24 iterations, scored alone after every refit."""
+    return [paper_run(a, t, s) for t in MOTION_TASKS for a in ALL_ALGORITHMS for s in _seeds(seeds, MOTION_SEEDS)]
+
+
+def table2(seeds: int | None = None) -> list[RunSpec]:
+    """Table 2: the four algorithms on RightTurn with the human-like expert (``human_like``
+    preset), 24 iterations of up to 70 steps: samples to a zero-collision policy, jerkiness and
+    obstacle proximity of the converged policy."""
+    return [
+        RunSpec(a, RIGHT_TURN, "human_like", s, ITERATIONS, eval_every=1, eval_episodes=EVAL_EPISODES)
+        for a in ALL_ALGORITHMS
+        for s in _seeds(seeds, MOTION_SEEDS)
+    ]
+
+
+def fig6(seeds: int | None = None) -> list[RunSpec]:
+    """Fig. 6: suboptimality and expert samples after 200 env steps (the demonstration
+    included) on RightTurn, across the B_E sweep, for EIL, HG-DAgger and DAgger."""
+    return [
+        RunSpec(a, RIGHT_TURN, "paper", s, None, (("gate.b_e", b),), 0, EVAL_EPISODES, total_timesteps=FIG6_STEPS)
+        for b in B_E_SWEEP
+        for a in ("eil", "hg_dagger", "dagger")
+        for s in _seeds(seeds, MOTION_SEEDS)
+    ]
+
+
+def fig8(seeds: int | None = None) -> list[RunSpec]:
+    """Fig. 8: CarRacingSteer with its shipped DQN expert and the 27-parameter linear learner on
+    the expert's hidden features (episodes of ``CAR_RACING_STEPS`` steps), and highway
+    (``HighwayKinematics``) with its DQN expert and the same learner on its 256 features; the
+    four algorithms, 5 seeds, the learner scored every 4th iteration on 3 episodes."""
+    return [
+        RunSpec(
+            a,
+            task,
+            "paper",
+            s,
+            FIG8_ITERATIONS[task],
+            (("env.max_episode_steps", CAR_RACING_STEPS),) if task == CAR_RACING else (),
+            FIG8_EVAL_EVERY,
+            FIG8_EVAL_EPISODES,
+        )
+        for task in (CAR_RACING, HIGHWAY)
+        for a in ALL_ALGORITHMS
+        for s in _seeds(seeds, DQN_SEEDS)
+    ]
+
+
+def inconsistency(seeds: int | None = None) -> list[RunSpec]:
+    """Observation 4: an inconsistent expert on RightTurn: ``NoisyGate`` (missed takeovers,
+    false alarms, a threshold jittered per episode) and ``DelayedGate`` at increasing levels,
+    EIL and HG-DAgger, one factor at a time; level 0, the consistent expert, is Fig. 5's run."""
+    consistent = [paper_run(a, RIGHT_TURN, s) for a in PAIR for s in _seeds(seeds, MOTION_SEEDS)]
+    return consistent + [
+        final_run(a, RIGHT_TURN, s, {key: level})
+        for key, levels in INCONSISTENCY.items()
+        for level in levels
+        for a in PAIR
+        for s in _seeds(seeds, MOTION_SEEDS)
+    ]
+
+
+def appendix_b(seeds: int | None = None) -> list[RunSpec]:
+    """Appendix B: the counter-example, EIL against HG-DAgger from the trap (no demonstration),
+    scored alone after every refit."""
+    return [
+        paper_run(a, COUNTER_EXAMPLE, s, n_iterations=APPENDIX_B_ITERATIONS)
+        for a in PAIR
+        for s in _seeds(seeds, MOTION_SEEDS)
+    ]
+
+
+def ablation_runs(seeds: int | None = None) -> dict[str, list[tuple[str, RunSpec]]]:
+    """The runs of each ablation factor: factor -> ``(setting label, run)``, the baseline (Fig. 5's
+    paper-preset run) first."""
+    grid: dict[str, list[tuple[str, RunSpec]]] = {}
+    for factor, (baseline, algorithms, settings) in ABLATIONS.items():
+        rows = [
+            (baseline, paper_run(a, t, s))
+            for t in MOTION_TASKS
+            for a in algorithms
+            for s in _seeds(seeds, MOTION_SEEDS)
+        ]
+        rows += [
+            (label, final_run(a, t, s, overrides))
+            for label, overrides in settings
+            for t in MOTION_TASKS
+            for a in algorithms
+            for s in _seeds(seeds, MOTION_SEEDS)
+        ]
+        grid[factor] = rows
+    return grid
+
+
+def ablations(seeds: int | None = None) -> list[RunSpec]:
+    """Why EIL and HG-DAgger tie: one factor at a time from the paper preset on RightTurn and
+    HallwayHard (lam, the ranking term's reduction, the bias feature, alpha_l as steps or a
+    fraction, margin, failure labels, the refit, the expert threshold), EIL and HG-DAgger where
+    the factor applies to both."""
+    return [spec for rows in ablation_runs(seeds).values() for _, spec in rows]
+
+
+def beyond_runs(seeds: int | None = None) -> list[tuple[str, RunSpec]]:
+    """``(label, run)`` of :func:`beyond`, the paper-preset EIL and HG-DAgger runs first."""
+    names = {"eil": "EIL (paper preset)", "hg_dagger": "HG-DAgger (paper preset)"}
+    rows = [(names[a], paper_run(a, t, s)) for a in PAIR for t in MOTION_TASKS for s in _seeds(seeds, MOTION_SEEDS)]
+    rows += [
+        (f"EIL, {label}", final_run("eil", t, s, overrides))
+        for label, overrides in BEYOND
+        for t in MOTION_TASKS
+        for s in _seeds(seeds, MOTION_SEEDS)
+    ]
+    return rows
+
+
+def beyond(seeds: int | None = None) -> list[RunSpec]:
+    """Beyond the paper: the EIL variants its theory suggests should make implicit feedback count
+    (no bias feature, a BAD row for the learner's rejected proposal at each takeover, GOOD/BAD
+    weighed against the ranking term by their counts), on RightTurn and HallwayHard."""
+    return [spec for _, spec in beyond_runs(seeds)]
+
+
+def quick(seeds: int | None = None) -> list[RunSpec]:
+    """A tiny grid that exercises every code path of a run and of the report: EIL and HG-DAgger on
+    RightTurn in the paper preset, 2 seeds, 3 iterations, scored alone on 3 episodes."""
+    return [
+        RunSpec(a, RIGHT_TURN, "paper", s, 3, eval_every=1, eval_episodes=3) for a in PAIR for s in _seeds(seeds, 2)
+    ]
+
+
+#: experiment name -> its grid. ``all`` on the command line is every one but ``quick``.
+EXPERIMENTS: dict[str, Callable[[int | None], list[RunSpec]]] = {
+    "fig5": fig5,
+    "table2": table2,
+    "fig6": fig6,
+    "fig8": fig8,
+    "inconsistency": inconsistency,
+    "appendix_b": appendix_b,
+    "ablations": ablations,
+    "beyond": beyond,
+    "quick": quick,
+}
+FULL_REPORT = tuple(name for name in EXPERIMENTS if name != "quick")
+#: Peer comparisons ``--peer`` may name (the imitation library's DAgger and BC on CartPole,
+#: :mod:`sb3_eil.benchmark.peer`); the hook for wiring them into the command and the report.
+PEERS = ("imitation",)
+
+
+def grid(names: list[str] | tuple[str, ...], seeds: int | None = None) -> list[RunSpec]:
+    """The runs of the named experiments, in order (shared runs appear once per experiment).
+
+    :param names: keys of :data:`EXPERIMENTS`
+    :param seeds: seeds per experiment (default: each experiment's own)
+    """
+    unknown = [name for name in names if name not in EXPERIMENTS]
+    if unknown:
+        raise ValueError(f"unknown experiment(s) {', '.join(unknown)}: one of {', '.join(EXPERIMENTS)} or all")
+    return [spec for name in names for spec in EXPERIMENTS[name](seeds)]

@@ -1,0 +1,242 @@
+"""The conditions a benchmark run learns in: named presets, documented data, and the B_E scale.
+
+A preset maps ``(task, algorithm)`` to *settings*, a plain JSON-able dict that says everything a
+run builds (:func:`resolve` adds a run's overrides; :mod:`sb3_eil.benchmark.runs` builds it):
+
+- ``policy``: the policy alias, or ``None`` for the algorithm's default for the env;
+- ``algorithm``: the algorithm's keyword arguments (``features_extractor_class`` inside
+  ``policy_kwargs`` may be a ``"module:attr"`` name, resolved when the run is built);
+- ``expert``: ``"default"`` (the task's default expert, ``make_expert(task)``) or
+  ``"human_like"`` (``HumanLikeExpert`` around it);
+- ``demonstrator``: ``None`` (the acting expert demonstrates) or ``"default"`` (the task's
+  default expert demonstrates and makes ``D_T``: algorithms' ``demonstrator=``);
+- ``gate``: :data:`GATE_DEFAULTS` overridden: the ``ThresholdGate``'s ``threshold`` (``None``:
+  the expert's ``default_threshold``) or ``b_e`` (the paper's -1..1 scale, :func:`threshold_for`),
+  a reaction ``delay`` (``DelayedGate``), ``min_steps`` of a takeover (``MinTakeoverGate``), and
+  ``NoisyGate``'s ``p_miss``, ``p_false`` and ``jitter_b_e`` (the threshold's per-episode
+  jitter, a standard deviation on the B_E scale);
+- ``env``: ``gym.make`` keyword arguments (e.g. ``max_episode_steps``).
+
+Every preset is a function below; its docstring says what it reproduces (the report prints it).
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import inspect
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from sb3_eil.envs import DRIVING_ENVS
+
+#: The tasks whose default expert is a shipped DQN: the paper's section 5.3 learner (a linear
+#: head on the expert's hidden features) applies to them.
+DQN_TASKS = ("sb3_eil/CarRacingSteer-v0", "sb3_eil/HighwayKinematics-v0")
+COUNTER_EXAMPLE = "sb3_eil/CounterExample-v0"
+#: The counter-example's trap (docs/counter_example.md): ``Q(s0, L) = -1 < Q(s0, R) = 0``, so the
+#: learner walks into ``s1``, where the expert takes over.
+TRAP = [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+#: Features of the driving tasks (``sb3_eil.envs.driving.FEATURE_NAMES``): a vector of initial
+#: weights over all of them is restricted to the columns a learner sees (the bias ablation).
+N_DRIVING_FEATURES = 5
+#: The human-like expert's reaction delay and minimum takeover, in steps of 0.2 s: the gate of
+#: docs/experts.md's measurements (``human_like_gate(0.0, 2, 5)`` rescues every bad learner on RightTurn).
+HUMAN_DELAY, HUMAN_MIN_STEPS = 2, 5
+
+#: The gate of every run unless a preset or an override says otherwise: the expert's own threshold.
+GATE_DEFAULTS: dict[str, Any] = {
+    "threshold": None,
+    "b_e": None,
+    "delay": 0,
+    "min_steps": 1,
+    "p_miss": 0.0,
+    "p_false": 0.0,
+    "jitter_b_e": 0.0,
+}
+#: B_E = -1 and B_E = +1 are these quantiles of the default expert's cost over ``D_T``.
+B_E_QUANTILES = (0.05, 0.95)
+
+Settings = dict[str, Any]
+
+
+def _base() -> Settings:
+    return {
+        "policy": None,
+        "algorithm": {},
+        "expert": "default",
+        "demonstrator": None,
+        "gate": dict(GATE_DEFAULTS),
+        "env": {},
+    }
+
+
+def default(task: str, algorithm: str) -> Settings:
+    """The library's defaults: the task's default expert and threshold gate, the algorithm's
+    defaults (random initial weights from the seed, one expert demonstration, warm-started
+    refits of 100 gradient steps, ``keep_best``), the env as registered. The reference point
+    every other preset departs from.
+    """
+    return _base()
+
+
+def paper(task: str, algorithm: str) -> Settings:
+    """The paper's section 5.1 conditions. On the driving tasks: "all algorithms are initialized
+    with the same set of (very bad) parameters" (``initial_parameters=BAD_THETA`` of
+    ``sb3_eil.envs.driving``, weights that drive into walls, the same for every algorithm and
+    seed) "and given one full example trajectory" (``n_demo_episodes=1``); each iteration is one
+    short episode "at roughly the same location" (50-70 steps, 10-15 m): the driving tasks'
+    defaults already do this (``max_steps`` 70, a start offset of up to 0.2 m sideways and 0.1 rad
+    in heading from the reset seed), so nothing is changed there. On CarRacing and highway
+    (section 5.3): the learner is the linear head on the DQN expert's hidden features
+    (``LinearPolicy`` with ``ExpertFeaturesExtractor``: 27 parameters on CarRacing), initialised
+    as the library does (the paper gives no initial weights there). On the counter-example
+    (Appendix B): both start in the trap with no demonstration, EIL with ``alpha_l = alpha_e = 1``.
+    """
+    settings = _base()
+    if task in DRIVING_ENVS:
+        from sb3_eil.envs.driving import BAD_THETA
+
+        settings["algorithm"] = {"initial_parameters": [float(w) for w in BAD_THETA], "n_demo_episodes": 1}
+    elif task in DQN_TASKS:
+        settings["policy"] = "LinearPolicy"
+        settings["algorithm"] = {
+            "policy_kwargs": {
+                "features_extractor_class": "sb3_eil.experts.features:ExpertFeaturesExtractor",
+                "features_extractor_kwargs": {"expert": task},
+            }
+        }
+    elif task == COUNTER_EXAMPLE:
+        alphas = {"alpha_l": 1, "alpha_e": 1} if algorithm == "eil" else {}
+        settings["algorithm"] = {"initial_parameters": list(TRAP), "n_demo_episodes": 0, **alphas}
+    else:
+        known = sorted([*DRIVING_ENVS, *DQN_TASKS, COUNTER_EXAMPLE])
+        raise ValueError(f"the paper preset has no conditions for {task!r}: it covers {', '.join(known)}")
+    return settings
+
+
+def human_like(task: str, algorithm: str) -> Settings:
+    """The regime of the paper's Table 2 (a human expert on the real car): the paper preset, but
+    the acting expert is ``HumanLikeExpert`` around the task's default expert (its judgement, the
+    default expert's cost; once in control, full lock toward the path where the walls allow: a
+    human's jerky recovery), its
+    takeovers come ``HUMAN_DELAY`` steps late (``DelayedGate``, a reaction time) and last at
+    least ``HUMAN_MIN_STEPS`` steps (``MinTakeoverGate``), around the task's threshold gate. The
+    demonstration and ``D_T`` stay the consistent default expert's (``demonstrator=``): every
+    algorithm gets the same example trajectory, and suboptimality is scored against a cost whose
+    argmin is the reference action. Driving tasks only.
+    """
+    if task not in DRIVING_ENVS:
+        raise ValueError(f"the human_like preset needs a driving task ({', '.join(DRIVING_ENVS)}), got {task!r}")
+    settings = paper(task, algorithm)
+    settings["expert"] = "human_like"
+    settings["demonstrator"] = "default"
+    settings["gate"].update(delay=HUMAN_DELAY, min_steps=HUMAN_MIN_STEPS)
+    return settings
+
+
+#: preset name -> ``(task, algorithm) -> settings``.
+PRESETS: dict[str, Callable[[str, str], Settings]] = {"default": default, "paper": paper, "human_like": human_like}
+
+
+def describe(name: str) -> str:
+    """The documentation of preset ``name`` (its docstring, one paragraph)."""
+    return " ".join(inspect.getdoc(PRESETS[name]).split())  # type: ignore[union-attr]  # every preset has one
+
+
+def resolve(task: str, algorithm: str, preset: str, overrides: tuple[tuple[str, Any], ...] = ()) -> Settings:
+    """The settings of a run: the preset's for ``(task, algorithm)``, then the overrides.
+
+    An override's key is a section (``policy``, ``expert``, ``demonstrator``), a ``gate.`` or
+    ``env.`` key, or else an algorithm keyword argument; a dict value is merged into a dict
+    setting (``policy_kwargs={"features_extractor_kwargs": {"columns": [0, 1, 2, 3]}}`` keeps the
+    preset's other policy keywords). Initial weights over the driving tasks' 5 features are
+    restricted to the feature columns the learner sees.
+
+    :param task: the env id
+    :param algorithm: a key of :data:`~sb3_eil.algorithms.ALGOS`
+    :param preset: a key of :data:`PRESETS`
+    :param overrides: ``(key, value)`` pairs
+    """
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}: one of {', '.join(PRESETS)}")
+    settings = PRESETS[preset](task, algorithm)
+    for key, value in overrides:
+        section, _, name = key.partition(".")
+        if name and section in ("gate", "env"):
+            if section == "gate" and name not in GATE_DEFAULTS:
+                raise ValueError(f"unknown gate setting {name!r}: one of {', '.join(GATE_DEFAULTS)}")
+            settings[section][name] = _merged(settings[section].get(name), value)
+        elif key in ("policy", "expert", "demonstrator"):
+            settings[key] = value
+        else:
+            settings["algorithm"][key] = _merged(settings["algorithm"].get(key), value)
+    algorithm_kwargs = settings["algorithm"]
+    columns = algorithm_kwargs.get("policy_kwargs", {}).get("features_extractor_kwargs", {}).get("columns")
+    initial = algorithm_kwargs.get("initial_parameters")
+    if columns is not None and isinstance(initial, list) and len(initial) == N_DRIVING_FEATURES:
+        algorithm_kwargs["initial_parameters"] = [initial[c] for c in columns]
+    return settings
+
+
+def _merged(old: Any, new: Any) -> Any:
+    if isinstance(old, dict) and isinstance(new, dict):
+        merged = copy.deepcopy(old)
+        for key, value in new.items():
+            merged[key] = _merged(merged.get(key), value)
+        return merged
+    return copy.deepcopy(new)
+
+
+# -- the B_E scale of Fig. 6 --------------------------------------------------------------------------
+@functools.cache
+def cost_quantiles(task: str) -> tuple[float, float]:
+    """The :data:`B_E_QUANTILES` of the task's default expert's cost ``Q_E(s, a)`` over every
+    available action ``a`` of every state ``s`` of its ``D_T`` (the validation set the algorithms
+    collect: the same seeded expert episodes). Cached per process.
+
+    :param task: an env id with a default expert that has a cost
+    """
+    from sb3_eil.common.base import InterventionAlgorithm
+    from sb3_eil.common.evaluation import collect_validation_set
+    from sb3_eil.common.seeds import VALIDATION_SEED
+    from sb3_eil.experts.registry import expert_view, make_env, make_expert
+
+    expert = make_expert(task)
+    if not expert.has_cost:
+        raise ValueError(f"{task!r}: its default expert has no cost, so there is no B_E scale")
+    # the algorithms' default D_T: that many seeded expert episodes
+    n_episodes = inspect.signature(InterventionAlgorithm.__init__).parameters["validation_set"].default
+    env = make_env(task)
+    try:
+        validation = collect_validation_set(env, expert, n_episodes, VALIDATION_SEED, expert_view(task))
+    finally:
+        env.close()
+    costs = validation.costs if validation.action_masks is None else validation.costs[validation.action_masks]
+    low, high = np.quantile(costs, B_E_QUANTILES)
+    return float(low), float(high)
+
+
+def threshold_for(task: str, b_e: float) -> float:
+    """The ``ThresholdGate`` threshold of ``B_E = b_e`` on the paper's -1..1 scale (Fig. 6).
+
+    Linear from the 5% quantile of the default expert's cost over all ``(s, a)`` of its ``D_T``
+    states (``b_e = -1``: aggressive, almost every action exceeds it, so the expert is almost
+    always in control) to the 95% quantile (``b_e = +1``: passive, it almost never takes over);
+    ``b_e = 0`` is their midpoint. Increasing in ``b_e``.
+
+    :param task: an env id with a default expert that has a cost
+    :param b_e: in ``[-1, 1]``
+    """
+    if not -1.0 <= b_e <= 1.0:
+        raise ValueError(f"b_e={b_e} is outside the paper's scale [-1, 1] (-1 aggressive, +1 passive)")
+    low, high = cost_quantiles(task)
+    return low + (b_e + 1.0) / 2.0 * (high - low)
+
+
+def b_e_scale(task: str) -> float:
+    """Cost units per unit of B_E (half the quantile range): converts ``jitter_b_e`` to a cost std."""
+    low, high = cost_quantiles(task)
+    return (high - low) / 2.0

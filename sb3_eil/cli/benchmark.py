@@ -1,0 +1,127 @@
+"""``sb3-eil benchmark``: the paper's experiments as a resumable grid of runs, then the report.
+
+``sb3-eil benchmark [--experiments NAME ...|all] [--quick] [--results DIR] [--report DIR]
+[--workers N] [--ray ADDRESS] [--seeds N]`` runs the grid (finished runs in ``--results`` are
+kept, never rerun) and writes ``report.md`` with its plots; ``sb3-eil benchmark report RESULTS``
+only rewrites the report of a results folder (:mod:`sb3_eil.benchmark`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+from pathlib import Path
+from typing import Any
+
+from sb3_eil.benchmark.experiments import EXPERIMENTS, FULL_REPORT, PEERS
+from sb3_eil.cli.parsing import add_num_threads, at_least
+from sb3_eil.config import ConfigError
+
+#: ``--results`` when none is given.
+DEFAULT_RESULTS = "benchmark_results"
+
+
+def experiments_of(args: argparse.Namespace) -> list[str]:
+    """The experiments to run: ``quick``, every one of the full report (``all``), or those named."""
+    if args.quick:
+        if args.experiments:
+            raise ConfigError("--quick runs the quick grid: leave out --experiments, or drop --quick")
+        return ["quick"]
+    names = args.experiments or ["all"]
+    return list(FULL_REPORT) if "all" in names else list(dict.fromkeys(names))
+
+
+def command_of(args: argparse.Namespace) -> str:
+    """The command line of a run with these arguments (the flags given, in canonical form)."""
+    words = ["sb3-eil", "benchmark"]
+    words += ["--quick"] if args.quick else ["--experiments", *(args.experiments or ["all"])]
+    for flag, value in (("--results", args.results), ("--report", args.report), ("--workers", args.workers)):
+        if value is not None and not (flag == "--results" and value == DEFAULT_RESULTS):
+            words += [flag, str(value)]
+    for flag, value in (("--ray", args.ray), ("--seeds", args.seeds)):
+        if value is not None:
+            words += [flag, str(value)]
+    return shlex.join(words)
+
+
+def run(args: argparse.Namespace) -> None:
+    """``sb3-eil benchmark`` with its parsed arguments (:func:`add_parser`).
+
+    :raises ConfigError: for arguments that do not fit together, or a results folder without runs
+    :raises SystemExit: (status 1) when runs failed, naming them, with the first one's traceback
+    """
+    # matplotlib and scipy only for this command, not for every sb3-eil command's start
+    from sb3_eil.benchmark.report import build_report
+    from sb3_eil.benchmark.suite import run_benchmark
+
+    if args.action == "report":
+        folder = Path(args.folder or args.results)
+        if not (folder / "runs").is_dir():
+            raise ConfigError(f"{folder} holds no benchmark results (no runs/ folder): run sb3-eil benchmark first")
+        print(f"wrote {build_report(folder, args.report)}")
+        return
+    if args.folder is not None:
+        raise ConfigError(f"unexpected {args.folder!r}: a folder follows 'report' only; use --results DIR")
+    if args.peer:
+        raise ConfigError(
+            f"--peer {args.peer[0]}: the peer comparison is not part of sb3-eil benchmark yet "
+            "(sb3_eil.benchmark.peer runs it on its own)"
+        )
+    outcome, report = run_benchmark(
+        experiments_of(args),
+        args.results,
+        args.report,
+        seeds=args.seeds,
+        workers=args.workers,
+        ray_address=args.ray,
+        command=command_of(args),
+        progress=not args.no_progress,
+    )
+    print(
+        f"{len(outcome.ran)} runs done, {len(outcome.skipped)} found done in {args.results}, "
+        f"{len(outcome.failed)} failed; wrote {report}"
+    )
+    if outcome.failed:
+        label, trace = next(iter(outcome.failed.items()))
+        raise SystemExit(
+            f"sb3-eil benchmark: {len(outcome.failed)} run(s) failed (rerun to retry only those): "
+            f"{', '.join(outcome.failed)}\nthe first, {label}:\n{trace}"
+        )
+
+
+def add_parser(commands: Any) -> None:
+    """Add ``benchmark`` and its flags to the subcommands of ``sb3-eil``.
+
+    :param commands: the ``sb3-eil`` parser's subparsers
+    """
+    parser = commands.add_parser(
+        "benchmark",
+        help="run the paper's experiments (resumable) and write a report with plots",
+        description="Run the paper's experiments as a grid of runs (finished runs are kept and never rerun), "
+        "then write report.md with its plots; 'benchmark report RESULTS' only rewrites the report.",
+    )
+    parser.add_argument(
+        "action", nargs="?", choices=("run", "report"), default="run", help="run the grid (default) or only report"
+    )
+    parser.add_argument("folder", nargs="?", default=None, help="report: the results folder (default: --results)")
+    parser.add_argument(
+        "--experiments",
+        nargs="+",
+        choices=[*EXPERIMENTS, "all"],
+        default=None,
+        metavar="NAME",
+        help=f"experiments to run: {', '.join(EXPERIMENTS)}, or all (default: all but quick)",
+    )
+    parser.add_argument("--quick", action="store_true", help="the quick grid and its report (under 2 minutes)")
+    parser.add_argument("--results", default=DEFAULT_RESULTS, help=f"results folder (default: {DEFAULT_RESULTS})")
+    parser.add_argument("--report", default=None, help="report folder (default: RESULTS/report)")
+    parser.add_argument("--workers", type=at_least(1), default=None, help="worker processes (default: CPU count)")
+    parser.add_argument(
+        "--ray", metavar="ADDRESS", default=None, help="run on this Ray cluster (pip install 'sb3-eil[ray]')"
+    )
+    parser.add_argument(
+        "--seeds", type=at_least(1), default=None, help="seeds per experiment (default: 10; 5 on CarRacing/highway)"
+    )
+    parser.add_argument("--peer", action="append", choices=PEERS, default=[], help="a peer library to compare with")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_num_threads(parser)
