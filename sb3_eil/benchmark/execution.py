@@ -171,13 +171,18 @@ def _run_in_pool(
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker) as pool:
         futures: dict[Future[dict[str, Any]], RunSpec] = {pool.submit(run, spec): spec for spec in pending}
-        while futures:
-            done, _ = wait(futures, return_when=FIRST_COMPLETED)
-            for future in done:
-                spec = futures.pop(future)
-                error = future.exception()
-                trace = "".join(traceback.format_exception(error)) if error is not None else None
-                finished(spec, None if error is not None else future.result(), trace)
+        try:
+            while futures:
+                done, _ = wait(futures, return_when=FIRST_COMPLETED)
+                for future in done:
+                    spec = futures.pop(future)
+                    error = future.exception()
+                    trace = "".join(traceback.format_exception(error)) if error is not None else None
+                    finished(spec, None if error is not None else future.result(), trace)
+        except BaseException:  # Ctrl-C: start no queued run (the pool's exit waits for running ones only)
+            for future in futures:
+                future.cancel()
+            raise
 
 
 def _run_on_ray(
