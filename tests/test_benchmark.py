@@ -73,6 +73,8 @@ def test_a_run_spec_refuses_what_cannot_run():
         RunSpec("eil", RIGHT_TURN, total_timesteps=200)
     with pytest.raises(ValueError, match="unknown preset 'papr'"):
         RunSpec("eil", RIGHT_TURN, "papr")
+    with pytest.raises(ValueError, match="override\\(s\\) lam given twice"):
+        RunSpec("eil", RIGHT_TURN, overrides=(("lam", 1.0), ("lam", 2.0)))
 
 
 # -- resumability --------------------------------------------------------------------------------------

@@ -130,7 +130,9 @@ def run_grid(
             outcome.skipped.append(spec.label())
         else:
             pending.append(spec)
-    bar = tqdm(total=len(pending), desc="benchmark runs", unit="run", disable=not progress or not pending)
+    if not pending:
+        return outcome
+    bar = tqdm(total=len(pending), desc="benchmark runs", unit="run", disable=not progress)
 
     def finished(spec: RunSpec, result: dict[str, Any] | None, error: str | None) -> None:
         if result is not None:
@@ -143,8 +145,7 @@ def run_grid(
 
     try:
         if ray_address is not None:
-            if pending:
-                _run_on_ray(pending, ray_address, run, finished)
+            _run_on_ray(pending, ray_address, run, finished)
         elif (workers or os.cpu_count() or 1) <= 1:
             for spec in pending:
                 try:
@@ -154,7 +155,7 @@ def run_grid(
                 else:
                     finished(spec, result, None)
         else:
-            _run_in_pool(pending, workers or os.cpu_count() or 1, run, finished)
+            _run_in_pool(pending, min(workers or os.cpu_count() or 1, len(pending)), run, finished)
     finally:
         bar.close()
         if outcome.ran:

@@ -143,7 +143,7 @@ PRESETS: dict[str, Callable[[str, str], Settings]] = {"default": default, "paper
 
 def describe(name: str) -> str:
     """The documentation of preset ``name`` (its docstring, one paragraph)."""
-    return " ".join(inspect.getdoc(PRESETS[name]).split())  # type: ignore[union-attr]  # every preset has one
+    return " ".join((inspect.getdoc(PRESETS[name]) or "").split())
 
 
 def resolve(task: str, algorithm: str, preset: str, overrides: tuple[tuple[str, Any], ...] = ()) -> Settings:

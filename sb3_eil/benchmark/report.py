@@ -126,6 +126,8 @@ def normalised_area(result: Result, x: str, x_max: float) -> float:
     """The mean suboptimality over the first ``x_max`` samples: the area under the step curve
     (each iterate's suboptimality holds from the samples it was fitted on until the next one's)
     from 0 to ``x_max``, divided by ``x_max``."""
+    if x_max <= 0:
+        return math.nan
     points = [(float(r[x]), float(r["suboptimality"])) for r in records(result)]
     area = 0.0
     for (x0, y), (x1, _) in zip(points, [*points[1:], (math.inf, 0.0)], strict=True):
@@ -400,8 +402,9 @@ def section_fig8(found: Found, context: Context) -> list[str]:
         (short(t), {a: rs for (a,), rs in groups([f for f in found if f[0].task == t], "algorithm").items()})
         for t in tasks
     ]
+    every = found[0][0].eval_every
     lines += [
-        "The learner alone, its mean return on the evaluation episodes of every 4th iterate:",
+        f"The learner alone, its mean return on the evaluation episodes of every {every}th iterate:",
         "",
         curves_png(
             panels, context.out / f"{context.stem}_return.png", y="mean_return", y_label="mean return (learner alone)"

@@ -68,11 +68,12 @@ RECORD_FIELDS = (
 )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RunSpec:
     """What one run is: an algorithm on a task in a preset's conditions, with a seed and a budget.
 
-    Hashed and compared through :attr:`key`, which also names its result file.
+    Hashed and compared through :attr:`key` (two specs are the same run when their keys are
+    equal), which also names its result file.
 
     :param algorithm: a key of :data:`~sb3_eil.algorithms.ALGOS`
     :param task: the env id
@@ -107,8 +108,12 @@ class RunSpec:
             raise ValueError("give a run exactly one budget: n_iterations or total_timesteps")
         if self.eval_every < 0 or self.eval_episodes < 1:
             raise ValueError(f"eval_every={self.eval_every} must be >= 0 and eval_episodes={self.eval_episodes} >= 1")
-        pairs = self.overrides.items() if isinstance(self.overrides, Mapping) else self.overrides
-        object.__setattr__(self, "overrides", tuple(sorted((str(k), v) for k, v in pairs)))
+        pairs = list(self.overrides.items() if isinstance(self.overrides, Mapping) else self.overrides)
+        keys = [str(k) for k, _ in pairs]
+        twice = sorted({k for k in keys if keys.count(k) > 1})
+        if twice:
+            raise ValueError(f"override(s) {', '.join(twice)} given twice: give each key once")
+        object.__setattr__(self, "overrides", tuple(sorted(zip(keys, (v for _, v in pairs), strict=True))))
 
     def settings(self) -> Settings:
         """The resolved settings: the preset's for this task and algorithm, then the overrides."""
@@ -132,6 +137,9 @@ class RunSpec:
         config = {"spec": self.to_dict(), "settings": self.settings(), "version": sb3_eil.__version__}
         text = json.dumps(config, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, RunSpec) and self.key == other.key
 
     def __hash__(self) -> int:
         return hash(self.key)
