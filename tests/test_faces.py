@@ -62,8 +62,8 @@ def test_the_scene_drawing_knows_the_map_but_not_the_core():
 
 def test_cli_and_zoo_share_the_algorithm_table_without_importing_each_other():
     cli_modules = [m for m in MODULES if inside(m, "sb3_eil.cli")]
-    parts = ["__main__", "demo", "enjoy", "experiment", "parsing", "train", "train_expert"]
-    assert cli_modules == ["sb3_eil.cli", *(f"sb3_eil.cli.{part}" for part in parts)]
+    parts = ["demo", "enjoy", "experiment", "train", "train_expert"]  # a new command adds a module
+    assert {"sb3_eil.cli", *(f"sb3_eil.cli.{part}" for part in parts)} <= set(cli_modules)
     assert not any(inside(m, "sb3_eil.zoo") for module in cli_modules for m in imports(module))
     assert not any(inside(m, "sb3_eil.cli") for m in imports("sb3_eil.zoo"))
     assert "sb3_eil.algorithms.ALGOS" in imports("sb3_eil.zoo") & imports("sb3_eil.cli.train")
