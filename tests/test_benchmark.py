@@ -297,7 +297,7 @@ def test_the_command_refuses_arguments_that_do_not_fit(tmp_path, capsys):
     for argv, message in [
         (["benchmark", "--quick", "--experiments", "fig5"], "leave out --experiments"),
         (["benchmark", "report", str(tmp_path)], "holds no benchmark results"),
-        (["benchmark", "--peer", "imitation", "--results", str(tmp_path)], "--peer imitation"),
+        (["benchmark", "--quick", "--peer", "imitation"], "--peer builds another library's venv"),
         (["benchmark", "--experiments", "fig7"], "invalid choice: 'fig7'"),
     ]:
         with pytest.raises(SystemExit) as raised:
@@ -337,3 +337,28 @@ def test_the_same_grid_runs_on_a_ray_cluster(tmp_path):
         ray.shutdown()
     assert (len(outcome.ran), outcome.failed) == (2, {})
     assert sorted(load_results(tmp_path)) == sorted(spec.key for spec in specs)
+
+
+def test_the_peer_comparison_is_written_once_and_read_by_the_report(tmp_path, monkeypatch):
+    from sb3_eil.benchmark import peer, suite
+
+    calls = []
+
+    def record(library):
+        def run(seeds, **kwargs):
+            calls.append(library)
+            return [
+                {"algorithm": "dagger", "library": library, "seed": s, "reached": True, "expert_samples": 100 * (s + 1)}
+                for s in seeds
+            ]
+
+        return run
+
+    monkeypatch.setattr(peer, "our_cartpole", record("sb3-eil"))
+    monkeypatch.setattr(peer, "run_imitation_peer", record("imitation"))
+    table = suite.compare_with_imitation(tmp_path / "peer", range(3))
+    assert "| DAgger | sb3-eil | 200 | 100-300 | 3/3 |" in table.read_text()
+    suite.compare_with_imitation(tmp_path / "peer", range(3))  # done for these seeds: kept
+    assert calls == ["sb3-eil", "imitation"]
+    suite.compare_with_imitation(tmp_path / "peer", range(2))  # other seeds: run again
+    assert calls == ["sb3-eil", "imitation"] * 2

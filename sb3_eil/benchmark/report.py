@@ -643,13 +643,20 @@ def build_report(results_dir: str | os.PathLike, report_dir: str | os.PathLike |
         ]
         if found:
             lines += write(found, Context(out, name, n_seeds, results, targets))
-    peer = folder / "peer"
+    peer = folder / "peer" / "table.md"
     lines += ["## Peer comparison", ""]
-    lines += [
-        "The imitation library's DAgger and BC: "
-        + ("see peer/." if peer.is_dir() else "skipped (not requested: `--peer imitation`)."),
-        "",
-    ]
+    if peer.exists():
+        lines += [
+            "Expert samples until the learner alone reaches a mean return >= 475 on CartPole-v1 (10 evaluation "
+            "episodes on fixed seeds after every refit or round), with the hand-coded expert "
+            "`a = int(theta + 0.5 theta_dot > 0)`; the imitation library's DAgger and BC in their own venv "
+            "(`sb3_eil.benchmark.peer`):",
+            "",
+            peer.read_text(),
+            "",
+        ]
+    else:
+        lines += ["The imitation library's DAgger and BC: skipped (not requested: `--peer imitation`).", ""]
     report = out / "report.md"
     report.write_text("\n".join(lines))
     return report

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from collections.abc import Sequence
@@ -11,6 +12,7 @@ from sb3_eil.benchmark.execution import GridOutcome, record_invocation, run_grid
 from sb3_eil.benchmark.experiments import grid
 from sb3_eil.benchmark.presets import DQN_TASKS
 from sb3_eil.benchmark.report import build_report
+from sb3_eil.common.files import atomic_write
 
 
 def run_benchmark(
@@ -22,6 +24,8 @@ def run_benchmark(
     ray_address: str | None = None,
     command: str = "",
     progress: bool = True,
+    peers: Sequence[str] = (),
+    peer_seeds: int = 5,
 ) -> tuple[GridOutcome, Path]:
     """Run the experiments' grid (resuming: finished runs are kept), record the invocation in
     ``manifest.json`` and write the report.
@@ -34,6 +38,8 @@ def run_benchmark(
     :param ray_address: run on this Ray cluster instead
     :param command: the command line, for the report
     :param progress: show a progress bar
+    :param peers: peer libraries to compare with (``"imitation"``: :mod:`sb3_eil.benchmark.peer`)
+    :param peer_seeds: seeds of the peer comparison
     :return: what ran, and the path of ``report.md``
     """
     # the long CarRacing and highway runs first, so that no worker is left alone on one at the end
@@ -53,4 +59,28 @@ def run_benchmark(
         "started": started_at,
     }
     record_invocation(Path(results), entry)
+    if "imitation" in peers:
+        compare_with_imitation(Path(results) / "peer", range(peer_seeds))
     return outcome, build_report(results, report)
+
+
+def compare_with_imitation(folder: Path, seeds: Sequence[int]) -> Path:
+    """Our four and imitation's DAgger and BC on CartPole (:mod:`sb3_eil.benchmark.peer`), into
+    ``folder`` (``runs.json`` and ``table.md``); kept, never rerun, when done for these seeds.
+
+    :param folder: where the comparison goes
+    :param seeds: one run per seed and algorithm
+    """
+    from sb3_eil.benchmark.peer import our_cartpole, peer_table, run_imitation_peer
+
+    table = folder / "table.md"
+    runs = folder / "runs.json"
+    if table.exists() and runs.exists() and json.loads(runs.read_text()).get("seeds") == list(seeds):
+        return table
+    ours, theirs = our_cartpole(list(seeds)), run_imitation_peer(list(seeds))
+    folder.mkdir(parents=True, exist_ok=True)
+    atomic_write(
+        runs, lambda f: f.write(json.dumps({"seeds": list(seeds), "ours": ours, "imitation": theirs}).encode())
+    )
+    atomic_write(table, lambda f: f.write(peer_table(ours, theirs).encode()))
+    return table

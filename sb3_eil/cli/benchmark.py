@@ -62,11 +62,8 @@ def run(args: argparse.Namespace) -> None:
         return
     if args.folder is not None:
         raise ConfigError(f"unexpected {args.folder!r}: a folder follows 'report' only; use --results DIR")
-    if args.peer:
-        raise ConfigError(
-            f"--peer {args.peer[0]}: the peer comparison is not part of sb3-eil benchmark yet "
-            "(sb3_eil.benchmark.peer runs it on its own)"
-        )
+    if args.peer and args.quick:
+        raise ConfigError("--peer builds another library's venv and runs it: not with --quick")
     outcome, report = run_benchmark(
         experiments_of(args),
         args.results,
@@ -76,6 +73,7 @@ def run(args: argparse.Namespace) -> None:
         ray_address=args.ray,
         command=command_of(args),
         progress=not args.no_progress,
+        peers=args.peer,
     )
     print(
         f"{len(outcome.ran)} runs done, {len(outcome.skipped)} found done in {args.results}, "
@@ -122,6 +120,12 @@ def add_parser(commands: Any) -> None:
     parser.add_argument(
         "--seeds", type=at_least(1), default=None, help="seeds per experiment (default: 10; 5 on CarRacing/highway)"
     )
-    parser.add_argument("--peer", action="append", choices=PEERS, default=[], help="a peer library to compare with")
+    parser.add_argument(
+        "--peer",
+        action="append",
+        choices=PEERS,
+        default=[],
+        help="a peer library to compare with on CartPole (opt-in: builds its own venv once, ~1.7 GB)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_num_threads(parser)
