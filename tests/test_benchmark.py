@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import json
 import math
 
@@ -139,16 +138,18 @@ def test_overrides_merge_into_the_preset_and_restrict_the_initial_weights_to_the
         presets.resolve(RIGHT_TURN, "eil", "paper", (("gate.mis", 0.5),))
 
 
-def test_threshold_for_maps_the_b_e_scale_onto_the_quantiles_of_the_expert_cost_increasingly():
+def test_b_e_is_the_threshold_on_the_expert_cost_from_aggressive_to_passive():
     validation = collect_validation_set(make_env(RIGHT_TURN), make_expert(RIGHT_TURN), 3, VALIDATION_SEED)
-    low, high = np.quantile(validation.costs, (0.05, 0.95))
+    own = validation.costs[np.arange(len(validation)), validation.expert_actions]
     thresholds = [presets.threshold_for(RIGHT_TURN, b) for b in np.linspace(-1, 1, 9)]
-    assert thresholds[0] == pytest.approx(low) and thresholds[-1] == pytest.approx(high)
-    assert thresholds[4] == pytest.approx((low + high) / 2)
-    assert all(a < b for a, b in itertools.pairwise(thresholds))
-    assert np.mean(validation.costs > thresholds[0]) == pytest.approx(0.95, abs=0.005)  # aggressive
+    assert thresholds == pytest.approx(list(np.linspace(-1, 1, 9)))  # the paper's units: Q_E itself
+    assert presets.threshold_for(RIGHT_TURN, 0.0) == make_expert(RIGHT_TURN).default_threshold
+    assert np.mean(own > thresholds[0]) > 0.9  # aggressive: even the expert's own action exceeds it
+    assert np.mean(own > thresholds[4]) == 0.0 and np.mean(validation.costs > thresholds[-1]) > 0.5
     with pytest.raises(ValueError, match="outside the paper's scale"):
         presets.threshold_for(RIGHT_TURN, 1.5)
+    with pytest.raises(ValueError, match="on the scale of the driving tasks' linear expert"):
+        presets.threshold_for("sb3_eil/CarRacingSteer-v0", 0.0)
 
 
 # -- the metrics ---------------------------------------------------------------------------------------

@@ -73,12 +73,11 @@ ABLATIONS: dict[str, tuple[str, tuple[str, ...], tuple[tuple[str, Overrides], ..
             ("fully online (online=True, gradient_steps=10)", {"online": True, "gradient_steps": 10}),
         ),
     ),
-    # the default threshold (0.0) is B_E = -0.91 on RightTurn and -0.69 on HallwayHard: one step
-    # to each side of it on both tasks
+    # the default threshold is B_E = 0 (threshold_for): half a unit to each side of it
     "expert threshold": (
-        "the expert's default",
+        "the expert's default (B_E = 0)",
         PAIR,
-        (("B_E = -1 (more aggressive)", {"gate.b_e": -1.0}), ("B_E = -0.5 (more passive)", {"gate.b_e": -0.5})),
+        (("B_E = -0.5 (more aggressive)", {"gate.b_e": -0.5}), ("B_E = +0.5 (more passive)", {"gate.b_e": 0.5})),
     ),
 }
 #: Beyond the paper: EIL variants its theory suggests make implicit feedback count.

@@ -23,12 +23,9 @@ Every preset is a function below; its docstring says what it reproduces (the rep
 from __future__ import annotations
 
 import copy
-import functools
 import inspect
 from collections.abc import Callable
 from typing import Any
-
-import numpy as np
 
 from sb3_eil.envs import DRIVING_ENVS
 
@@ -56,8 +53,6 @@ GATE_DEFAULTS: dict[str, Any] = {
     "p_false": 0.0,
     "jitter_b_e": 0.0,
 }
-#: B_E = -1 and B_E = +1 are these quantiles of the default expert's cost over ``D_T``.
-B_E_QUANTILES = (0.05, 0.95)
 
 Settings = dict[str, Any]
 
@@ -191,52 +186,32 @@ def _merged(old: Any, new: Any) -> Any:
 
 
 # -- the B_E scale of Fig. 6 --------------------------------------------------------------------------
-@functools.cache
-def cost_quantiles(task: str) -> tuple[float, float]:
-    """The :data:`B_E_QUANTILES` of the task's default expert's cost ``Q_E(s, a)`` over every
-    available action ``a`` of every state ``s`` of its ``D_T`` (the validation set the algorithms
-    collect: the same seeded expert episodes). Cached per process.
-
-    :param task: an env id with a default expert that has a cost
-    """
-    from sb3_eil.common.base import InterventionAlgorithm
-    from sb3_eil.common.evaluation import collect_validation_set
-    from sb3_eil.common.seeds import VALIDATION_SEED
-    from sb3_eil.experts.registry import expert_view, make_env, make_expert
-
-    expert = make_expert(task)
-    if not expert.has_cost:
-        raise ValueError(f"{task!r}: its default expert has no cost, so there is no B_E scale")
-    # the algorithms' default D_T: that many seeded expert episodes
-    n_episodes = inspect.signature(InterventionAlgorithm.__init__).parameters["validation_set"].default
-    env = make_env(task)
-    try:
-        validation = collect_validation_set(env, expert, n_episodes, VALIDATION_SEED, expert_view(task))
-    finally:
-        env.close()
-    costs = validation.costs if validation.action_masks is None else validation.costs[validation.action_masks]
-    low, high = np.quantile(costs, B_E_QUANTILES)
-    return float(low), float(high)
-
-
 def threshold_for(task: str, b_e: float) -> float:
     """The ``ThresholdGate`` threshold of ``B_E = b_e`` on the paper's -1..1 scale (Fig. 6).
 
-    Linear from the 5% quantile of the default expert's cost over all ``(s, a)`` of its ``D_T``
-    states (``b_e = -1``: aggressive, almost every action exceeds it, so the expert is almost
-    always in control) to the 95% quantile (``b_e = +1``: passive, it almost never takes over);
-    ``b_e = 0`` is their midpoint. Increasing in ``b_e``.
+    The paper's ``B_E`` is a threshold on ``Q_E(s, a) = theta_E . f(s, a)`` itself (its experts
+    intervene "if the learner action exceeds B_E"), and the driving tasks' expert is that function
+    class: the paper's four features, each in [0, 1], and a unity bias, with a default threshold
+    of 0. So ``B_E`` is used as the threshold as it is: on RightTurn the expert's own action costs
+    -0.99 .. -0.33 (5% and 95% quantiles over its ``D_T``), so ``B_E = -1`` takes over almost
+    always (BC-like: "aggressive"), ``B_E = 0`` is the default, and at ``B_E = 1`` only actions that
+    violate the boundary on about a third of their horizon exceed it ("passive").
 
-    :param task: an env id with a default expert that has a cost
+    :param task: a motion-primitive driving task (whose expert's cost is on the paper's scale)
     :param b_e: in ``[-1, 1]``
     """
+    from sb3_eil.envs import DRIVING_ENVS
+
     if not -1.0 <= b_e <= 1.0:
         raise ValueError(f"b_e={b_e} is outside the paper's scale [-1, 1] (-1 aggressive, +1 passive)")
-    low, high = cost_quantiles(task)
-    return low + (b_e + 1.0) / 2.0 * (high - low)
+    if task not in DRIVING_ENVS:
+        raise ValueError(
+            f"{task!r}: B_E is on the scale of the driving tasks' linear expert (theta_E . f); set gate.threshold"
+        )
+    return float(b_e)
 
 
 def b_e_scale(task: str) -> float:
-    """Cost units per unit of B_E (half the quantile range): converts ``jitter_b_e`` to a cost std."""
-    low, high = cost_quantiles(task)
-    return (high - low) / 2.0
+    """Cost units per unit of B_E (1: B_E is the threshold itself): converts ``jitter_b_e`` to a cost std."""
+    threshold_for(task, 0.0)  # the same tasks only
+    return 1.0

@@ -384,9 +384,9 @@ def section_fig6(found: Found, context: Context) -> list[str]:
         b_e = -1.0 + 2.0 * (default - thresholds[-1.0]) / (thresholds[1.0] - thresholds[-1.0])
         place = f" The expert's default threshold, {default:.4g} (the other experiments'), is B_E = {b_e:+.2f}."
     return [
-        f"After {spec.total_timesteps} env steps (the demonstration included) on {short(spec.task)}; the "
-        "threshold is linear in B_E between the 5% and 95% quantiles of the default expert's cost over "
-        f"all (s, a) of its D_T states (`threshold_for`).{place} Medians across seeds:",
+        f"After {spec.total_timesteps} env steps (the demonstration included) on {short(spec.task)}; B_E is "
+        f"the threshold on the expert's cost Q_E = theta_E . f itself, as in the paper (`threshold_for`).{place} "
+        "Medians across seeds:",
         "",
         f"![{context.stem}]({path.name})",
         "",
