@@ -1,5 +1,7 @@
 """``sb3-eil demo``: learn on a built-in task with its simulated expert, printing each iteration, then
-what was learned (the learner alone on new episodes, and a linear cost's weights)."""
+what was learned (the learner alone on new episodes, and a linear cost's weights); then EIL against
+HG-DAgger where implicit feedback decides, the paper's Appendix B counter-example
+(:func:`compare_on_counter_example`): on the driving tasks the two tie (docs/benchmarks.md)."""
 
 from __future__ import annotations
 
@@ -24,6 +26,8 @@ from sb3_eil.experts import LinearExpert, known_experts
 if TYPE_CHECKING:
     from sb3_eil.common.base import InterventionAlgorithm
 
+#: Iterations of each algorithm in :func:`compare_on_counter_example`.
+COMPARE_ITERATIONS = 6
 #: The demo's table: a column's title and width.
 COLUMNS = (("iteration", 9), ("takeovers", 9), ("expert samples", 14), ("total samples", 13), ("suboptimality", 13))
 #: What the columns mean, printed above the table.
@@ -140,9 +144,57 @@ def demo(algo: str, env_id: str, iterations: int, seed: int, eval_episodes: int)
     env.close()
 
 
+def compare_on_counter_example(iterations: int, seed: int, eval_episodes: int) -> dict[str, list[int]]:
+    """EIL against HG-DAgger on the paper's Appendix B counter-example, printing each one's takeovers
+    per iteration as it finishes and then the learner alone.
+
+    Both start from the same trap (the benchmark's paper preset: weights that drive into the state
+    where the expert takes over, no demonstration); HG-DAgger learns the expert's recovery and
+    nothing about the state before it, EIL's implicit BAD label on that state makes it leave. The
+    only condition measured where the two separate (docs/benchmarks.md says why they tie elsewhere).
+
+    :param iterations: iterations of each algorithm
+    :param seed: the models' seed
+    :param eval_episodes: episodes of each learner alone at the end
+    :return: algorithm name -> takeovers per iteration
+    """
+    from sb3_eil.benchmark.presets import COUNTER_EXAMPLE, resolve
+    from sb3_eil.benchmark.runs import RunSpec, build_env, build_model
+
+    print(
+        "\nEIL against HG-DAgger where implicit feedback decides: the counter-example of the paper's "
+        f"Appendix B\n({COUNTER_EXAMPLE}), both from the same trap; takeovers per iteration:",
+        flush=True,
+    )
+    takeovers: dict[str, list[int]] = {}
+    for algo in ("eil", "hg_dagger"):
+        spec = RunSpec(algo, COUNTER_EXAMPLE, "paper", seed, iterations)
+        settings = resolve(spec.task, algo, spec.preset)
+        env = build_env(spec, settings)
+        model = build_model(spec, settings, env)
+        model.learn(n_iterations=iterations)
+        name = type(model).__name__
+        takeovers[name] = [int(record["takeovers"]) for record in model.history]
+        result = evaluate_interventions(model, env, eval_episodes, seed=EVALUATION_SEED)
+        print(
+            f"  {name:>9}: {' '.join(f'{n:>2}' for n in takeovers[name])}   alone on {eval_episodes} new episodes: "
+            f"{result['takeovers']:.0f} would-be takeovers",
+            flush=True,
+        )
+        env.close()
+    print(
+        "  (HG-DAgger imitates the expert's recovery and keeps driving into the state where it takes over;\n"
+        "  EIL's implicit feedback labels the step into it BAD. On the driving tasks the two tie: see\n"
+        "  docs/benchmarks.md, 'Why EIL and HG-DAgger tie')"
+    )
+    return takeovers
+
+
 def run(args: argparse.Namespace) -> None:
     """``sb3-eil demo`` with its parsed arguments (:func:`add_parser`)."""
     demo(args.algo, args.env, args.iterations, args.seed, args.eval_episodes)
+    if args.compare:
+        compare_on_counter_example(COMPARE_ITERATIONS, args.seed, args.eval_episodes)
 
 
 def add_parser(commands: Any) -> None:
@@ -163,4 +215,10 @@ def add_parser(commands: Any) -> None:
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval-episodes", type=at_least(1), default=5, help="episodes of the learner alone at the end")
+    parser.add_argument(
+        "--compare",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="then EIL against HG-DAgger on the paper's Appendix B counter-example (a few seconds)",
+    )
     add_num_threads(parser)
