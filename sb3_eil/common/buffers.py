@@ -9,7 +9,14 @@ no ``next_observations`` and no per-env padding.
 
 The buffer also owns each env's open episode (as SB3's ``HerReplayBuffer`` owns its per-env
 episodes): steps wait there until their labels are settled, then are labelled by the
-algorithm's ``label_steps`` and aggregated.
+algorithm's ``label_steps`` and aggregated. A step's expert label may also wait on the wrapper
+(``label_pending`` and ``relabel`` in its info, e.g. a continuous control projected to a
+primitive once the takeover ends): the settled part of an open episode never reaches a pending step.
+
+With a ``data_dir``, every step written goes to its chunk (format 2 of
+:mod:`~sb3_eil.common.data_dir`), the rows the algorithm does not train on too, with what a
+dataset needs (episode id, step index, reward, end flags, final observation); the buffer itself
+keeps only the rows to train on.
 """
 
 from __future__ import annotations
@@ -19,7 +26,7 @@ import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NamedTuple, cast
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch as th
@@ -27,18 +34,19 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.preprocessing import get_obs_shape
 
-from sb3_eil.common.data_dir import DataDir
+from sb3_eil.common.data_dir import (
+    EPISODE_DTYPES,
+    FINAL,
+    ROW_DTYPES,
+    STEP_DTYPES,
+    DataDir,
+    field_shape,
+    observation_fields,
+)
+from sb3_eil.common.datasets import Demonstration
 from sb3_eil.common.files import atomic_pickle
 from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
 
-#: the labelled-row fields besides the observations, and their dtypes
-ROW_DTYPES: dict[str, type[np.integer]] = {
-    "actions": np.int64,
-    "learner_actions": np.int64,
-    "expert_actions": np.int64,
-    "labels": np.uint8,
-    "iterations": np.int32,
-}
 FIELDS = tuple(ROW_DTYPES)
 _PLACEHOLDER = spaces.Box(0.0, 1.0, (1,), dtype=np.float32)
 #: rows per storage block (the last block grows up to this size)
@@ -46,12 +54,6 @@ BLOCK_ROWS = 65_536
 #: the last block's capacity grows by this factor (bounds the memory held beyond the rows' bytes)
 GROWTH = 1.125
 _LABEL_BITS = {"good": GOOD, "bad": BAD, "intervention": INTERVENTION}
-
-
-def _field_shape(space: spaces.Space) -> tuple[int, ...]:
-    """SB3's ``get_obs_shape`` of one stored field's space (a ``Dict`` space's fields are its
-    sub-spaces, never ``Dict`` themselves: SB3 refuses nested ones)."""
-    return cast("tuple[int, ...]", get_obs_shape(space))
 
 
 def stack_obs(observations: list[Any]) -> np.ndarray | dict[str, np.ndarray]:
@@ -89,7 +91,38 @@ class OpenEpisode:
     demonstration: bool = False
     action_masks: list[np.ndarray] = field(default_factory=list)
     infos: list[dict[str, Any]] = field(default_factory=list)
+    rewards: list[float] = field(default_factory=list)
+    terminated: list[bool] = field(default_factory=list)
+    truncated: list[bool] = field(default_factory=list)
+    takeovers: list[bool] = field(default_factory=list)
+    #: steps whose expert label the wrapper may still change (``label_pending``)
+    pending: list[bool] = field(default_factory=list)
+    #: the observation after the last step, once known (the episode closed)
+    final_observation: Any = None
+    #: the episode's id in the data (given when its first rows are written)
+    id: int | None = None
     written: int = 0
+
+
+@dataclass
+class EpisodePart:
+    """What a dataset needs of the rows :meth:`InterventionBuffer.add_episode` writes, besides the
+    labelled rows: per row (steps first, then rejected proposals) the step index, reward, end
+    flags, who drove and whether the row is a rejected proposal; per part the episode id,
+    whether it closes the episode (and its final observation) and whether it is a demonstration.
+    """
+
+    steps: np.ndarray
+    rewards: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    intervened: np.ndarray
+    takeover: np.ndarray
+    rejected: np.ndarray
+    episode: int
+    closed: bool
+    demonstration: bool = False
+    final_observation: Any = None
 
 
 @dataclass
@@ -160,10 +193,7 @@ class InterventionBuffer(ReplayBuffer):
         self.obs_shape = get_obs_shape(observation_space)  # type: ignore[assignment]
         self.buffer_size = 0
         self.n_actions = int(action_space.n)
-        if isinstance(observation_space, spaces.Dict):
-            self.obs_fields = {f"obs:{key}": space for key, space in observation_space.spaces.items()}
-        else:
-            self.obs_fields = {"observations": observation_space}
+        self.obs_fields = observation_fields(observation_space)
         #: whether rows carry action masks: decided by the first episode (envs with action_masks())
         self.masked: bool | None = None
         #: per field, the storage blocks (all full but the last)
@@ -175,6 +205,8 @@ class InterventionBuffer(ReplayBuffer):
         #: where each aggregated chunk of rows is also written (``data_dir``), or ``None``
         self.data: DataDir | None = None
         self.pos = 0
+        #: the id of the next episode written (ids are unique in the buffer and its data_dir)
+        self.next_episode = 0
         # run-time state (not pickled): the open episodes, the algorithm's labelling, and the
         # demonstrations still to start and closed so far
         self.episodes: list[OpenEpisode] = []
@@ -184,7 +216,9 @@ class InterventionBuffer(ReplayBuffer):
         self.stats = IterationStats()
 
     # -- the episodes in progress ------------------------------------------------------------------
-    def start_episodes(self, n_envs: int, labeler: Labeler, iteration: int) -> None:
+    def start_episodes(
+        self, n_envs: int, labeler: Labeler, iteration: int, last_obs: np.ndarray | dict[str, np.ndarray] | None = None
+    ) -> None:
         """Open one episode per env, labelled with ``labeler = (label_steps, settled_steps)``.
 
         Episodes still open (from an earlier ``learn``) are closed as truncated first: the env is
@@ -193,19 +227,44 @@ class InterventionBuffer(ReplayBuffer):
         :param n_envs: number of envs
         :param labeler: the algorithm's ``label_steps`` and ``settled_steps``
         :param iteration: the iteration number stored with the rows of the episodes closed here
+        :param last_obs: the VecEnv's current observations (SB3's ``_last_obs``): the final
+            observations of the episodes closed here
         """
         self._labeler = labeler
-        for i in range(len(self.episodes)):
+        for i, episode in enumerate(self.episodes):
+            if last_obs is not None and episode.actions:
+                episode.final_observation = obs_at(last_obs, i)
+            if episode.actions and not (episode.terminated[-1] or episode.truncated[-1]):
+                episode.truncated[-1] = True  # cut here: the env is reset before its next step
             self.close_episode(i, failed=False, iteration=iteration)
         self.episodes = [OpenEpisode() for _ in range(n_envs)]
 
-    def add_step(self, env_index: int, obs: Any, info: dict[str, Any], action_mask: np.ndarray | None) -> None:
+    def add_step(
+        self,
+        env_index: int,
+        obs: Any,
+        info: dict[str, Any],
+        action_mask: np.ndarray | None,
+        reward: float = math.nan,
+        done: bool = False,
+    ) -> None:
         """Record one step of env ``env_index`` from the ``InterventionWrapper``'s ``info``.
+
+        The wrapper may leave a step's expert label open: ``info["label_pending"]`` (the label
+        may still change; the step is not settled while it is) and ``info["relabel"] = (n,
+        actions)`` (the last ``n`` steps, this one included, get ``expert_action = actions[i]``
+        and are no longer pending). A step still pending when its episode closes keeps the
+        label it was given.
 
         :param env_index: the env
         :param obs: the observation the action was taken in
-        :param info: the step's info (``executed_action``, ``learner_action``, ``expert_action``, ``intervened``)
+        :param info: the step's info (``executed_action``, ``learner_action``, ``expert_action``,
+            ``intervened``, ``takeover``, ``expert_sample``; on the last step SB3's
+            ``terminal_observation`` and ``TimeLimit.truncated``)
         :param action_mask: the available actions in that state, or ``None``
+        :param reward: the env's reward for the step (kept for datasets; NaN when not given)
+        :param done: the episode ended with this step (terminated, or truncated as
+            ``info["TimeLimit.truncated"]`` says)
         """
         episode = self.episodes[env_index]
         self.stats.steps += 1
@@ -217,9 +276,39 @@ class InterventionBuffer(ReplayBuffer):
         episode.learner_actions.append(int(info["learner_action"]))
         episode.expert_actions.append(int(info["expert_action"]))
         episode.intervened.append(bool(info["intervened"]))
+        episode.takeovers.append(bool(info["takeover"]))
+        episode.pending.append(bool(info.get("label_pending", False)))
         episode.infos.append(info)
+        truncated = bool(done and info.get("TimeLimit.truncated", False))
+        episode.rewards.append(float(reward))
+        episode.terminated.append(bool(done) and not truncated)
+        episode.truncated.append(truncated)
+        if done:
+            episode.final_observation = info.get("terminal_observation")
         if action_mask is not None:
             episode.action_masks.append(action_mask)
+        if info.get("relabel") is not None:
+            self._relabel(episode, *info["relabel"])
+
+    def _relabel(self, episode: OpenEpisode, n: int, actions: Any) -> None:
+        """The wrapper's final expert labels of the episode's last ``n`` steps."""
+        labels = np.asarray(actions)
+        length = len(episode.actions)
+        if not 0 <= int(n) <= length or labels.shape != (int(n),) or not np.issubdtype(labels.dtype, np.integer):
+            raise ValueError(
+                f"info['relabel'] = ({n!r}, {actions!r}) at step {length - 1}: it must be (n, actions), n steps of "
+                f"this episode (0 <= n <= {length}) and an int array of n actions"
+            )
+        if np.any((labels < 0) | (labels >= self.n_actions)):
+            raise ValueError(f"info['relabel'] holds actions outside [0, {self.n_actions}): {labels.tolist()}")
+        start = length - int(n)
+        if start < episode.written:
+            raise ValueError(
+                f"info['relabel'] relabels steps {start}..{length - 1}, but steps before {episode.written} were "
+                "written already (their labels were settled): mark a step label_pending while its label may change"
+            )
+        episode.expert_actions[start:] = labels.tolist()
+        episode.pending[start:] = [False] * int(n)
 
     def settle(self, env_index: int, iteration: int) -> None:
         """Aggregate the rows of env ``env_index``'s open episode whose labels are settled."""
@@ -260,35 +349,111 @@ class InterventionBuffer(ReplayBuffer):
 
     def _write(self, episode: OpenEpisode, final: bool, failed: bool, iteration: int) -> np.ndarray:
         """Label an episode and aggregate its rows not yet written (all of them when it closed,
-        else those whose labels are settled). Returns the episode's labels."""
+        else those whose labels are settled, up to the first pending one). Returns the episode's labels."""
         if self._labeler is None:
             raise RuntimeError("InterventionBuffer.start_episodes(...) must be called before steps are added")
         intervened = np.asarray(episode.intervened, dtype=bool)
-        end = len(intervened) if final else self._labeler.settled_steps(intervened)
+        end = len(intervened)
+        if not final:
+            pending = np.flatnonzero(episode.pending)
+            end = min(self._labeler.settled_steps(intervened), int(pending[0]) if len(pending) else end)
         labels = self._labeler.label_steps(intervened, failed)
         if episode.demonstration:  # expert data only: no state in it was judged bad
             labels[:] = INTERVENTION
-        if end > episode.written:
+        # a closing chunk is written even with no step left: it holds the episode's end
+        if end > episode.written or (final and episode.actions):
             steps = np.arange(episode.written, end)
             row_labels = labels[steps]
-            executed = np.asarray(episode.actions)[steps]
+            executed = np.asarray(episode.actions, dtype=np.int64)[steps]
+            n_steps = len(steps)
             if self._labeler.rejected_bad and not episode.demonstration:
                 takeover = intervened[steps] & ~np.concatenate([[False], intervened])[steps]
                 rejected = steps[takeover & (np.asarray(episode.learner_actions)[steps] != executed)]
                 steps = np.concatenate([steps, rejected])  # one more row per rejected proposal
                 row_labels = np.concatenate([row_labels, np.full(len(rejected), BAD, dtype=np.uint8)])
-                executed = np.concatenate([executed, np.asarray(episode.learner_actions)[rejected]])
+                executed = np.concatenate([executed, np.asarray(episode.learner_actions, dtype=np.int64)[rejected]])
+            if episode.id is None:
+                episode.id = self._new_episode_id()
+            part = EpisodePart(
+                steps=steps,
+                rewards=np.asarray(episode.rewards, dtype=np.float64)[steps],
+                terminated=np.asarray(episode.terminated, dtype=bool)[steps],
+                truncated=np.asarray(episode.truncated, dtype=bool)[steps],
+                intervened=intervened[steps],
+                takeover=np.asarray(episode.takeovers, dtype=bool)[steps],
+                rejected=np.arange(len(steps)) >= n_steps,
+                episode=episode.id,
+                closed=final,
+                demonstration=episode.demonstration,
+                final_observation=episode.final_observation if final else None,
+            )
             self.add_episode(
-                stack_obs([episode.observations[t] for t in steps]),
+                stack_obs([episode.observations[t] for t in steps]) if len(steps) else self._no_observations(),
                 executed,
-                np.asarray(episode.learner_actions)[steps],
-                np.asarray(episode.expert_actions)[steps],
+                np.asarray(episode.learner_actions, dtype=np.int64)[steps],
+                np.asarray(episode.expert_actions, dtype=np.int64)[steps],
                 row_labels,
                 iteration=iteration,
-                action_masks=np.stack([episode.action_masks[t] for t in steps]) if episode.action_masks else None,
+                action_masks=self._masks_of(episode, steps),
+                part=part,
             )
             episode.written = end
         return labels
+
+    def _masks_of(self, episode: OpenEpisode, steps: np.ndarray) -> np.ndarray | None:
+        if not episode.action_masks:
+            return None
+        if not len(steps):
+            return np.zeros((0, self.n_actions), dtype=bool)
+        return np.stack([episode.action_masks[t] for t in steps])
+
+    def _no_observations(self) -> np.ndarray | dict[str, np.ndarray]:
+        """Zero rows of observations (a closing chunk whose steps were all written before)."""
+        empty = {name: self._empty(name) for name in self.obs_fields}
+        return empty["observations"] if "observations" in empty else {name[4:]: v for name, v in empty.items()}
+
+    def _new_episode_id(self) -> int:
+        self.next_episode += 1
+        return self.next_episode - 1
+
+    def add_demonstrations(self, demonstrations: list[Demonstration], iteration: int) -> int:
+        """Write expert demonstrations (from a dataset: :func:`~sb3_eil.common.datasets.demonstrations_of`)
+        as an expert demonstration of a live episode is written: every step labelled INTERVENTION,
+        executed, learner and expert action all the expert's (a dataset has no learner proposal),
+        the steps counted as expert samples of the current iteration. Returns the rows written.
+
+        :param demonstrations: the episodes, checked against the buffer's spaces
+        :param iteration: the iteration number stored with the rows
+        """
+        rows = 0
+        for demo in demonstrations:
+            n = len(demo.actions)
+            if self.masked and demo.action_masks is None:
+                raise ValueError(
+                    "this env has action masks, the demonstration has none: give each episode's masks "
+                    "(Demonstration(action_masks=...), or infos['action_mask'] in a Minari dataset)"
+                )
+            actions = np.asarray(demo.actions, dtype=np.int64)
+            part = EpisodePart(
+                steps=np.arange(n),
+                rewards=np.asarray(demo.rewards, dtype=np.float64),
+                terminated=np.asarray(demo.terminated, dtype=bool),
+                truncated=np.asarray(demo.truncated, dtype=bool),
+                intervened=np.ones(n, dtype=bool),
+                takeover=np.zeros(n, dtype=bool),
+                rejected=np.zeros(n, dtype=bool),
+                episode=self._new_episode_id(),
+                closed=True,
+                demonstration=True,
+                final_observation=demo.final_observation,
+            )
+            labels = np.full(n, INTERVENTION, dtype=np.uint8)
+            self.add_episode(
+                demo.observations, actions, actions, actions, labels, iteration, demo.action_masks, part=part
+            )
+            self.stats.expert_samples += n
+            rows += n
+        return rows
 
     # -- writing -----------------------------------------------------------------------------------
     def add(self, *args: Any, **kwargs: Any) -> None:
@@ -303,37 +468,76 @@ class InterventionBuffer(ReplayBuffer):
         labels: np.ndarray,
         iteration: int,
         action_masks: np.ndarray | None = None,
+        part: EpisodePart | None = None,
     ) -> None:
         """Append the labelled steps of one episode (or of its settled part).
 
-        Rows whose label is 0 (steps the algorithm does not use) are dropped.
+        Rows whose label is 0 (steps the algorithm does not use) are not kept here; with a
+        ``data_dir`` they are written to the chunk with the others, and ``part``'s fields.
+
+        :param observations: the rows' observations (arrays, or dicts of arrays)
+        :param actions: the executed actions
+        :param learner_actions: the learner's proposals
+        :param expert_actions: the expert's actions (its labels)
+        :param labels: label bits per row (0: not trained on)
+        :param iteration: the iteration number stored with the rows
+        :param action_masks: the available actions per row, or ``None``
+        :param part: what a dataset needs besides (default: a new closed episode of these rows,
+            its steps in order, rewards unknown (NaN), no end flag, the expert driving the
+            INTERVENTION rows)
         """
-        keep = np.asarray(labels) != 0
-        n = int(keep.sum())
-        if n == 0:
-            return
+        labels = np.asarray(labels, dtype=np.uint8)
         obs = observations if isinstance(observations, dict) else {"": observations}
         rows = {
-            name: np.asarray(obs[name[4:] if name.startswith("obs:") else ""], dtype=space.dtype)[keep]
+            name: np.asarray(obs[name[4:] if name.startswith("obs:") else ""], dtype=space.dtype)
             for name, space in self.obs_fields.items()
         }
         given = {"actions": actions, "learner_actions": learner_actions, "expert_actions": expert_actions}
-        rows |= {name: np.asarray(value, dtype=ROW_DTYPES[name])[keep] for name, value in given.items()}
-        rows["labels"] = np.asarray(labels, dtype=np.uint8)[keep]
-        rows["iterations"] = np.full(n, iteration, dtype=np.int32)
+        rows |= {name: np.asarray(value, dtype=ROW_DTYPES[name]) for name, value in given.items()}
+        rows["labels"] = labels
+        rows["iterations"] = np.full(len(labels), iteration, dtype=np.int32)
         if action_masks is not None:
-            rows["action_masks"] = np.asarray(action_masks, dtype=bool)[keep]
-        self._append(rows)
+            rows["action_masks"] = np.asarray(action_masks, dtype=bool)
+        self._append(self._trained(rows))
         if self.data is not None:
-            self.data.write(rows)
+            self.data.write(rows | self._dataset_fields(part or self._plain_part(labels), observations))
+
+    def _plain_part(self, labels: np.ndarray) -> EpisodePart:
+        n = len(labels)
+        nothing = np.zeros(n, dtype=bool)
+        return EpisodePart(
+            np.arange(n), np.full(n, np.nan), nothing, nothing, (labels & INTERVENTION) != 0, nothing, nothing,
+            episode=self._new_episode_id(), closed=True,
+        )  # fmt: skip
+
+    def _dataset_fields(self, part: EpisodePart, observations: Any) -> dict[str, np.ndarray]:
+        """A chunk's format-2 fields (:data:`~sb3_eil.common.data_dir.STEP_DTYPES`, ``EPISODE_DTYPES``, final observation)."""
+        fields = {name: np.asarray(getattr(part, name), dtype=dtype) for name, dtype in STEP_DTYPES.items()}
+        fields |= {name: np.asarray(getattr(part, name), dtype=dtype) for name, dtype in EPISODE_DTYPES.items()}
+        final = part.final_observation
+        for name, space in self.obs_fields.items():
+            shape = (0, *field_shape(space))
+            value = None if final is None else (final[name[4:]] if isinstance(final, dict) else final)
+            fields[FINAL + name] = (
+                np.zeros(shape, dtype=space.dtype) if value is None else np.asarray(value, dtype=space.dtype)[None]
+            )
+        return fields
+
+    def _trained(self, rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The rows to train on (labelled non-zero), in the buffer's fields (a chunk has more)."""
+        keep = rows["labels"] != 0
+        kept = {*self.obs_fields, *ROW_DTYPES, "action_masks"}
+        return {name: value[keep] for name, value in rows.items() if name in kept}
 
     def _append(self, rows: dict[str, np.ndarray]) -> None:
+        n = len(rows["labels"])
+        if n == 0:
+            return
         masked = "action_masks" in rows
         if self.masked is None:
             self.masked = masked
         if self.masked != masked:
             raise ValueError("every episode of one buffer must come with action masks, or none")
-        n = len(rows["labels"])
         for name, values in rows.items():
             self._append_field(name, values)
         self._count(rows["iterations"], rows["labels"], self.pos)
@@ -385,12 +589,10 @@ class InterventionBuffer(ReplayBuffer):
         """
         self.data = data
         before = self.pos
-        fields: dict[str, tuple[tuple[int, ...], Any]] = {
-            name: (_field_shape(space), space.dtype) for name, space in self.obs_fields.items()
-        }
-        fields |= {name: ((), dtype) for name, dtype in ROW_DTYPES.items()}
-        for rows in data.read(fields, self.n_actions):
-            self._append(rows)
+        for chunk in data.read():
+            self._append(self._trained(chunk.rows))
+            if chunk.version >= 2:
+                self.next_episode = max(self.next_episode, int(chunk.rows["episode"]) + 1)
         return self.pos - before
 
     def max_iteration(self) -> int:
@@ -412,7 +614,7 @@ class InterventionBuffer(ReplayBuffer):
     def _empty(self, name: str) -> np.ndarray:
         if name in self.obs_fields:
             space = self.obs_fields[name]
-            return np.zeros((0, *_field_shape(space)), dtype=space.dtype)
+            return np.zeros((0, *field_shape(space)), dtype=space.dtype)
         shape = (self.n_actions,) if name == "action_masks" else ()
         dtype = ROW_DTYPES.get(name, np.bool_)
         return np.zeros((0, *shape), dtype=dtype)

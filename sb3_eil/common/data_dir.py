@@ -1,7 +1,16 @@
 """``DataDir``: a folder of labelled episodes that survives crashes, concurrent runs and bad files.
 
-Layout: ``manifest.json`` (format version, observation and action spaces, algorithm), one
-``chunk_NNNNNNNN.npz`` per closed episode (or settled part of one), and ``.lock``.
+Layout: ``manifest.json`` (format version, observation and action spaces, algorithm, the env's
+spec), one ``chunk_NNNNNNNN.npz`` per closed episode (or settled part of one), and ``.lock``.
+
+A chunk of format 2 holds one episode's part: every step written (those an algorithm does not
+train on too, labelled 0), then the rejected proposals kept as BAD rows (``rejected``), with the
+per-row fields :data:`ROW_DTYPES` and :data:`STEP_DTYPES`, the episode's :data:`EPISODE_DTYPES`
+(scalars) and, when the chunk closes the episode, its final observation (``final_<field>``, one
+row; none otherwise). That is what a dataset needs (:mod:`sb3_eil.common.datasets`). A chunk of
+format 1 holds only the trained rows and the :data:`ROW_DTYPES` fields; a folder of format 1 is
+read as it is (with a warning) and its manifest is moved to format 2 by the first writer, which
+records below which number the chunks are of format 1.
 
 Guarantees:
 
@@ -26,21 +35,76 @@ import re
 import warnings
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple, cast
 
 import numpy as np
+from gymnasium import error as gym_error
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
+from stable_baselines3.common.preprocessing import get_obs_shape
 
 from sb3_eil.common.files import atomic_write, is_temporary, write_new_file
 
 #: version of the chunk format and manifest
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 CHUNK = re.compile(r"chunk_(\d+)\.npz")
-_INT_FIELDS = {"actions": np.int64, "learner_actions": np.int64, "expert_actions": np.int64, "iterations": np.int32}
+#: the labelled-row fields besides the observations (the rows an algorithm trains on), and their dtypes
+ROW_DTYPES: dict[str, type[np.generic]] = {
+    "actions": np.int64,
+    "learner_actions": np.int64,
+    "expert_actions": np.int64,
+    "labels": np.uint8,
+    "iterations": np.int32,
+}
+#: format 2: per row, what a dataset needs besides (the step's index in its episode, the env's
+#: reward and end flags, who drove, and whether the row is a rejected proposal rather than a step)
+STEP_DTYPES: dict[str, type[np.generic]] = {
+    "steps": np.int64,
+    "rewards": np.float64,
+    "terminated": np.bool_,
+    "truncated": np.bool_,
+    "intervened": np.bool_,
+    "takeover": np.bool_,
+    "rejected": np.bool_,
+}
+#: format 2: per chunk (scalars), its episode's id (unique in the folder), whether the chunk closes
+#: the episode, and whether the episode is an expert demonstration
+EPISODE_DTYPES: dict[str, type[np.generic]] = {"episode": np.int64, "closed": np.bool_, "demonstration": np.bool_}
+#: the prefix of a closing chunk's final observation fields (``final_observations``, ``final_obs:key``)
+FINAL = "final_"
 
 
 class DataDirError(ValueError):
     """A data folder that cannot be used as it is (another writer, another env, a corrupt file)."""
+
+
+class Chunk(NamedTuple):
+    """One chunk read back: its file, its format (1 or 2) and its fields."""
+
+    path: Path
+    version: int
+    rows: dict[str, np.ndarray]
+
+
+def observation_fields(space: spaces.Space) -> dict[str, spaces.Space]:
+    """The stored observation fields: ``observations``, or ``obs:<key>`` per sub-space of a ``Dict``."""
+    if isinstance(space, spaces.Dict):
+        return {f"obs:{key}": sub for key, sub in space.spaces.items()}
+    return {"observations": space}
+
+
+def field_shape(space: spaces.Space) -> tuple[int, ...]:
+    """SB3's ``get_obs_shape`` of one stored field's space (a ``Dict`` space's fields are its
+    sub-spaces, never ``Dict`` themselves: SB3 refuses nested ones)."""
+    return cast("tuple[int, ...]", get_obs_shape(space))
+
+
+def row_fields(observation_space: spaces.Space) -> dict[str, tuple[tuple[int, ...], Any]]:
+    """The fields of every chunk, observations and :data:`ROW_DTYPES`: name -> (row shape, dtype)."""
+    fields: dict[str, tuple[tuple[int, ...], Any]] = {
+        name: (field_shape(space), space.dtype) for name, space in observation_fields(observation_space).items()
+    }
+    return fields | {name: ((), dtype) for name, dtype in ROW_DTYPES.items()}
 
 
 def describe_space(space: spaces.Space) -> dict[str, Any]:
@@ -60,6 +124,9 @@ class DataDir:
     :param action_space: the rows' action space
     :param algorithm: the algorithm writing (recorded in a new manifest)
     :param skip_corrupt: skip corrupt chunks (with a warning and a count) instead of raising
+    :param env_spec: the env's spec, recorded in a new manifest (a dataset exported from the
+        folder names it, so the env can be made again); ``None`` when the env has none, or it
+        cannot be written as JSON
     """
 
     def __init__(
@@ -69,17 +136,21 @@ class DataDir:
         action_space: spaces.Space,
         algorithm: str,
         skip_corrupt: bool = False,
+        env_spec: EnvSpec | None = None,
     ) -> None:
         self.path = Path(path)
         self.observation_space = observation_space
         self.action_space = action_space
         self.algorithm = algorithm
         self.skip_corrupt = skip_corrupt
+        self.env_spec = env_spec
         self.skipped: list[Path] = []
         self._lock_fd: int | None = None
         self._next = 0
+        #: chunks numbered below this are of format 1 (all of them in a folder still of format 1)
+        self.format_1_below: int | None = 0
         self.path.mkdir(parents=True, exist_ok=True)
-        self._check_manifest()
+        self.manifest = self._check_manifest()
 
     # -- manifest ----------------------------------------------------------------------------------
     @property
@@ -92,27 +163,29 @@ class DataDir:
             "action_space": describe_space(self.action_space),
         }
 
-    def _check_manifest(self) -> None:
+    def _new_manifest(self, format_1_below: int = 0) -> dict[str, Any]:
+        manifest = {"format_version": FORMAT_VERSION, **self._spaces(), "algorithm": self.algorithm}
+        manifest["env_spec"] = spec_json(self.env_spec)
+        if format_1_below:
+            manifest["format_1_chunks_below"] = format_1_below
+        return manifest
+
+    def _check_manifest(self) -> dict[str, Any]:
         expected = self._spaces()
         if not self.manifest_path.exists():
-            manifest = {"format_version": FORMAT_VERSION, **expected, "algorithm": self.algorithm}
+            manifest = self._new_manifest()
             write_json(self.manifest_path, manifest)
-            return
-        try:
-            manifest = json.loads(self.manifest_path.read_text())
-        except (OSError, ValueError) as error:
-            raise DataDirError(f"{self.manifest_path}: not a readable manifest ({error})") from error
-        if manifest.get("format_version") != FORMAT_VERSION:
-            raise DataDirError(
-                f"{self.manifest_path}: format version {manifest.get('format_version')!r}, this sb3-eil reads "
-                f"{FORMAT_VERSION}: use the sb3-eil version that wrote it, or another data_dir"
-            )
+            return manifest
+        manifest = read_manifest(self.path)
         for key in ("observation_space", "action_space"):
             if manifest.get(key) != expected[key]:
                 raise DataDirError(
                     f"{self.path} holds rows of another env: its {key} is {manifest.get(key)}, this model's is "
                     f"{expected[key]}; use another data_dir for this env"
                 )
+        version_1 = manifest["format_version"] == 1
+        self.format_1_below = None if version_1 else int(manifest.get("format_1_chunks_below", 0))
+        return manifest
 
     # -- one writer --------------------------------------------------------------------------------
     def lock(self) -> None:
@@ -136,6 +209,10 @@ class DataDir:
             if is_temporary(path):
                 path.unlink(missing_ok=True)
         self._next = self.next_number()
+        if self.format_1_below is None:  # the first writer of format 2: the chunks there are of format 1
+            self.format_1_below = self._next
+            self.manifest = self._new_manifest(self._next) | {"algorithm": self.manifest.get("algorithm")}
+            write_json(self.manifest_path, self.manifest)
 
     def unlock(self) -> None:
         """Stop being the writer (the OS also releases the lock when the process ends)."""
@@ -167,26 +244,78 @@ class DataDir:
         self._next = int(path.stem.removeprefix("chunk_")) + 1  # the number write_new_file took
         return path
 
-    def read(self, fields: dict[str, tuple[tuple[int, ...], Any]], n_actions: int) -> list[dict[str, np.ndarray]]:
-        """Every chunk's rows, checked against ``fields`` (name -> (row shape, dtype)).
+    def chunk_version(self, path: Path) -> int:
+        """The format of a chunk of this folder (1 or 2), from its number and the manifest."""
+        number = int(path.stem.removeprefix("chunk_"))
+        return 1 if self.format_1_below is None or number < self.format_1_below else 2
 
-        :param fields: the expected fields (observations and the labelled-row fields)
-        :param n_actions: actions are in ``[0, n_actions)``
+    def read(self) -> list[Chunk]:
+        """Every chunk, checked against the folder's spaces; chunks of format 1 are read with a warning.
+
+        Chunks of format 2 hold every step written, those labelled 0 (not trained on) too: the
+        rows to train on are those labelled non-zero.
         """
+        fields = row_fields(self.observation_space)
+        n_actions = int(getattr(self.action_space, "n", 0))
         chunks = []
         for path in self.chunk_paths():
             try:
-                chunks.append(read_chunk(path, fields, n_actions))
+                version = self.chunk_version(path)
+                chunks.append(Chunk(path, version, read_chunk(path, fields, n_actions, version)))
             except DataDirError as error:
                 if not self.skip_corrupt:
                     raise DataDirError(f"{error}; delete or move the file, or pass skip_corrupt_data=True") from None
                 warnings.warn(f"skipped a corrupt chunk: {error}")
                 self.skipped.append(path)
+        old = sum(chunk.version == 1 for chunk in chunks)
+        if old:
+            warnings.warn(
+                f"{self.path}: {old} chunk(s) of format 1 (written by an sb3-eil before format 2): they load and "
+                "export, but hold only the trained rows, with no episode ids, step indices, rewards, end flags "
+                "or final observations (an export writes each as one episode, rewards NaN, its last "
+                "observation repeated as the final one)"
+            )
         return chunks
 
 
-def read_chunk(path: Path, fields: dict[str, tuple[tuple[int, ...], Any]], n_actions: int) -> dict[str, np.ndarray]:
-    """One chunk's rows, or a ``DataDirError`` naming the file and what is wrong with it."""
+def read_manifest(path: Path) -> dict[str, Any]:
+    """A data folder's manifest (format 1 or 2), or a ``DataDirError`` saying what is wrong."""
+    manifest_path = path / "manifest.json"
+    if not manifest_path.exists():
+        raise DataDirError(f"{path} is not a data folder (no manifest.json): pass the data_dir of a run")
+    try:
+        manifest = json.loads(manifest_path.read_text())
+    except (OSError, ValueError) as error:
+        raise DataDirError(f"{manifest_path}: not a readable manifest ({error})") from error
+    if manifest.get("format_version") not in (1, FORMAT_VERSION):
+        raise DataDirError(
+            f"{manifest_path}: format version {manifest.get('format_version')!r}, this sb3-eil reads 1 and "
+            f"{FORMAT_VERSION}: use the sb3-eil version that wrote it, or another data_dir"
+        )
+    return cast("dict[str, Any]", manifest)
+
+
+def spec_json(spec: EnvSpec | None) -> str | None:
+    """An env spec as Gymnasium's JSON, or ``None`` when there is none or it cannot be written
+    (kwargs that are objects, or a wrapper without recorded arguments)."""
+    if spec is None:
+        return None
+    try:
+        return spec.to_json()
+    except (ValueError, TypeError, gym_error.Error):
+        return None
+
+
+def read_chunk(
+    path: Path, fields: dict[str, tuple[tuple[int, ...], Any]], n_actions: int, version: int = FORMAT_VERSION
+) -> dict[str, np.ndarray]:
+    """One chunk's rows, or a ``DataDirError`` naming the file and what is wrong with it.
+
+    :param path: the chunk
+    :param fields: the fields every chunk has (:func:`row_fields`)
+    :param n_actions: actions are in ``[0, n_actions)``
+    :param version: the chunk's format: 2 adds the step, episode and final-observation fields
+    """
     try:
         with np.load(path, allow_pickle=False) as data:
             rows = {name: data[name] for name in data.files}
@@ -196,31 +325,51 @@ def read_chunk(path: Path, fields: dict[str, tuple[tuple[int, ...], Any]], n_act
     expected = dict(fields)
     if has_masks:
         expected["action_masks"] = ((n_actions,), np.bool_)
-    missing = sorted(set(expected) - set(rows))
+    scalars: dict[str, Any] = {}
+    finals: dict[str, tuple[tuple[int, ...], Any]] = {}
+    if version >= 2:
+        expected |= {name: ((), dtype) for name, dtype in STEP_DTYPES.items()}
+        scalars = dict(EPISODE_DTYPES)
+        finals = {FINAL + name: fields[name] for name in fields if name not in ROW_DTYPES}
+    missing = sorted(set(expected).union(scalars, finals) - set(rows))
     if missing:
         raise DataDirError(f"{path}: missing field(s) {', '.join(missing)}")
-    extra = sorted(set(rows) - set(expected))
+    extra = sorted(set(rows) - set(expected).union(scalars, finals))
     if extra:
         raise DataDirError(f"{path}: unknown field(s) {', '.join(extra)}")
     n = len(rows["labels"])
-    if n == 0:
+    for name, dtype in scalars.items():
+        if rows[name].dtype != np.dtype(dtype) or rows[name].shape != ():
+            raise DataDirError(
+                f"{path}: field {name} is {rows[name].dtype} {rows[name].shape}, expected one {np.dtype(dtype)}"
+            )
+    closes = version >= 2 and bool(rows["closed"])
+    if n == 0 and not closes:  # a closing chunk may hold no step: all were written before
         raise DataDirError(f"{path}: no rows")
-    for name, (shape, dtype) in expected.items():
+    for name, (shape, dtype) in {**expected, **finals}.items():
         value = rows[name]
         if value.dtype != np.dtype(dtype):
             raise DataDirError(f"{path}: field {name} has dtype {value.dtype}, expected {np.dtype(dtype)}")
-        if value.shape != (n, *shape):
+        if name in finals:
+            if value.shape[1:] != shape or len(value) > int(closes):
+                raise DataDirError(
+                    f"{path}: field {name} has shape {value.shape}, expected ({int(closes)}, *{shape}) at most"
+                )
+        elif value.shape != (n, *shape):
             raise DataDirError(f"{path}: field {name} has shape {value.shape}, expected {(n, *shape)}")
     labels = rows["labels"]
-    if np.any((labels == 0) | (labels > 7)):
+    if np.any(labels > 7) or (version == 1 and np.any(labels == 0)):
+        which = "a non-zero" if version == 1 else "0 (not trained on) or a"
         raise DataDirError(
-            f"{path}: labels out of range (each is a non-zero combination of GOOD=1, BAD=2, INTERVENTION=4)"
+            f"{path}: labels out of range (each is {which} combination of GOOD=1, BAD=2, INTERVENTION=4)"
         )
     for name in ("actions", "learner_actions", "expert_actions"):
         if np.any((rows[name] < 0) | (rows[name] >= n_actions)):
             raise DataDirError(f"{path}: field {name} holds actions outside [0, {n_actions})")
     if np.any(rows["iterations"] < 0):
         raise DataDirError(f"{path}: negative iteration numbers")
+    if version >= 2 and (np.any(rows["steps"] < 0) or rows["episode"] < 0):
+        raise DataDirError(f"{path}: negative step or episode numbers")
     return rows
 
 

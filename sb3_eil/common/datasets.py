@@ -1,0 +1,360 @@
+"""Data that travels: a ``data_dir`` exported as a Minari dataset, and a Minari dataset (or plain
+arrays of observations and expert actions) read back as expert demonstrations.
+
+Export (:func:`export_minari`, ``sb3-eil export --format minari DATA_DIR``): one Minari episode
+per episode of the folder, its steps in order (those an algorithm did not train on too), the
+executed actions as Minari's ``actions``, the env's rewards and end flags, the final observation;
+the step infos hold what the learning used, as Minari's convention has it (one entry more than
+steps: entry 0 is the reset, entry ``t + 1`` the info of step ``t``):
+
+- ``label``: the step's label bits (GOOD=1, BAD=2, INTERVENTION=4; 0: not trained on);
+- ``learner_action``, ``expert_action``: the learner's proposal and the expert's action (label);
+- ``intervened`` (the expert drove), ``takeover`` (a takeover started), ``rejected`` (the
+  learner's proposal was also kept as a BAD row), ``iteration`` (the refit the row first fed);
+- ``action_mask``, when the env has masks.
+
+The reset entry holds no step: label 0, actions -1, flags false, iteration -1, mask all false.
+Minari writes HDF5 through h5py (the ``minari`` extra, ``minari[hdf5]``); images are stored
+losslessly. Minari's ``DataCollector`` is not used: filling its buffers step by step needs jax.
+
+Import (:func:`demonstrations_of`): what ``demonstrations=`` accepts, checked against the
+model's spaces: a Minari dataset, its id, a :class:`Demonstration`, a tuple
+``(observations, expert_actions)`` of arrays (one episode), or a list of those.
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
+
+from sb3_eil.common.data_dir import (
+    FINAL,
+    Chunk,
+    DataDir,
+    DataDirError,
+    describe_space,
+    field_shape,
+    observation_fields,
+    read_manifest,
+)
+from sb3_eil.common.labeling import INTERVENTION
+
+if TYPE_CHECKING:
+    from minari import MinariDataset
+
+#: How to install what Minari datasets need.
+MINARI_INSTALL = "pip install 'sb3-eil[minari]'"
+#: the step-info fields of an export, and what the reset entry (no step) holds
+INFO_FIELDS: dict[str, tuple[type[np.generic], Any]] = {
+    "label": (np.uint8, 0),
+    "learner_action": (np.int64, -1),
+    "expert_action": (np.int64, -1),
+    "intervened": (np.bool_, False),
+    "takeover": (np.bool_, False),
+    "rejected": (np.bool_, False),
+    "iteration": (np.int32, -1),
+}
+
+
+@dataclass
+class Demonstration:
+    """One expert episode: the states the expert acted in and its actions (labelled INTERVENTION).
+
+    :param observations: ``n`` observations (an array, or a dict of arrays for ``Dict`` spaces)
+    :param actions: the expert's ``n`` actions
+    :param rewards: the env's rewards (NaN when not given: they are kept for datasets only)
+    :param terminated: per step, the episode terminated there (default: never)
+    :param truncated: per step, the episode was truncated there (default: never)
+    :param final_observation: the observation after the last step, when known
+    :param action_masks: the available actions per step (needed when the env has masks)
+    """
+
+    observations: np.ndarray | dict[str, np.ndarray]
+    actions: np.ndarray
+    rewards: np.ndarray | None = None
+    terminated: np.ndarray | None = None
+    truncated: np.ndarray | None = None
+    final_observation: Any = None
+    action_masks: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        n = len(np.asarray(self.actions))
+        self.rewards = np.full(n, np.nan) if self.rewards is None else np.asarray(self.rewards, dtype=np.float64)
+        self.terminated = np.zeros(n, bool) if self.terminated is None else np.asarray(self.terminated, dtype=bool)
+        self.truncated = np.zeros(n, bool) if self.truncated is None else np.asarray(self.truncated, dtype=bool)
+
+
+def require_minari() -> Any:
+    """The ``minari`` module, or an ``ImportError`` naming the install command."""
+    try:
+        import minari
+    except ImportError as error:
+        raise ImportError(f"{error}: Minari datasets need the minari extra: {MINARI_INSTALL}") from None
+    return minari
+
+
+# -- import: demonstrations ---------------------------------------------------------------------------
+def demonstrations_of(
+    source: Any, observation_space: spaces.Space, action_space: spaces.Discrete
+) -> list[Demonstration]:
+    """Expert demonstration episodes from a Minari dataset (or its id), :class:`Demonstration`\\ s
+    or ``(observations, expert_actions)`` arrays, checked against a model's spaces.
+
+    :param source: a ``minari.MinariDataset``, a Minari dataset id (loaded with
+        ``minari.load_dataset``), a ``Demonstration``, a tuple ``(observations, expert_actions)``
+        (one episode), or a list of ``Demonstration`` s or tuples
+    :param observation_space: the model's observation space
+    :param action_space: the model's (``Discrete``) action space
+    :raises ValueError: another env's spaces, observations of another shape, actions outside the space
+    """
+    if isinstance(source, str):
+        source = require_minari().load_dataset(source)
+    if hasattr(source, "iterate_episodes") and hasattr(source, "observation_space"):
+        episodes = _minari_episodes(source, observation_space, action_space)
+        where = f"the Minari dataset {source.spec.dataset_id!r}"
+    elif isinstance(source, Demonstration | tuple):
+        episodes, where = [_as_demonstration(source)], "the demonstration"
+    elif isinstance(source, Sequence) and source:
+        episodes, where = [_as_demonstration(item) for item in source], "the demonstrations"
+    else:
+        raise TypeError(
+            f"demonstrations={source!r}: pass a Minari dataset (or its id), a Demonstration, a tuple "
+            "(observations, expert_actions) of arrays, or a non-empty list of those"
+        )
+    for k, episode in enumerate(episodes):
+        _check_episode(episode, observation_space, action_space, f"{where}, episode {k}")
+    return episodes
+
+
+def _as_demonstration(item: Any) -> Demonstration:
+    if isinstance(item, Demonstration):
+        return item
+    if isinstance(item, tuple) and len(item) == 2:
+        return Demonstration(item[0], np.asarray(item[1]))
+    raise TypeError(f"a demonstration is a Demonstration or a tuple (observations, expert_actions), got {item!r}")
+
+
+def _minari_episodes(
+    dataset: MinariDataset, observation_space: spaces.Space, action_space: spaces.Space
+) -> list[Demonstration]:
+    name = dataset.spec.dataset_id
+    for which, theirs, ours in (
+        ("observation", dataset.observation_space, observation_space),
+        ("action", dataset.action_space, action_space),
+    ):
+        if describe_space(theirs) != describe_space(ours):
+            raise ValueError(
+                f"the Minari dataset {name!r} has another {which} space than this model: {theirs} "
+                f"({describe_space(theirs)}), this model's is {ours} ({describe_space(ours)}); demonstrate "
+                "with a dataset of this env"
+            )
+    episodes = []
+    for data in dataset.iterate_episodes():
+        n = len(data.actions)
+        obs = data.observations
+        masks = (data.infos or {}).get("action_mask")
+        episodes.append(
+            Demonstration(
+                observations=_take(obs, slice(0, n)),
+                actions=np.asarray(data.actions),
+                rewards=data.rewards,
+                terminated=data.terminations,
+                truncated=data.truncations,
+                final_observation=_take(obs, n),
+                # Minari's infos have one entry more than steps (the reset's first)
+                action_masks=None if masks is None else np.asarray(masks, dtype=bool)[-n:],
+            )
+        )
+    return episodes
+
+
+def _take(observations: Any, index: int | slice) -> Any:
+    if isinstance(observations, dict):
+        return {key: np.asarray(value)[index] for key, value in observations.items()}
+    return np.asarray(observations)[index]
+
+
+def _check_episode(
+    episode: Demonstration, observation_space: spaces.Space, action_space: spaces.Discrete, where: str
+) -> None:
+    actions = np.asarray(episode.actions)
+    n = len(actions)
+    if actions.ndim != 1 or n == 0 or not np.issubdtype(actions.dtype, np.integer):
+        raise ValueError(
+            f"{where}: expert actions must be a non-empty 1-D int array, got {actions.dtype} {actions.shape}"
+        )
+    if np.any((actions < 0) | (actions >= action_space.n)):
+        raise ValueError(
+            f"{where}: expert actions outside the action space {action_space}: {np.unique(actions).tolist()}"
+        )
+    fields = observation_fields(observation_space)
+    obs = episode.observations
+    given = {f"obs:{key}": value for key, value in obs.items()} if isinstance(obs, dict) else {"observations": obs}
+    if set(given) != set(fields):
+        raise ValueError(f"{where}: observation fields {sorted(given)}, this model's are {sorted(fields)}")
+    for name, space in fields.items():
+        shape = np.shape(given[name])
+        if shape != (n, *field_shape(space)):
+            raise ValueError(
+                f"{where}: {name} has shape {shape}, expected {(n, *field_shape(space))} "
+                f"({n} actions, observations of {space})"
+            )
+    if episode.action_masks is not None and np.shape(episode.action_masks) != (n, action_space.n):
+        raise ValueError(
+            f"{where}: action_masks has shape {np.shape(episode.action_masks)}, expected {(n, action_space.n)}"
+        )
+    for name in ("rewards", "terminated", "truncated"):
+        if np.shape(getattr(episode, name)) != (n,):
+            raise ValueError(f"{where}: {name} has shape {np.shape(getattr(episode, name))}, expected ({n},)")
+
+
+# -- export: a data folder as a Minari dataset --------------------------------------------------------
+def export_minari(
+    data_dir: str | Path,
+    dataset_id: str | None = None,
+    env: str | None = None,
+    author: str | None = None,
+    author_email: str | None = None,
+    description: str | None = None,
+) -> MinariDataset:
+    """Write a data folder's episodes as a Minari dataset (see the module docstring for its contents).
+
+    :param data_dir: the folder (a run's ``data_dir``)
+    :param dataset_id: the Minari id (default ``<folder name>-v0``)
+    :param env: the env id, when the manifest records no env spec (a folder of format 1, or an env
+        not made by ``gym.make``), or to record another (its spaces must be the folder's)
+    :param author: recorded in the dataset's metadata
+    :param author_email: recorded in the dataset's metadata
+    :param description: recorded in the dataset's metadata (default: says where it came from)
+    :return: the dataset, as ``minari.load_dataset(dataset_id)`` also gives it
+    """
+    minari = require_minari()
+    from minari.data_collector import EpisodeBuffer
+
+    path = Path(data_dir)
+    manifest = read_manifest(path)
+    spec = _export_spec(path, manifest, env)
+    made = gym.make(spec)
+    observation_space, action_space = made.observation_space, made.action_space
+    made.close()
+    for key, space in (("observation_space", observation_space), ("action_space", action_space)):
+        if manifest[key] != describe_space(space):
+            raise DataDirError(
+                f"{path} holds rows of another env than {spec.id!r}: its {key} is {manifest[key]}, the env's is "
+                f"{describe_space(space)}; pass the env the rows came from (--env)"
+            )
+    data = DataDir(path, observation_space, action_space, manifest.get("algorithm", "unknown"))
+    episodes = _episodes(data.read(), observation_space)
+    if not episodes:
+        raise DataDirError(f"{path} holds no chunk: nothing to export")
+    buffers = [EpisodeBuffer(id=k, **episode) for k, episode in enumerate(episodes)]
+    dataset_id = dataset_id or f"{re.sub(r'[^-_A-Za-z0-9]', '_', path.resolve().name)}-v0"
+    return minari.create_dataset_from_buffers(
+        dataset_id,
+        buffers,
+        env=spec,
+        algorithm_name=f"sb3-eil {manifest.get('algorithm')}",
+        author=author,
+        author_email=author_email,
+        observation_space=observation_space,
+        action_space=action_space,
+        description=description or f"sb3-eil data_dir {path.resolve()}: labelled expert interventions",
+        data_format="hdf5",
+        jpeg_encoding=False,  # every row as it was: JPEG is lossy
+    )
+
+
+def _export_spec(path: Path, manifest: dict[str, Any], env: str | None) -> EnvSpec:
+    if env is not None:
+        return gym.spec(env)
+    if manifest.get("env_spec"):
+        return EnvSpec.from_json(manifest["env_spec"])
+    raise DataDirError(
+        f"{path}/manifest.json records no env spec (a folder of format 1, or an env not made by gym.make): "
+        "pass the env id the rows came from (--env ENV_ID)"
+    )
+
+
+def _episodes(chunks: list[Chunk], observation_space: spaces.Space) -> list[dict[str, Any]]:
+    """The folder's episodes as Minari ``EpisodeBuffer`` fields, in the order they started."""
+    grouped: dict[Any, list[Chunk]] = {}
+    for chunk in chunks:  # a chunk of format 1 is an episode of its own
+        key = int(chunk.rows["episode"]) if chunk.version >= 2 else ("format 1", chunk.path)
+        grouped.setdefault(key, []).append(chunk)
+    fields = observation_fields(observation_space)
+    episodes, unfinished, gaps = [], 0, 0
+    for parts in grouped.values():
+        version = parts[0].version
+        rows = {
+            name: np.concatenate([part.rows[name] for part in parts])
+            for name, value in parts[0].rows.items()
+            if value.ndim and not name.startswith(FINAL)  # per row: not the episode's scalars
+        }
+        n_rows = len(rows["labels"])
+        if version >= 2:
+            step_rows = np.flatnonzero(~rows["rejected"])
+            step_rows = step_rows[np.argsort(rows["steps"][step_rows], kind="stable")]
+            rejected = np.isin(rows["steps"][step_rows], rows["steps"][rows["rejected"]])
+            gaps += int(not np.array_equal(rows["steps"][step_rows], np.arange(len(step_rows))))
+        else:  # only the trained rows are there, and no step fields
+            step_rows, rejected = np.arange(n_rows), np.zeros(n_rows, bool)
+            nothing = np.zeros(n_rows, bool)
+            rows |= {"rewards": np.full(n_rows, np.nan), "terminated": nothing, "truncated": nothing.copy()}
+            rows |= {"intervened": (rows["labels"] & INTERVENTION) != 0, "takeover": nothing}
+        if len(step_rows) == 0:
+            continue
+        closing = parts[-1].rows if version >= 2 and bool(parts[-1].rows["closed"]) else None
+        if closing is not None and all(len(closing[FINAL + name]) for name in fields):
+            final = {name: closing[FINAL + name] for name in fields}
+        else:  # unknown: the last observation repeated
+            final = {name: rows[name][step_rows[-1:]] for name in fields}
+            unfinished += version >= 2
+        terminated, truncated = rows["terminated"][step_rows], rows["truncated"][step_rows]
+        # never closed (a killed run), or of format 1: it ends here, for a reason outside the env
+        truncated[-1] |= not terminated[-1]
+        observations = {name: np.concatenate([rows[name][step_rows], final[name]]) for name in fields}
+        step_infos = {
+            "label": rows["labels"],
+            "learner_action": rows["learner_actions"],
+            "expert_action": rows["expert_actions"],
+            "intervened": rows["intervened"],
+            "takeover": rows["takeover"],
+            "iteration": rows["iterations"],
+        }
+        step_infos = {name: value[step_rows] for name, value in step_infos.items()} | {"rejected": rejected}
+        infos = {
+            name: np.concatenate([[INFO_FIELDS[name][1]], step_infos[name]]).astype(dtype)
+            for name, (dtype, _) in INFO_FIELDS.items()
+        }
+        if "action_masks" in rows:
+            masks = rows["action_masks"][step_rows]
+            infos["action_mask"] = np.concatenate([np.zeros_like(masks[:1]), masks])
+        episodes.append(
+            {
+                "observations": observations.get("observations", {name[4:]: v for name, v in observations.items()}),
+                "actions": rows["actions"][step_rows],
+                "rewards": rows["rewards"][step_rows],
+                "terminations": terminated,
+                "truncations": truncated,
+                "infos": infos,
+            }
+        )
+    if unfinished:
+        warnings.warn(
+            f"{unfinished} episode(s) were never closed (a run killed while they ran) or lack their final "
+            "observation: each ends with its last written step, marked truncated, its last observation repeated"
+        )
+    if gaps:
+        warnings.warn(
+            f"{gaps} episode(s) miss steps (a chunk deleted or skipped): their steps are exported as they are"
+        )
+    return episodes
