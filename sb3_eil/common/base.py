@@ -16,7 +16,7 @@ the objective, so that comparisons between them are fair::
 from __future__ import annotations
 
 import copy
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, Literal, TypeVar, cast
 
 import numpy as np
 import torch as th
@@ -41,6 +41,11 @@ from sb3_eil.common.seeds import VALIDATION_SEED
 from sb3_eil.experts.base import Expert
 
 SelfInterventionAlgorithm = TypeVar("SelfInterventionAlgorithm", bound="InterventionAlgorithm")
+#: how a refit minimises eq. (14): minibatch steps of the policy's optimizer, or full-batch L-BFGS
+Refit = Literal["minibatch", "lbfgs"]
+#: L-BFGS stops when an iteration changes the loss (divided by its value at the start of the
+#: refit) or a weight by less than this: float32 sums over 1e4+ rows hold about 6 digits
+LBFGS_TOLERANCE = 1e-5
 
 
 class InterventionAlgorithm(SB3Base):
@@ -55,6 +60,12 @@ class InterventionAlgorithm(SB3Base):
     :param gradient_steps: gradient steps per refit (``-1``: as many as env steps collected in the
         iteration, as SB3's off-policy algorithms)
     :param n_epochs: if set, passes over the training data per refit instead of ``gradient_steps``
+    :param refit: how a refit minimises eq. (14): ``"minibatch"``, ``gradient_steps`` steps of the
+        policy's optimizer (Adam) on minibatches of ``batch_size``; or ``"lbfgs"``, full-batch
+        L-BFGS on the exact loss of all rows (``learning_rate`` and ``batch_size`` unused), at most
+        ``gradient_steps`` loss evaluations, stopping earlier at a relative tolerance of 1e-5: for
+        heads linear in their trainable parameters (``LinearPolicy``, ``ActionFeaturePolicy``,
+        ``net_arch=[]``), where that loss is convex
     :param train_freq: one iteration = this many closed episodes, counted across all envs; or
         ``(n, "step")`` for ``n`` vectorised steps
     :param n_demo_episodes: expert episodes demonstrated before the first iteration (the paper
@@ -107,6 +118,7 @@ class InterventionAlgorithm(SB3Base):
         batch_size: int = 256,
         gradient_steps: int = 100,
         n_epochs: int | None = None,
+        refit: Refit = "minibatch",
         train_freq: int | tuple[int, str] = 1,
         n_demo_episodes: int = 1,
         demonstrator: Expert | None = None,
@@ -139,6 +151,17 @@ class InterventionAlgorithm(SB3Base):
         check_choice(classification_loss, "classification_loss", ("hinge", "cross_entropy"))
         check_choice(ranking_reduction, "ranking_reduction", ("sum", "mean"))
         check_choice(loss_mean, "loss_mean", ("per_set", "pooled"))
+        check_choice(refit, "refit", ("minibatch", "lbfgs"))
+        if refit == "lbfgs" and n_epochs is not None:
+            raise ValueError(
+                f"n_epochs={n_epochs} counts passes of minibatches, but refit='lbfgs' fits all rows at once: "
+                "leave n_epochs unset (gradient_steps bounds the loss evaluations of an L-BFGS refit)"
+            )
+        if refit == "lbfgs" and gradient_steps < 1:
+            raise ValueError(
+                f"gradient_steps={gradient_steps}: with refit='lbfgs' it is the most loss evaluations of a refit "
+                "(full batch, not one per env step collected): give a number >= 1, e.g. 100"
+            )
         if isinstance(train_freq, int):
             train_freq = (train_freq, "episode")
         super().__init__(
@@ -158,6 +181,7 @@ class InterventionAlgorithm(SB3Base):
         if self.env is not None:
             self._check_mode(self.env)
         self.n_epochs = n_epochs
+        self.refit = refit
         self.n_demo_episodes = n_demo_episodes
         self.initial_parameters = initial_parameters
         self.reinit = reinit
@@ -193,6 +217,13 @@ class InterventionAlgorithm(SB3Base):
         self.closed_episodes: list[ClosedEpisode] = []
         if _init_setup_model:
             self._setup_model()
+            if refit == "lbfgs" and not self.policy.linear_head:
+                raise ValueError(
+                    f"refit='lbfgs' is for heads linear in their trainable parameters (LinearPolicy, "
+                    f"ActionFeaturePolicy, net_arch=[] and a features extractor with nothing to train), where the "
+                    f"loss is convex; this {type(self.policy).__name__} has net_arch={self.policy.net_arch} and "
+                    f"a {type(self.policy.features_extractor).__name__}: use refit='minibatch'"
+                )
 
     # -- the labels each algorithm keeps (overridden by EIL and HG-DAgger) ---------------------------
     def label_steps(self, intervened: np.ndarray, failed: bool) -> np.ndarray:
@@ -354,10 +385,11 @@ class InterventionAlgorithm(SB3Base):
 
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         """Refit (Follow-the-Leader): minimise eq. (14) on all aggregated data, or on the newest
-        iteration's when ``aggregate=False``.
+        iteration's when ``aggregate=False``, as ``refit`` says.
 
-        :param gradient_steps: minibatch steps (ignored when ``n_epochs`` is set)
-        :param batch_size: minibatch size; the whole data when it is smaller
+        :param gradient_steps: minibatch steps (ignored when ``n_epochs`` is set); with
+            ``refit="lbfgs"``, the most loss evaluations
+        :param batch_size: minibatch size; the whole data when it is smaller (unused by L-BFGS)
         """
         if not hasattr(self, "_logger"):  # a refit outside learn(), e.g. on loaded data
             self.set_logger(configure_logger(self.verbose, None, "", reset_num_timesteps=False))
@@ -370,19 +402,76 @@ class InterventionAlgorithm(SB3Base):
         self._update_learning_rate(self.policy.optimizer)
         counts = buffer.label_counts(iteration)
         self.policy.set_training_mode(True)
-        n_updates = 0
-        for batch, scale in buffer.minibatches(iteration, gradient_steps, batch_size, self.n_epochs):
-            result = self._objective(batch, counts, scale)
-            l2 = self.l2 * sum((p**2).sum() for p in self.trainable_parameters()) if self.l2 else 0.0
-            loss = result.loss + l2
-            self.policy.optimizer.zero_grad()
-            loss.backward()
-            self.policy.optimizer.step()
-            n_updates += 1
-            del batch, result, loss  # one minibatch in memory at a time
+        if self.refit == "lbfgs":
+            n_updates = self._lbfgs_refit(iteration, counts, gradient_steps)
+        else:
+            n_updates = 0
+            for batch, scale in buffer.minibatches(iteration, gradient_steps, batch_size, self.n_epochs):
+                loss = self._objective(batch, counts, scale).loss
+                if self.l2:
+                    loss = loss + self._l2_penalty()
+                self.policy.optimizer.zero_grad()
+                loss.backward()
+                self.policy.optimizer.step()
+                n_updates += 1
+                del batch, loss  # one minibatch in memory at a time
         self.policy.set_training_mode(False)
         self.n_refits += 1
         self._n_updates += n_updates
+
+    def _l2_penalty(self) -> th.Tensor:
+        """``l2`` times the squared norm of the trainable parameters (both refits add it)."""
+        # a sum of tensors (typed Tensor | int: sum() starts from 0)
+        return cast(th.Tensor, self.l2 * sum((p**2).sum() for p in self.trainable_parameters()))
+
+    def _lbfgs_refit(self, iteration: int | None, counts: dict[str, int], max_evaluations: int) -> int:
+        """Full-batch L-BFGS on the exact loss (what ``evaluate_loss`` computes, plus the L2 term);
+        returns its iterations (parameter updates).
+
+        The hinge is piecewise linear: at a kink autograd's gradient is a subgradient (ReLU's is 0
+        at 0), and the loss is a mean over many rows' kinks, nearly smooth at the scale of a
+        step. Where the strong Wolfe line search finds no point meeting its curvature condition
+        it ends at the lowest loss it evaluated (never above the start), and the refit stops when
+        the loss stalls (``LBFGS_TOLERANCE``) or after ``max_evaluations``: it never raises the
+        loss, and its cost is bounded. A fresh L-BFGS each refit (the rows changed): no
+        curvature history to save, and a loaded model refits exactly as the saved one.
+        """
+        # read once (views of full blocks, a copy of the last one's rows): every evaluation reads all rows
+        parts = list(self.replay_buffer.chunks(iteration))
+        if not parts:
+            return 0
+        parameters = self.trainable_parameters()
+        optimizer = th.optim.LBFGS(
+            parameters,
+            lr=1.0,  # the line search picks the step; 1 is the quasi-Newton step
+            max_iter=max_evaluations,
+            max_eval=max_evaluations,
+            tolerance_grad=LBFGS_TOLERANCE,
+            tolerance_change=LBFGS_TOLERANCE,
+            line_search_fn="strong_wolfe",
+        )
+        start: list[float] = []  # the loss at the start: dividing by it makes the tolerances relative
+
+        def closure() -> th.Tensor:
+            optimizer.zero_grad()
+            total = th.zeros(())
+            for part in parts:  # one part's graph in memory at a time; the gradients add up
+                loss = self._objective(part, counts, 1.0).loss
+                loss.backward()
+                total += loss.detach().cpu()
+            if self.l2:
+                penalty = self._l2_penalty()
+                penalty.backward()
+                total += penalty.detach().cpu()
+            if not start:
+                start.append(max(total.item(), 1e-12))
+            for p in parameters:
+                if p.grad is not None:
+                    p.grad /= start[0]
+            return total / start[0]
+
+        optimizer.step(closure)
+        return int(optimizer.state[parameters[0]]["n_iter"])
 
     def _objective(self, batch: InterventionSamples, counts: dict[str, int], scale: float) -> EILLoss:
         return eil_loss(

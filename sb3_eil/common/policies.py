@@ -85,6 +85,12 @@ class QPolicy(BasePolicy):
         # SB3 types optimizer_class as type[Optimizer] (no lr argument) and ignores it as here
         return self.optimizer_class(self.parameters(), lr=learning_rate, **self.optimizer_kwargs)  # type: ignore[call-arg]
 
+    @property
+    def linear_head(self) -> bool:
+        """``Q`` is linear in the trainable parameters: no hidden layers, and a features extractor
+        with nothing to train (none, or frozen). The refit's loss is then convex in them."""
+        return not self.net_arch and not any(p.requires_grad for p in self.features_extractor.parameters())
+
     def make_q_net(self) -> nn.Module:
         """The head from features to one cost per action."""
         layers = create_mlp(
