@@ -14,7 +14,8 @@ import numpy as np
 from gymnasium import spaces
 
 from sb3_eil.envs import DRIVING_ENVS  # noqa: F401  (the ids, registered by the package; read by the benchmarks)
-from sb3_eil.envs.primitives import build_library
+from sb3_eil.envs.primitives import bicycle_step, build_library
+from sb3_eil.envs.projection import nearest_primitive
 from sb3_eil.envs.scenarios import HALLWAY, HALLWAY_HARD, RIGHT_TURN, TRACK, DrivingMap
 from sb3_eil.experts.base import LinearExpert
 
@@ -80,9 +81,18 @@ class PrimitiveDrivingEnv(gym.Env):
     fraction of the path gained this step (a full run sums to 1), minus ``collision_penalty`` on
     a collision.
 
-    **Info**: ``pose`` (x, y, heading), ``steering`` (executed, rad), ``collision``,
-    ``obstacle_distance`` (m from the car's centre to the nearest obstacle), ``path_distance``
-    (m to the reference path), ``progress`` (fraction of the path done, 0..1), ``is_success``.
+    **Continuous steering** (an expert with continuous controls, the paper's section 5.1):
+    :meth:`override_steering` makes the next ``step(action)`` execute that steering angle for one
+    ``dt`` (clipped to ``max_steering``) instead of primitive ``action``'s first control; the
+    action still passes through every wrapper (time limits, observation wrappers) as usual.
+    :meth:`nearest_primitive` gives a steering angle's provisional primitive and
+    :meth:`primitive_paths` every primitive's predicted positions from a pose, for the
+    projection (:func:`sb3_eil.envs.projection.project_to_primitive`).
+
+    **Info**: ``pose`` (x, y, heading), ``steering`` (executed, rad), ``steering_override``
+    (whether it was an :meth:`override_steering`), ``collision``, ``obstacle_distance`` (m from
+    the car's centre to the nearest obstacle), ``path_distance`` (m to the reference path),
+    ``progress`` (fraction of the path done, 0..1), ``is_success``.
 
     :param config: overrides of :meth:`default_config` (a plain dict; unknown keys are errors)
     :param render_mode: ``"rgb_array"`` or ``"human"`` (a pygame window)
@@ -152,6 +162,7 @@ class PrimitiveDrivingEnv(gym.Env):
         self.steps = 0
         self._path_index = 0
         self._last_choice: tuple[np.ndarray, int] | None = None
+        self._override: float | None = None
         self._window: Any = None
         self._clock: Any = None
         self._background: Any = None
@@ -208,11 +219,12 @@ class PrimitiveDrivingEnv(gym.Env):
         obs = [x, y, math.cos(heading), math.sin(heading), self.config["speed"], self.steering]
         return np.clip(np.array(obs, dtype=np.float32), self.observation_space.low, self.observation_space.high)
 
-    def _info(self, collision: bool, success: bool) -> dict[str, Any]:
+    def _info(self, collision: bool, success: bool, overridden: bool = False) -> dict[str, Any]:
         cell = self.map.cell_of(self.pose[0], self.pose[1])
         return {
             "pose": self.pose.copy(),
             "steering": self.steering,
+            "steering_override": overridden,
             "collision": collision,
             "obstacle_distance": float(self._clearance[cell]),
             "path_distance": float(self._path_distance[cell]),
@@ -236,21 +248,50 @@ class PrimitiveDrivingEnv(gym.Env):
         self.steps = 0
         self._path_index = 0
         self._last_choice = None
+        self._override = None
         if self.render_mode == "human":
             self.render()
         return self._observation(), self._info(collision=False, success=False)
+
+    def override_steering(self, steering: float) -> None:
+        """Execute ``steering`` (rad) on the next :meth:`step` instead of its primitive's first control.
+
+        One step only (a continuous expert overrides each step it drives); clipped to
+        ``[-max_steering, max_steering]``, as the car's steering is.
+
+        :param steering: the steering angle, rad (positive turns left)
+        """
+        value = float(steering)
+        if not math.isfinite(value):
+            raise ValueError(f"steering={steering!r} is not a finite angle: pass the steering in rad")
+        limit = self.config["max_steering"]
+        self._override = min(max(value, -limit), limit)
+
+    def nearest_primitive(self, steering: float) -> int:
+        """The primitive nearest to holding ``steering`` (:func:`~sb3_eil.envs.projection.nearest_primitive`).
+
+        :param steering: the steering angle, rad
+        """
+        return nearest_primitive(self.library.controls, steering)
 
     def step(self, action: int) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         if not self.action_space.contains(action):
             raise ValueError(f"action {action!r} is not in {self.action_space}")
         cfg = self.config
-        self._last_choice = (self.pose.copy(), int(action))
-        self.steering = float(self.library.controls[int(action), 0])
-        # Executing the first control moves the car to the primitive's first predicted state.
-        dx, dy, turn = self.library.states[int(action), 0]
-        x, y, heading = self.pose
-        c, s = math.cos(heading), math.sin(heading)
-        self.pose = np.array([x + c * dx - s * dy, y + s * dx + c * dy, math.remainder(heading + turn, math.tau)])
+        overridden, self._override = self._override, None
+        if overridden is not None:
+            self._last_choice = None  # no primitive was chosen: none is drawn
+            self.steering = overridden
+            x, y, heading = bicycle_step(self.pose, overridden, cfg["speed"], cfg["wheelbase"], cfg["dt"])
+        else:
+            self._last_choice = (self.pose.copy(), int(action))
+            self.steering = float(self.library.controls[int(action), 0])
+            # Executing the first control moves the car to the primitive's first predicted state.
+            dx, dy, turn = self.library.states[int(action), 0]
+            x, y, heading = self.pose
+            c, s = math.cos(heading), math.sin(heading)
+            x, y, heading = x + c * dx - s * dy, y + s * dx + c * dy, heading + turn
+        self.pose = np.array([x, y, math.remainder(heading, math.tau)])
         self.steps += 1
 
         before = self._path_index
@@ -262,7 +303,8 @@ class PrimitiveDrivingEnv(gym.Env):
         truncated = self.steps >= cfg["max_steps"] and not (collision or success)
         if self.render_mode == "human":
             self.render()
-        return self._observation(), float(reward), collision or success, truncated, self._info(collision, success)
+        info = self._info(collision, success, overridden is not None)
+        return self._observation(), float(reward), collision or success, truncated, info
 
     def _nearest_path_index(self) -> int:
         """The nearest path sample within a window around the last one (so a lap cannot jump)."""
@@ -294,12 +336,12 @@ class PrimitiveDrivingEnv(gym.Env):
             self._background = pygame.transform.scale(surface, size)
         canvas = self._background.copy()
         pygame.draw.lines(canvas, (60, 110, 220), self.map.closed, to_px(self.map.waypoints), 2)
-        fan = self._primitive_paths(self.pose)
+        fan = self.primitive_paths()
         for path in fan:
             pygame.draw.lines(canvas, (170, 170, 170), False, to_px(path), 1)
         if self._last_choice is not None:
             pose, action = self._last_choice
-            pygame.draw.lines(canvas, (220, 40, 40), False, to_px(self._primitive_paths(pose)[action]), 3)
+            pygame.draw.lines(canvas, (220, 40, 40), False, to_px(self.primitive_paths(pose)[action]), 3)
         x, y, heading = self.pose
         c, s = math.cos(heading), math.sin(heading)
         corners = np.array([[0.22, 0.12], [0.22, -0.12], [-0.22, -0.12], [-0.22, 0.12]])
@@ -326,8 +368,12 @@ class PrimitiveDrivingEnv(gym.Env):
         height = self.map.shape[0] * self.map.resolution
         return min(900 / width, 700 / height, 80.0)
 
-    def _primitive_paths(self, pose: np.ndarray) -> np.ndarray:
-        """Every primitive's predicted positions from ``pose``, with the start: ``(n, H + 1, 2)``."""
+    def primitive_paths(self, pose: np.ndarray | None = None) -> np.ndarray:
+        """Every primitive's predicted positions from ``pose``, with the start: ``(n, H + 1, 2)``.
+
+        :param pose: ``(x, y, heading)``; default the car's current pose
+        """
+        pose = self.pose if pose is None else np.asarray(pose, dtype=np.float64)
         c, s = math.cos(pose[2]), math.sin(pose[2])
         world = self.library.states[..., :2] @ np.array([[c, s], [-s, c]]) + pose[:2]
         start = np.broadcast_to(pose[:2], (world.shape[0], 1, 2))
@@ -386,3 +432,14 @@ def action_features(env: gym.Env) -> np.ndarray:
     :param env: a driving env, possibly wrapped
     """
     return cast(PrimitiveDrivingEnv, env.unwrapped).action_features()
+
+
+def driving_view(env: gym.Env) -> dict[str, np.ndarray]:
+    """The view of an expert that steers by the car's pose and judges by the features:
+    ``{"features": action_features(env), "pose": (x, y, heading)}``
+    (:class:`~sb3_eil.experts.continuous.PurePursuitExpert`'s ``expert_obs``).
+
+    :param env: a driving env, possibly wrapped
+    """
+    driving = cast(PrimitiveDrivingEnv, env.unwrapped)
+    return {"features": driving.action_features(), "pose": driving.pose.copy()}

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import numbers
+from collections.abc import Callable, Sequence
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from sb3_eil.envs.projection import project_to_primitive
 from sb3_eil.experts.base import Expert
+from sb3_eil.experts.continuous import ContinuousExpert
 from sb3_eil.wrappers.checks import (
     check_cost,
     check_discrete,
@@ -22,6 +25,8 @@ from sb3_eil.wrappers.checks import (
 from sb3_eil.wrappers.gates import Gate, ThresholdGate
 
 MODES = ("gated", "label", "expert", "monitor")
+#: what a continuous expert's env offers (the motion-primitive driving envs do), besides ``info["pose"]``
+CONTINUOUS_ENV = ("override_steering", "nearest_primitive", "primitive_paths")
 
 
 def check_probability(value: float, name: str) -> float:
@@ -51,7 +56,22 @@ class InterventionWrapper(gym.Wrapper):
     started this step), ``would_intervene`` (monitor mode: the gate would have the expert in
     control), ``learner_action``, ``expert_action``, ``executed_action``, ``expert_cost`` (cost
     of the learner's action, ``None`` when the expert has none) and, when the env has
-    ``action_masks()``, ``action_mask``: the mask of the state the action was taken in.
+    ``action_masks()``, ``action_mask``: the mask of the state the action was taken in. For the
+    tools of gym-hil and HIL-SERL it also has their keys: ``is_intervention`` (= ``intervened``)
+    and ``teleop_action`` (= ``executed_action``).
+
+    **Continuous controls** (a :class:`~sb3_eil.experts.continuous.ContinuousExpert`; the paper's
+    section 5.1): while such an expert is in control, its ``act_continuous(view)`` steering is
+    executed (the env's ``override_steering``; in ``info["expert_control"]``) and the steps it drove
+    are labelled when its takeover ends, every ``project_every`` steps, and on the episode's last
+    step, with the primitive whose predicted positions are nearest (discrete Fréchet distance) to
+    the positions visited (:func:`~sb3_eil.envs.projection.project_to_primitive`). So labels
+    settle late, and every step's ``info`` says how: ``label_pending`` is true while the step's
+    ``expert_action`` (meanwhile the primitive nearest to holding the expert's steering) may still
+    change; on the step where a segment is projected, ``relabel = (n, actions)``: the last ``n``
+    steps of this episode, this one included, have ``expert_action = actions[i]`` and are settled.
+    No step is pending once an episode has ended. On the steps it drives, ``executed_action`` is
+    the expert's (provisional, then projected) label.
 
     :param env: the env to wrap
     :param expert: the expert (see :class:`sb3_eil.experts.Expert`)
@@ -62,7 +82,14 @@ class InterventionWrapper(gym.Wrapper):
     :param expert_obs: ``env -> observation`` for the expert, where it differs from the
         learner's (a pixel learner and a state-based expert); called before each step
     :param beta: label mode's probability of executing the expert's action
+    :param project_every: a continuous expert's longest segment (steps) before it is projected;
+        default (and at most) the primitives' horizon
     """
+
+    #: whether an episode that terminates without success may be labelled a failure (the
+    #: algorithms' ``label_failures``): ``None`` leaves it to the algorithm; :meth:`from_info`
+    #: sets ``False`` unless the env reports truncation apart from termination
+    label_failures: bool | None = None
 
     def __init__(
         self,
@@ -72,6 +99,7 @@ class InterventionWrapper(gym.Wrapper):
         mode: str = "monitor",
         expert_obs: Callable[[gym.Env], Any] | None = None,
         beta: float = 0.0,
+        project_every: int | None = None,
     ) -> None:
         super().__init__(env)
         check_discrete(env.action_space, "InterventionWrapper")
@@ -91,6 +119,11 @@ class InterventionWrapper(gym.Wrapper):
         self.gate = gate
         self.expert_obs = expert_obs
         self.demonstrator: Expert | None = None
+        self.project_every = project_every
+        self._check_continuous(expert)
+        # a continuous expert's open segment: the primitives' paths from its start, the positions visited
+        self._segment_paths: np.ndarray | None = None
+        self._segment: list[np.ndarray] = []
         self._mode = "monitor"
         self.set_mode(mode)
         self.beta = check_probability(beta, "beta")
@@ -102,6 +135,44 @@ class InterventionWrapper(gym.Wrapper):
         self.expert_samples = 0
         self.takeovers = 0
         self.would_takeovers = 0
+
+    @classmethod
+    def from_info(
+        cls,
+        env: gym.Env,
+        intervention_key: str = "is_intervention",
+        action_key: str = "teleop_action",
+        success_keys: Sequence[str] = ("succeed", "next.success"),
+        to_discrete: Callable[[Any], int] | None = None,
+        label_failures: bool = False,
+        mode: str = "monitor",
+    ) -> ReportedInterventionWrapper:
+        """An env that reports interventions in its step ``info`` itself (as gym-hil and HIL-SERL
+        do), as an intervention env with no expert object.
+
+        The env's own teleoperator acts: after each ``env.step(learner_action)``,
+        ``info[intervention_key]`` says whether the human's action was executed instead, and
+        ``info[action_key]`` is that action, the step's expert label. ``info[success_keys[i]]``
+        (the first present) becomes ``info["is_success"]`` unless the env writes that itself.
+        The algorithms that learn from takeovers (EIL, HG-DAgger) accept the result; it runs in
+        gated and monitor mode only (nobody can be made to demonstrate a whole episode or label
+        every step: pass ``n_demo_episodes=0``). See :class:`ReportedInterventionWrapper`.
+
+        :param env: the env; its action space must be ``Discrete`` (the learner's actions)
+        :param intervention_key: the info key of the intervention flag
+        :param action_key: the info key of the executed (human's) action
+        :param success_keys: info keys of success, mapped to ``is_success``
+        :param to_discrete: ``teleop_action -> action`` for a teleoperator whose actions are not
+            the env's discrete ones (continuous steering: e.g. ``env.unwrapped.nearest_primitive``
+            on the driving envs); required for a continuous ``teleop_action``
+        :param label_failures: let the algorithms label a termination without success a failure
+            (the last ``alpha_l`` learner steps BAD); only right when the env reports a time limit
+            as truncation, never as termination (gym-hil's and HIL-SERL's loops may not)
+        :param mode: the starting mode, ``"monitor"`` or ``"gated"``
+        """
+        return ReportedInterventionWrapper(
+            env, intervention_key, action_key, success_keys, to_discrete, label_failures, mode
+        )
 
     # -- settings the algorithms switch -------------------------------------------------------
     @property
@@ -124,6 +195,12 @@ class InterventionWrapper(gym.Wrapper):
         if mode not in MODES:
             raise ValueError(f"mode={mode!r} is unknown: use one of {', '.join(map(repr, MODES))}")
         # monitor mode without a gate counts nothing: a cost-less expert (BC, DAgger) still wraps
+        if mode == "label" and isinstance(self.expert, ContinuousExpert):
+            raise ValueError(
+                f"mode='label' needs the expert's label of states it does not drive, but {self.expert!r} has "
+                "continuous controls, labelled only by projecting the states it visits: use gated or expert mode "
+                "(EIL, HG-DAgger, BC), or a discrete expert for DAgger"
+            )
         if mode == "gated" and self.gate is None:
             hint = "ThresholdGate(threshold)" if self.expert.has_cost else "HumanGate(pressed)"
             raise ValueError(
@@ -136,11 +213,18 @@ class InterventionWrapper(gym.Wrapper):
 
         The algorithms set it for their demonstration: every algorithm gets the same example
         trajectory even when the acting expert is another (a jerky, human-like one).
+
+        :param demonstrator: the expert who acts in expert mode, or ``None``
         """
+        if demonstrator is not None:
+            self._check_continuous(demonstrator)
         self.demonstrator = demonstrator
 
     def set_beta(self, beta: float) -> None:
-        """Set label mode's probability of executing the expert's action."""
+        """Set label mode's probability of executing the expert's action.
+
+        :param beta: a probability
+        """
         self.beta = check_probability(beta, "beta")
 
     def counters(self) -> dict[str, int]:
@@ -162,6 +246,7 @@ class InterventionWrapper(gym.Wrapper):
             self.gate.reset(seed)
         self.expert.reset()
         self._in_control = False
+        self._segment = []
         self._obs = obs
         return obs, info
 
@@ -170,12 +255,11 @@ class InterventionWrapper(gym.Wrapper):
             raise RuntimeError("InterventionWrapper.step() called before reset()")
         learner_action = self._normalise(action)
         step = self.total_steps
-        mask = None
-        if self._has_masks:
-            raw_mask = np.asarray(self.env.get_wrapper_attr("action_masks")(), dtype=bool)
-            mask = check_mask(raw_mask, n_discrete_actions(self.action_space, "an env with action_masks()"), step)
+        mask = self._action_mask(step)
         view = self.expert_obs(self.env) if self.expert_obs is not None else self._obs
-        expert_action = self._expert_action(view, mask)
+        acting = self._acting_expert()
+        control = self._control(acting, view, step) if isinstance(acting, ContinuousExpert) else None
+        expert_action = self._expert_action(acting, view, mask, control)
         cost = check_cost(self.expert.cost(view, learner_action), step, self.expert) if self.expert.has_cost else None
 
         was_in_control = self._in_control
@@ -187,18 +271,63 @@ class InterventionWrapper(gym.Wrapper):
             "label": bool(self._rng.random() < self.beta),
             "expert": True,
         }[self._mode]
-        expert_sample = intervened or self._mode == "label"
-        takeover = self._in_control and not was_in_control and self._mode == "gated"
-        would = self._in_control if self._mode == "monitor" else intervened
+        steering = control if intervened else None
+        if steering is not None:
+            if not self._segment:  # a segment starts here: the primitives' predictions from this pose
+                self._segment_paths = self.env.get_wrapper_attr("primitive_paths")()
+            self.env.get_wrapper_attr("override_steering")(steering)
 
         executed = expert_action if intervened else learner_action
         obs, reward, terminated, truncated, info = self.env.step(executed)
         check_observation(obs, step + 1, "step")
         self._obs = obs
+        relabel = self._project(steering is not None, info, bool(terminated or truncated), expert_action, step)
+        if relabel is not None:
+            expert_action = int(relabel[1][-1])  # this step's own label is settled too
+            executed = expert_action if intervened else learner_action
+        if control is not None:
+            info["expert_control"] = steering
+        self._record(
+            info,
+            intervened=intervened,
+            expert_sample=intervened or self._mode == "label",
+            takeover=self._in_control and not was_in_control and self._mode == "gated",
+            would=self._in_control if self._mode == "monitor" else intervened,
+            would_takeover=self._mode == "monitor" and self._in_control and not was_in_control,
+            learner_action=learner_action,
+            expert_action=expert_action,
+            executed=executed,
+            teleop_action=executed,
+            cost=cost,
+            mask=mask,
+            pending=bool(self._segment),
+            relabel=relabel,
+        )
+        return obs, reward, terminated, truncated, info
+
+    def _record(
+        self,
+        info: dict[str, Any],
+        *,
+        intervened: bool,
+        expert_sample: bool,
+        takeover: bool,
+        would: bool,
+        would_takeover: bool,
+        learner_action: Any,
+        expert_action: Any,
+        executed: Any,
+        teleop_action: Any,
+        cost: float | None,
+        mask: np.ndarray | None,
+        pending: bool = False,
+        relabel: tuple[int, np.ndarray] | None = None,
+    ) -> None:
+        """Count the step and write the info contract (the class docstring's keys) into ``info``."""
         self.total_steps += 1
         self.expert_samples += int(expert_sample)
         self.takeovers += int(takeover)
-        self.would_takeovers += int(self._mode == "monitor" and self._in_control and not was_in_control)
+        self.would_takeovers += int(would_takeover)
         info.update(
             intervened=intervened,
             expert_sample=expert_sample,
@@ -208,10 +337,41 @@ class InterventionWrapper(gym.Wrapper):
             expert_action=expert_action,
             executed_action=executed,
             expert_cost=cost,
+            is_intervention=intervened,  # gym-hil's and HIL-SERL's names
+            teleop_action=teleop_action,
+            label_pending=pending,
         )
+        if relabel is not None:
+            info["relabel"] = relabel
         if mask is not None:
             info["action_mask"] = mask
-        return obs, reward, terminated, truncated, info
+
+    def _project(
+        self, drove: bool, info: dict[str, Any], done: bool, own_label: int, step: int
+    ) -> tuple[int, np.ndarray] | None:
+        """Extend a continuous expert's open segment by this step if it drove; project the segment
+        when it ends (the expert handed back, ``project_every`` steps, the episode's end).
+
+        :return: ``(n, actions)`` for the last ``n`` steps (this one included: on a hand-back it is
+            the learner's, keeping ``own_label``), or ``None`` while the segment stays open
+        """
+        if drove:
+            if "pose" not in info:
+                raise ValueError(
+                    f"step {step}: a continuous expert drove, but the env's info has no 'pose' to project the "
+                    "states it visited: the env must report info['pose'] = (x, y, heading), as the driving envs do"
+                )
+            self._segment.append(np.asarray(info["pose"], dtype=np.float64)[:2])
+        if not self._segment or (drove and len(self._segment) < (self.project_every or 0) and not done):
+            return None
+        assert self._segment_paths is not None  # set when the segment started
+        k = len(self._segment)
+        visited = np.vstack([self._segment_paths[0, :1], *self._segment])
+        labels = np.full(k, project_to_primitive(visited, self._segment_paths[:, : k + 1]), dtype=np.int64)
+        if not drove:  # the learner's hand-back step: its own label is final already
+            labels = np.append(labels, np.int64(own_label))
+        self._segment = []
+        return len(labels), labels
 
     # -- helpers --------------------------------------------------------------------------------
     def _normalise(self, action: Any) -> Any:
@@ -222,10 +382,34 @@ class InterventionWrapper(gym.Wrapper):
                 return int(arr.reshape(()))
         return action
 
-    def _expert_action(self, view: Any, mask: np.ndarray | None) -> Any:
+    def _action_mask(self, step: int) -> np.ndarray | None:
+        """The env's ``action_masks()`` of the current state, checked (``None`` without masks)."""
+        if not self._has_masks:
+            return None
+        raw_mask = np.asarray(self.env.get_wrapper_attr("action_masks")(), dtype=bool)
+        return check_mask(raw_mask, n_discrete_actions(self.action_space, "an env with action_masks()"), step)
+
+    def _acting_expert(self) -> Expert:
         # in expert mode a demonstrator, when set, gives the action (the demonstration)
-        expert = self.demonstrator if self.demonstrator is not None and self._mode == "expert" else self.expert
-        raw = expert.act_masked(view, mask)  # act(view) for experts that ignore masks
+        return self.demonstrator if self.demonstrator is not None and self._mode == "expert" else self.expert
+
+    def _control(self, expert: ContinuousExpert, view: Any, step: int) -> float:
+        """A continuous expert's steering, checked to be a finite number."""
+        raw = expert.act_continuous(view)
+        value = raw.reshape(()).item() if isinstance(raw, np.ndarray) and raw.size == 1 else raw
+        if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(value):
+            raise ValueError(
+                f"step {step}: expert {expert!r} returned control {raw!r}: act_continuous(obs) must return a "
+                "finite steering angle (rad)"
+            )
+        return float(value)
+
+    def _expert_action(self, expert: Expert, view: Any, mask: np.ndarray | None, control: float | None) -> Any:
+        """The expert's discrete action: a continuous expert's is the primitive nearest its control."""
+        if control is not None:
+            raw = self.env.get_wrapper_attr("nearest_primitive")(control)
+        else:
+            raw = expert.act_masked(view, mask)  # act(view) for experts that ignore masks
         action = self._normalise(raw)
         if not self.action_space.contains(action):
             raise ValueError(
@@ -234,6 +418,162 @@ class InterventionWrapper(gym.Wrapper):
             )
         check_expert_action(action, mask, self.total_steps, expert)
         return action
+
+    def _check_continuous(self, expert: Expert) -> None:
+        """A continuous expert needs an env that executes and projects its controls; ``project_every``
+        defaults to (and may not exceed) the primitives' horizon."""
+        if not isinstance(expert, ContinuousExpert):
+            return
+        missing = [name for name in CONTINUOUS_ENV if not has_wrapper_attr(self.env, name)]
+        if missing:
+            raise TypeError(
+                f"{expert!r} has continuous controls, but the env has no {', '.join(missing)}: it must execute "
+                "a steering override and predict its primitives (the motion-primitive driving envs do)"
+            )
+        horizon = int(self.env.get_wrapper_attr("primitive_paths")().shape[1]) - 1
+        if self.project_every is None:
+            self.project_every = horizon
+        elif not 1 <= int(self.project_every) <= horizon:
+            raise ValueError(
+                f"project_every={self.project_every} must be in [1, {horizon}]: a segment is projected onto "
+                f"primitives predicted {horizon} steps ahead"
+            )
+
+
+class ReportedExpert(Expert):
+    """The teleoperator of an env that reports its interventions in ``info``: it has no action of
+    its own to give (it acts inside the env) and no cost.
+
+    :param intervention_key: the info key its interventions are read from
+    """
+
+    def __init__(self, intervention_key: str) -> None:
+        super().__init__(None)
+        self.intervention_key = intervention_key
+
+    def act(self, obs: Any) -> Any:
+        raise NotImplementedError(
+            f"{self!r} acts inside the env (its actions are read from info after each step): it cannot be asked "
+            "for an action; use an Expert object where one must act on demand"
+        )
+
+    def __repr__(self) -> str:
+        return f"ReportedExpert({self.intervention_key!r})"
+
+
+class ReportedInterventionWrapper(InterventionWrapper):
+    """:meth:`InterventionWrapper.from_info`'s wrapper: the env's info is the gate and the expert.
+
+    The intervention is known only after ``env.step``, the env having executed the human's
+    action itself, so each step's info contract is filled from the env's report:
+    ``intervened = expert_sample = info[intervention_key]``; ``takeover`` where an intervention
+    starts (gated mode; monitor mode counts it in ``would_takeovers``); ``executed_action =
+    expert_action`` = the human's action (``to_discrete(info[action_key])`` when given) on those
+    steps, and the learner's action on the others (where ``expert_action`` is no label: the
+    algorithms read it on expert steps only); ``expert_cost`` is ``None``. The env's
+    ``teleop_action`` is kept as it wrote it. The human cannot be kept out, so monitor mode
+    reports the same steps (evaluate with the env's intervention device idle).
+
+    :param env: the env; its action space must be ``Discrete``
+    :param intervention_key: the info key of the intervention flag
+    :param action_key: the info key of the executed (human's) action
+    :param success_keys: info keys of success, mapped to ``is_success``
+    :param to_discrete: ``teleop_action -> action`` for a non-discrete teleoperator
+    :param label_failures: the algorithms may label a termination without success a failure
+    :param mode: ``"monitor"`` or ``"gated"``
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        intervention_key: str = "is_intervention",
+        action_key: str = "teleop_action",
+        success_keys: Sequence[str] = ("succeed", "next.success"),
+        to_discrete: Callable[[Any], int] | None = None,
+        label_failures: bool = False,
+        mode: str = "monitor",
+    ) -> None:
+        if not isinstance(env.action_space, spaces.Discrete):
+            raise TypeError(
+                f"InterventionWrapper.from_info needs a Discrete action space (the learner ranks actions), got "
+                f"{env.action_space}: discretise a continuous env's actions first (an ActionWrapper from an index "
+                "to a control) and pass to_discrete= for its teleop_action"
+            )
+        self.intervention_key, self.action_key = intervention_key, action_key
+        self.success_keys = (success_keys,) if isinstance(success_keys, str) else tuple(success_keys)
+        self.to_discrete = to_discrete
+        self.label_failures = bool(label_failures)
+        super().__init__(env, ReportedExpert(intervention_key), mode=mode)
+
+    def check_mode(self, mode: str) -> None:
+        """Raise unless ``mode`` is ``"gated"`` or ``"monitor"`` (the env's human decides, or nobody)."""
+        super().check_mode("monitor" if mode == "gated" else mode)  # the env's report is the gate
+        if mode in ("label", "expert"):
+            raise ValueError(
+                f"mode={mode!r}: {self.expert!r} acts inside the env only when it chooses to, so it can neither "
+                "demonstrate an episode nor label every step: learn with EIL or HG-DAgger and n_demo_episodes=0, "
+                "or wrap the env with an Expert object (InterventionWrapper(env, expert)) for DAgger and BC"
+            )
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        if self._obs is None:
+            raise RuntimeError("InterventionWrapper.step() called before reset()")
+        learner_action = self._normalise(action)
+        step = self.total_steps
+        mask = self._action_mask(step)
+        obs, reward, terminated, truncated, info = self.env.step(learner_action)
+        check_observation(obs, step + 1, "step")
+        self._obs = obs
+        if self.intervention_key not in info:
+            raise KeyError(
+                f"step {step}: the env's info has no {self.intervention_key!r}: an env wrapped with from_info must "
+                f"report on every step whether the human intervened (info keys: {sorted(info)}); name its key "
+                "with intervention_key="
+            )
+        intervened = bool(info[self.intervention_key])
+        executed = self._teleop_action(info, step) if intervened else learner_action
+        started = intervened and not self._in_control
+        self._in_control = intervened
+        if "is_success" not in info:
+            found = [key for key in self.success_keys if key in info]
+            if found:
+                info["is_success"] = bool(info[found[0]])
+        self._record(
+            info,
+            intervened=intervened,
+            expert_sample=intervened,
+            takeover=started and self._mode == "gated",
+            would=intervened,
+            would_takeover=started and self._mode == "monitor",
+            learner_action=learner_action,
+            expert_action=executed,
+            executed=executed,
+            teleop_action=info.get(self.action_key, executed),
+            cost=None,
+            mask=mask,
+        )
+        return obs, reward, terminated, truncated, info
+
+    def _teleop_action(self, info: dict[str, Any], step: int) -> int:
+        """The human's executed action as one of the env's discrete actions."""
+        if self.action_key not in info:
+            raise KeyError(
+                f"step {step}: the env reports an intervention but its info has no {self.action_key!r}, the "
+                "executed action: name its key with action_key="
+            )
+        raw = info[self.action_key]
+        action = self._normalise(raw if self.to_discrete is None else self.to_discrete(raw))
+        if not self.action_space.contains(action):
+            fix = (
+                f"to_discrete returned {action!r}: make it return an action of {self.action_space}"
+                if self.to_discrete is not None
+                else "a continuous teleop_action needs to_discrete= (teleop_action -> action), e.g. "
+                "env.unwrapped.nearest_primitive on the driving envs"
+            )
+            raise ValueError(
+                f"step {step}: info[{self.action_key!r}] = {raw!r} is not an action of {self.action_space}: {fix}"
+            )
+        return int(action)
 
 
 def has_wrapper_attr(env: gym.Env, name: str) -> bool:

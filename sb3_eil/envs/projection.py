@@ -1,0 +1,58 @@
+"""Continuous controls onto the motion-primitive library (the paper's section 5.1).
+
+A human (a steering wheel, an analogue stick) or a scripted controller drives with continuous
+steering; the learner ranks the library's discrete primitives. The paper projects each sequence
+of expert controls onto the primitive whose predicted states are nearest, by the discrete
+Fréchet distance, to the states visited under those controls:
+``argmin_a F((s_t..s_t+N | u_t..u_t+N), (s_t..s_t+N | a))``. :func:`project_to_primitive` is that
+argmin (``shapely.frechet_distance``, GEOS's discrete Fréchet distance, over all primitives at
+once); :func:`nearest_primitive` is the per-step label given while a sequence is still open.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def project_to_primitive(states: np.ndarray, primitive_states: np.ndarray) -> int:
+    """The primitive whose predicted positions have the smallest discrete Fréchet distance to ``states``.
+
+    Both curves are compared as given, so pass the primitives' predictions over as many steps as
+    were visited, from the same start (the wrapper does: ``primitive_paths(start)[:, :len(states)]``).
+    On a tie the lowest index wins.
+
+    :param states: the visited positions, shape ``(k, 2)`` with ``k >= 2`` (the start included)
+    :param primitive_states: each primitive's predicted positions, shape ``(n_primitives, m, 2)``
+        with ``m >= 2``
+    :return: the index of the nearest primitive
+    """
+    visited = np.asarray(states, dtype=np.float64)
+    predicted = np.asarray(primitive_states, dtype=np.float64)
+    if visited.ndim != 2 or visited.shape[0] < 2 or visited.shape[1] != 2:
+        raise ValueError(
+            f"states has shape {visited.shape}: pass the visited positions as (k, 2) with k >= 2 "
+            "(the segment's start and at least one state after it)"
+        )
+    if predicted.ndim != 3 or predicted.shape[0] < 1 or predicted.shape[1] < 2 or predicted.shape[2] != 2:
+        raise ValueError(
+            f"primitive_states has shape {predicted.shape}: pass each primitive's predicted positions as "
+            "(n_primitives, m, 2) with m >= 2"
+        )
+    if not (np.isfinite(visited).all() and np.isfinite(predicted).all()):
+        raise ValueError("states and primitive_states must be finite (no NaN or inf positions)")
+    import shapely  # here, not at the top: 0.1 s of import that the wrapper's users without a continuous expert skip
+
+    distances = shapely.frechet_distance(shapely.linestrings(visited), shapely.linestrings(predicted))
+    return int(np.argmin(distances))
+
+
+def nearest_primitive(controls: np.ndarray, steering: float) -> int:
+    """The primitive nearest to holding ``steering`` over its horizon: least ``sum_k |controls[a, k] - steering|``.
+
+    The label of a step whose continuous control is not yet projected (and the discrete action
+    of a continuous expert asked for one). On a tie the lowest index wins.
+
+    :param controls: the library's steering sequences, shape ``(n_primitives, H)`` (rad)
+    :param steering: the continuous steering angle (rad)
+    """
+    return int(np.argmin(np.abs(np.asarray(controls, dtype=np.float64) - float(steering)).sum(axis=1)))
