@@ -60,7 +60,12 @@ ABLATIONS: dict[str, tuple[str, tuple[str, ...], tuple[tuple[str, Overrides], ..
     "lam": ("1", ("eil",), (("0", {"lam": 0.0}), ("0.1/63", {"lam": 0.1 / 63}), ("10", {"lam": 10.0}))),
     "ranking_reduction": ("sum", PAIR, (("mean", {"ranking_reduction": "mean"}),)),
     "bias feature": ("on", PAIR, (("off", NO_BIAS),)),
-    "alpha_l": ("15 steps", ("eil",), (("0.25 of the segment", {"alpha_l": 0.25}),)),
+    # fewer BAD steps before a takeover: closer to the state the expert rejects
+    "alpha_l": (
+        "15 steps",
+        ("eil",),
+        (("2 steps", {"alpha_l": 2}), ("5 steps", {"alpha_l": 5}), ("0.25 of the segment", {"alpha_l": 0.25})),
+    ),
     "margin": ("1", PAIR, (("0.1", {"margin": 0.1}), ("10", {"margin": 10.0}))),
     "label_failures": ("on", ("eil",), (("off", {"label_failures": False}),)),
     "refit": (

@@ -1,0 +1,94 @@
+"""What EIL's implicit feedback adds over HG-DAgger's explicit feedback on the driving tasks.
+
+EIL and HG-DAgger are trained side by side in the benchmark's ``paper`` preset (the same very bad
+start, one demonstration, 24 iterations). On EIL's own GOOD and BAD rows (the learner steps the
+expert let pass, and those just before a takeover) the script asks whether HG-DAgger, which
+never saw those labels, already orders them: the AUC of ``Q(s, a)`` of BAD rows above GOOD rows
+(1: every BAD step costs more than every GOOD step; 0.5: no better than chance), and the same AUC
+of the expert's own cost ``Q_E = theta_E . f(s, a)``: how separable the labels are in the paper's
+function class at all. It also prints
+how often the two final policies choose the same primitive on EIL's visited states, and the
+direction of each one's feature weights (bias excluded; the greedy action ignores the bias)
+against the expert's ``theta_E``.
+
+    python benchmarks/implicit_feedback.py --seeds 5
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch as th
+from scipy.stats import mannwhitneyu
+
+from sb3_eil.benchmark.presets import resolve
+from sb3_eil.benchmark.runs import RunSpec, build_env, build_model
+from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
+from sb3_eil.envs.driving import default_expert
+
+TASKS = ("sb3_eil/RightTurn-v0", "sb3_eil/HallwayHard-v0")
+
+
+def train(algorithm: str, task: str, seed: int, iterations: int):  # noqa: ANN201 (a model)
+    spec = RunSpec(algorithm, task, "paper", seed, iterations)
+    settings = resolve(task, algorithm, "paper")
+    model = build_model(spec, settings, build_env(spec, settings))
+    model.learn(n_iterations=iterations)
+    return model
+
+
+def costs(model, observations: np.ndarray) -> np.ndarray:  # noqa: ANN001
+    with th.no_grad():
+        return model.policy(th.as_tensor(observations)).numpy()
+
+
+def direction(weights: np.ndarray) -> np.ndarray:
+    return weights / np.linalg.norm(weights)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--iterations", type=int, default=24)
+    args = parser.parse_args()
+    th.set_num_threads(1)
+    theta = np.asarray(default_expert().theta, dtype=np.float64)
+    theta_e = direction(theta[:-1])
+    print("task seed | EIL rows GOOD BAD | AUC(BAD > GOOD): EIL HG-DAgger expert | same action | cos(theta, theta_E): EIL HG")
+    summary: dict[str, list[tuple[float, ...]]] = {task: [] for task in TASKS}
+    for task in TASKS:
+        for seed in range(args.seeds):
+            eil = train("eil", task, seed, args.iterations)
+            hg = train("hg_dagger", task, seed, args.iterations)
+            buffer = eil.replay_buffer
+            obs, labels, actions = buffer.array("observations"), buffer.array("labels"), buffer.array("actions")
+            learner = (labels & INTERVENTION) == 0
+            good, bad = learner & ((labels & GOOD) > 0), learner & ((labels & BAD) > 0)
+            row = []
+            for model in (eil, hg):
+                q = costs(model, obs)[np.arange(len(actions)), actions]
+                row.append(mannwhitneyu(q[bad], q[good]).statistic / (bad.sum() * good.sum()))
+            q_e = obs[np.arange(len(actions)), actions] @ theta
+            row.append(mannwhitneyu(q_e[bad], q_e[good]).statistic / (bad.sum() * good.sum()))
+            same = float(np.mean(costs(eil, obs).argmin(1) == costs(hg, obs).argmin(1)))
+            cos = [
+                float(direction(next(m.policy.q_net.parameters()).detach().numpy().ravel()[:-1]) @ theta_e)
+                for m in (eil, hg)
+            ]
+            summary[task].append((*row, same, *cos))
+            print(
+                f"{task.split('/')[-1]} {seed} | {good.sum()} {bad.sum()} | {row[0]:.3f} {row[1]:.3f} {row[2]:.3f} | "
+                f"{same:.3f} | {cos[0]:.3f} {cos[1]:.3f}",
+                flush=True,
+            )
+    for task, values in summary.items():
+        med = np.median(np.asarray(values), axis=0)
+        print(
+            f"{task}: median AUC EIL {med[0]:.3f}, HG-DAgger {med[1]:.3f}, expert {med[2]:.3f}; "
+            f"same action {med[3]:.3f}; cos to theta_E EIL {med[4]:.3f}, HG-DAgger {med[5]:.3f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
