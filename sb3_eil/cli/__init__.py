@@ -14,15 +14,18 @@
   get (:mod:`sb3_eil.cli.enjoy`);
 - ``sb3-eil benchmark`` runs the paper's experiments as a resumable grid (a process pool, or a
   Ray cluster with ``--ray``) and writes a report with plots (:mod:`sb3_eil.cli.benchmark`);
+- ``sb3-eil teleop`` lets a person take over from the learner with the keyboard (or a gamepad)
+  in a pygame window, the model refitting between episodes or in the background
+  (:mod:`sb3_eil.cli.teleop`);
 - ``sb3-eil train-expert ARGS`` forwards to :func:`sb3_eil.cli.train_expert.main` (it needs the
   ``zoo`` extra; nothing else here does).
 
-``demo``, ``train`` and ``enjoy`` run torch on one thread unless ``--num-threads`` says
+``demo``, ``train``, ``enjoy`` and ``teleop`` run torch on one thread unless ``--num-threads`` says
 otherwise: the policies are small, and with a thread per core a busy second core slows a run
 several times. Usage errors and bad configs end with a one-line message and exit status 2.
 
 Each subcommand is a parser builder in :data:`PARSERS` (its module's ``add_parser``) and a
-function in :data:`COMMANDS`; more (``teleop``) plug in the same way.
+function in :data:`COMMANDS`; more plug in the same way.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ from typing import Any
 import torch as th
 
 import sb3_eil
-from sb3_eil.cli import benchmark, demo, enjoy, train, train_expert
+from sb3_eil.cli import benchmark, demo, enjoy, teleop, train, train_expert
 from sb3_eil.cli.experiment import INTERRUPTED
 from sb3_eil.cli.parsing import Parser
 from sb3_eil.config import ConfigError
@@ -46,6 +49,7 @@ PARSERS: tuple[Callable[[Any], None], ...] = (
     enjoy.add_parser,
     train_expert.add_parser,
     benchmark.add_parser,
+    teleop.add_parser,
 )
 #: subcommand -> what runs it (``train-expert`` forwards its raw arguments instead)
 COMMANDS: dict[str, Callable[[argparse.Namespace], Any]] = {
@@ -54,6 +58,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], Any]] = {
     "enjoy": enjoy.enjoy,
     "eval": enjoy.enjoy,
     "benchmark": benchmark.run,
+    "teleop": teleop.run,
 }
 
 

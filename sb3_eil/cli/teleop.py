@@ -1,0 +1,466 @@
+"""``sb3-eil teleop``: the learner drives in a pygame window and a person takes over with the keyboard.
+
+``sb3-eil teleop --algo eil --env sb3_eil/RightTurn-v0`` runs the env at real time (``--fps``,
+default the env's own ``render_fps``), the learner acting; holding a control key of the env's
+key map (:mod:`sb3_eil.experts.keyboard`) takes control, letting go hands it back. A panel
+beside the env's frame shows who is in control, the iteration, the takeovers so far, the
+learner's cost ``Q(s, a)`` of the action it chooses (lower is better) and the keys.
+
+Each episode is one iteration of the algorithm's own loop, ``model.learn(n_iterations=1,
+reset_num_timesteps=False)`` with the keyboard gate in the wrapper: the episode is labelled and
+aggregated, and the model refits on all data before the next one starts (the paper's batch
+setting). With ``--online`` the refit runs on a copy of the policy in a worker thread while the
+next episode is driven on the previous weights, which are swapped for the new ones when the
+refit ends (:class:`BackgroundRefit`). ``--data-dir`` keeps every closed episode's rows; a later
+run with the same folder resumes them (the new model fits them before the learner drives).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import threading
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
+from typing import TYPE_CHECKING, Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.logger import Logger
+
+from sb3_eil.algorithms import ALGOS
+from sb3_eil.cli.demo import COLUMNS, IterationPrinter
+from sb3_eil.cli.parsing import add_num_threads, at_least
+from sb3_eil.common.data_dir import DataDirError
+from sb3_eil.config import ConfigError
+from sb3_eil.experts.base import masked_argmin
+from sb3_eil.experts.keyboard import KeyboardExpert, pygame  # pygame imported there, its banner hidden
+from sb3_eil.experts.registry import make_env
+from sb3_eil.wrappers.intervention import InterventionWrapper
+
+if TYPE_CHECKING:
+    from sb3_eil.common.base import InterventionAlgorithm
+
+#: Frames per second when the env's metadata has no ``render_fps``.
+DEFAULT_FPS = 30
+#: Frames per second while paused (the window still answers, ``--fps 0`` or not).
+PAUSED_FPS = 30
+#: Width of the panel beside the env's frame (px).
+PANEL_WIDTH = 400
+#: The session's own keys, shown under the key map's.
+SESSION_KEYS = ("p: pause / resume", "r: end the episode (reset)", "escape: quit (the episode is kept)")
+
+#: Where the window's events come from: ``pygame.event.get`` (a test posts its own first).
+EventSource = Callable[[], Iterable[Any]]
+
+
+class EndEpisodeOnRequest(gym.Wrapper):
+    """Truncates the episode at the next step after :meth:`request` (the reset and quit keys).
+
+    It sits under the ``InterventionWrapper``, so that step is an ordinary one, and the episode
+    closes as a truncation: its data is kept, its last learner segment GOOD.
+
+    :param env: the env
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.requested = False
+
+    def request(self) -> None:
+        """End the episode at the next step."""
+        self.requested = True
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        self.requested = False
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        truncated = bool(truncated) or (self.requested and not terminated)
+        self.requested = self.requested and not (terminated or truncated)
+        return obs, reward, terminated, truncated, info
+
+
+def learner_choice(model: InterventionAlgorithm, obs: Any, action_mask: np.ndarray | None) -> tuple[int, float]:
+    """The learner's greedy action in one observation and its cost ``Q(s, a)``.
+
+    :param model: the model
+    :param obs: one observation, batched (a VecEnv's, one env)
+    :param action_mask: the available actions, or None
+    """
+    tensor, _ = model.policy.obs_to_tensor(obs)
+    with th.no_grad():
+        costs = model.policy(tensor)[0].cpu().numpy()
+    action = masked_argmin(costs, action_mask)
+    return action, float(costs[action])
+
+
+class BackgroundRefit:
+    """``--online``: each refit runs on a copy of the model's policy in a worker thread.
+
+    The learner keeps acting on the previous weights; :meth:`swap_if_done` (called between
+    steps, in the main thread) loads the refitted weights and optimizer state into the model's
+    policy, so torch never sees one module used by two threads. The buffer grows only when an
+    episode closes, and the session waits for a running refit before it does
+    (:meth:`wait`), so a refit never reads rows being written.
+
+    :param model: the model whose refits run in the background
+    """
+
+    def __init__(self, model: InterventionAlgorithm) -> None:
+        self.model = model
+        self.settings = (model.gradient_steps, model.n_epochs, model.reinit)
+        self._thread: threading.Thread | None = None
+        self._trained: InterventionAlgorithm | None = None
+        self._error: BaseException | None = None
+
+    @contextmanager
+    def deferred(self) -> Iterator[None]:
+        """While ``learn`` runs, its own refit takes no gradient step (this worker does them)."""
+        model = self.model
+        model.gradient_steps, model.n_epochs, model.reinit = 0, None, False
+        try:
+            yield
+        finally:
+            model.gradient_steps, model.n_epochs, model.reinit = self.settings
+
+    @property
+    def running(self) -> bool:
+        """Whether a refit is in progress."""
+        return self._thread is not None and self._thread.is_alive()
+
+    def start(self, collected: int) -> None:
+        """Refit a copy of the policy on all aggregated data, in a worker thread.
+
+        :param collected: env steps of the iteration (for ``gradient_steps=-1``)
+        """
+        self.wait()
+        trainer = copy.copy(self.model)  # shares the buffer; its policy and logger are its own
+        trainer.gradient_steps, trainer.n_epochs, trainer.reinit = self.settings
+        trainer.policy = copy.deepcopy(self.model.policy)  # with its optimizer and its state
+        trainer.set_logger(Logger(None, []))  # the model's logger is written by the main thread
+        self._thread = threading.Thread(target=self._refit, args=(trainer, collected), daemon=True)
+        self._thread.start()
+
+    def _refit(self, trainer: InterventionAlgorithm, collected: int) -> None:
+        try:
+            trainer.train(trainer._gradient_steps(collected), trainer.batch_size)
+            self._trained = trainer
+        except BaseException as error:  # raised in the main thread by the next swap
+            self._error = error
+
+    def swap_if_done(self) -> bool:
+        """Load the refitted weights into the model if the refit has ended; True when it did."""
+        if self._thread is None or self._thread.is_alive():
+            return False
+        self._thread = None
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise RuntimeError("the background refit failed") from error
+        trained, self._trained = self._trained, None
+        assert trained is not None
+        self.model.policy.load_state_dict(trained.policy.state_dict())
+        self.model.policy.optimizer.load_state_dict(trained.policy.optimizer.state_dict())
+        self.model._n_updates = trained._n_updates
+        return True
+
+    def wait(self) -> None:
+        """Wait for a running refit to end and swap its weights in."""
+        if self._thread is not None:
+            self._thread.join()
+        self.swap_if_done()
+
+
+class TeleopWindow:
+    """The pygame window: the env's frame, with a text panel beside it, at ``fps`` frames per second.
+
+    :param caption: the window's title
+    :param fps: frames per second (0: as fast as possible)
+    """
+
+    def __init__(self, caption: str, fps: int) -> None:
+        pygame.display.init()
+        pygame.font.init()
+        self.caption = caption
+        self.fps = fps
+        self.font = pygame.font.Font(None, 24)  # pygame's own font: no system font needed
+        self.clock = pygame.time.Clock()
+        self.screen: Any = None
+
+    def draw(self, frame: np.ndarray | None, lines: list[tuple[str, tuple[int, int, int]]]) -> None:
+        """Show one frame and the panel's lines (text, colour).
+
+        :param frame: the env's RGB frame ``(H, W, 3)``, or None
+        :param lines: the panel's text lines and their colours
+        """
+        line_height = self.font.get_linesize()
+        width, height = (frame.shape[1], frame.shape[0]) if frame is not None else (0, 0)
+        size = (width + PANEL_WIDTH, max(height, (len(lines) + 2) * line_height))
+        if self.screen is None or self.screen.get_size() != size:
+            self.screen = pygame.display.set_mode(size)
+            pygame.display.set_caption(self.caption)
+        self.screen.fill((24, 24, 28))
+        if frame is not None:
+            self.screen.blit(pygame.surfarray.make_surface(np.ascontiguousarray(frame.transpose(1, 0, 2))), (0, 0))
+        for row, (text, colour) in enumerate(lines):
+            self.screen.blit(self.font.render(text, True, colour), (width + 12, 10 + row * line_height))
+        pygame.display.flip()
+
+    def tick(self, fps: int | None = None) -> None:
+        """Wait for the next frame's time (real time).
+
+        :param fps: frames per second (default: the window's)
+        """
+        self.clock.tick(self.fps if fps is None else fps)
+
+    def close(self) -> None:
+        pygame.display.quit()
+
+
+WHITE, GREY, YELLOW, GREEN = (235, 235, 235), (150, 150, 160), (250, 200, 60), (110, 220, 120)
+
+
+class TeleopSession(BaseCallback):
+    """The callback of every ``learn`` call of a session: after each step it draws the frame and
+    the panel, waits for real time and reads the window's events (the keys for the next step).
+
+    :param wrapper: the env's ``InterventionWrapper`` (its frame, counters and mode)
+    :param expert: the keyboard expert that the events drive
+    :param end_episode: ends the episode on the reset and quit keys
+    :param window: the window
+    :param events: where the events come from (``pygame.event.get``)
+    :param refits: the background refits of ``--online`` (None: refits between episodes)
+    :param title: the panel's first line
+    """
+
+    model: InterventionAlgorithm
+
+    def __init__(
+        self,
+        wrapper: InterventionWrapper,
+        expert: KeyboardExpert,
+        end_episode: EndEpisodeOnRequest,
+        window: TeleopWindow,
+        events: EventSource,
+        refits: BackgroundRefit | None,
+        title: str,
+    ) -> None:
+        super().__init__()
+        self.wrapper, self.expert, self.end_episode = wrapper, expert, end_episode
+        self.window, self.events, self.refits, self.title = window, events, refits, title
+        self.paused = self.quitting = self.closed_since_quit = False
+        self.refitting = False
+        self.episode_step = 0
+        self.cost: float | None = None
+        self.expert_in_control = False
+
+    # -- what the panel says ------------------------------------------------------------------------
+    def lines(self) -> list[tuple[str, tuple[int, int, int]]]:
+        """The panel: control, iteration, takeovers, the learner's cost, the refit, the keys."""
+        model = self.model
+        demonstrating = model.replay_buffer.demonstrating(0) if model.replay_buffer.episodes else False
+        iteration = sum(not h["demonstration"] for h in model.history) + 1
+        you = self.expert_in_control or self.wrapper.mode == "expert"
+        lines = [
+            (self.title, WHITE),
+            ("in control: YOU" if you else "in control: the learner", YELLOW if you else GREEN),
+            (f"{'demonstration' if demonstrating else f'iteration {iteration}'}, step {self.episode_step}", WHITE),
+            (f"takeovers so far: {self.wrapper.takeovers}", WHITE),
+            (
+                "learner's cost Q(s, a): " + ("-" if self.cost is None else f"{self.cost:.3f}") + " (lower: surer)",
+                WHITE,
+            ),
+        ]
+        if self.refits is not None and self.refits.running:
+            lines.append(("refitting in the background (acting on the previous weights)", GREY))
+        if self.refitting:
+            lines.append(("refitting on all data...", GREY))
+        if self.paused:
+            lines.append(("PAUSED (p resumes)", YELLOW))
+        lines.append(("", WHITE))
+        lines.append((f"keys ({self.expert.key_map.name}):", WHITE))
+        lines += [(text, GREY) for text in (*self.expert.key_map.legend(), *SESSION_KEYS)]
+        return lines
+
+    # -- the frame loop --------------------------------------------------------------------------------
+    def draw(self) -> None:
+        """Draw the env's frame and the panel."""
+        frame = self.wrapper.render()
+        self.window.draw(frame if isinstance(frame, np.ndarray) else None, self.lines())
+
+    def _frame(self, fps: int | None = None) -> None:
+        self.draw()
+        self.window.tick(fps)
+        self.poll()
+
+    def poll(self) -> None:
+        """Read the window's events: the session's keys here, the control keys to the expert."""
+        for event in self.events():
+            key = getattr(event, "key", None) if event.type == pygame.KEYDOWN else None
+            if event.type == pygame.QUIT or key == pygame.K_ESCAPE:
+                self.quit()
+            elif key == pygame.K_p:
+                self.paused = not self.paused
+            elif key in (pygame.K_r, pygame.K_BACKSPACE):
+                self.end_episode.request()
+            elif event.type == pygame.WINDOWFOCUSLOST:  # the keys' KEYUP will not come
+                self.expert.release_all()
+            else:
+                self.expert.handle(event)
+
+    def quit(self) -> None:
+        """End the episode (kept, as a truncation) and the session after it."""
+        self.quitting, self.paused = True, False
+        self.end_episode.request()
+
+    def _on_rollout_start(self) -> None:
+        self.refitting = False
+        self._frame()
+
+    def _on_step(self) -> bool:
+        if self.quitting and self.closed_since_quit:  # a new episode after the quit: not started
+            return False
+        info, done = self.locals["infos"][0], bool(self.locals["dones"][0])
+        self.expert_in_control = bool(info["intervened"])
+        self.episode_step = 0 if done else self.episode_step + 1
+        if self.refits is not None:
+            if done:  # the episode's rows join the buffer next: no refit may be reading it
+                self.refits.wait()
+            else:
+                self.refits.swap_if_done()
+        mask = np.asarray(self.wrapper.get_wrapper_attr("action_masks")(), bool) if "action_mask" in info else None
+        self.cost = learner_choice(self.model, self.locals["new_obs"], mask)[1]
+        self.closed_since_quit = self.quitting and done
+        self._frame()
+        while self.paused:
+            self._frame(PAUSED_FPS)
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self.refitting = self.refits is None
+        self.draw()
+
+
+def teleop(
+    algo: str,
+    env_id: str,
+    fps: int | None = None,
+    online: bool = False,
+    data_dir: str | None = None,
+    max_episodes: int | None = None,
+    max_episode_steps: int | None = None,
+    demo_episodes: int = 0,
+    seed: int = 0,
+    save: str | None = None,
+    events: EventSource | None = None,
+) -> InterventionAlgorithm:
+    """Run a teleop session: the learner drives, a person takes over; one iteration per episode.
+
+    :param algo: a key of :data:`~sb3_eil.algorithms.ALGOS`
+    :param env_id: a Gymnasium id whose env renders ``rgb_array`` frames
+    :param fps: frames (env steps) per second; 0 as fast as possible; None the env's ``render_fps``
+    :param online: refit in a worker thread while the next episode runs (:class:`BackgroundRefit`)
+    :param data_dir: keep every closed episode's rows there; the rows already there are resumed
+    :param max_episodes: stop after this many iterations (None: until the quit key)
+    :param max_episode_steps: a time limit on the env's episodes (None: the env's own)
+    :param demo_episodes: episodes the person drives first, the demonstration (``n_demo_episodes``)
+    :param seed: the model's seed
+    :param save: save the model there at the end
+    :param events: the event source (default ``pygame.event.get``)
+    :return: the model
+    """
+    try:
+        limit = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
+        env = make_env(env_id, render_mode="rgb_array", **limit)
+    except gym.error.Error as error:
+        raise ConfigError(f"--env {env_id!r}: {error}") from error
+    end_episode = EndEpisodeOnRequest(env)
+    try:
+        expert = KeyboardExpert.for_env(env)
+        wrapper = InterventionWrapper(end_episode, expert, expert.gate())
+        model = ALGOS[algo](wrapper, data_dir=data_dir, n_demo_episodes=demo_episodes, seed=seed)
+    except (DataDirError, ValueError) as error:
+        env.close()
+        raise ConfigError(str(error)) from error
+    refits = BackgroundRefit(model) if online else None
+    window = TeleopWindow(f"sb3-eil teleop: {type(model).__name__} on {env_id}", _fps(env, fps))
+    title = f"{type(model).__name__} on {env_id}" + (" (online refits)" if online else "")
+    session = TeleopSession(wrapper, expert, end_episode, window, events or pygame.event.get, refits, title)
+    callback = CallbackList([IterationPrinter(), session])
+    print(" ".join(f"{name:>{width}}" for name, width in COLUMNS), flush=True)
+    iterations = 0
+    try:
+        if refits is not None and model.replay_buffer.size():  # resumed rows: fitted while the learner drives
+            refits.start(model.replay_buffer.size())
+        while not session.quitting and (max_episodes is None or iterations < max_episodes):
+            if refits is None:
+                model.learn(n_iterations=1, reset_num_timesteps=False, callback=callback)
+            else:
+                with refits.deferred():
+                    model.learn(n_iterations=1, reset_num_timesteps=False, callback=callback)
+                refits.start(model.history[-1]["steps"] if model.history else 1)
+            iterations += 1
+        if refits is not None:
+            refits.wait()
+    finally:
+        window.close()
+        wrapper.close()
+    if save is not None:
+        model.save(save)
+    return model
+
+
+def _fps(env: gym.Env, fps: int | None) -> int:
+    """``--fps``, else the env's real time (its ``render_fps``), else :data:`DEFAULT_FPS`."""
+    if fps is not None:
+        return fps
+    return round(env.metadata.get("render_fps") or DEFAULT_FPS)
+
+
+def run(args: argparse.Namespace) -> None:
+    """``sb3-eil teleop`` with its parsed arguments (:func:`add_parser`)."""
+    teleop(
+        args.algo,
+        args.env,
+        fps=args.fps,
+        online=args.online,
+        data_dir=args.data_dir,
+        max_episodes=args.max_episodes,
+        max_episode_steps=args.max_episode_steps,
+        demo_episodes=args.demo_episodes,
+        seed=args.seed,
+        save=args.save,
+    )
+
+
+def add_parser(commands: Any) -> None:
+    """Add ``teleop`` and its flags to the subcommands of ``sb3-eil``.
+
+    :param commands: the ``sb3-eil`` parser's subparsers
+    """
+    parser = commands.add_parser(
+        "teleop",
+        help="drive with the learner in a window and take over with the keyboard",
+        description="The learner drives in a pygame window at real time; hold a control key to take over, "
+        "let go to hand back. Each episode is an iteration: labelled, aggregated, refitted.",
+    )
+    parser.add_argument("--algo", choices=sorted(ALGOS), default="eil")
+    parser.add_argument("--env", default="sb3_eil/RightTurn-v0", help="an env id that renders rgb_array frames")
+    parser.add_argument(
+        "--fps", type=at_least(0), default=None, help="env steps per second (default: real time; 0: unpaced)"
+    )
+    parser.add_argument(
+        "--online", action="store_true", help="refit in a worker thread while the next episode runs on the old weights"
+    )
+    parser.add_argument("--data-dir", default=None, help="keep every episode's rows here; resume those already there")
+    parser.add_argument("--max-episodes", type=at_least(1), default=None, help="stop after this many iterations")
+    parser.add_argument("--max-episode-steps", type=at_least(1), default=None, help="a time limit on the episodes")
+    parser.add_argument(
+        "--demo-episodes", type=at_least(0), default=0, help="episodes you drive first (a demonstration)"
+    )
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--save", default=None, help="save the model there at the end (a .zip)")
+    add_num_threads(parser)
