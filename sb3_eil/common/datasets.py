@@ -262,6 +262,7 @@ def export_minari(
         dataset_id,
         buffers,
         env=spec,
+        eval_env=spec,  # the same env: said, not left for Minari to warn about
         algorithm_name=f"sb3-eil {manifest.get('algorithm')}",
         author=author,
         author_email=author_email,
