@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from sb3_eil.envs.primitives import build_library
-from sb3_eil.envs.projection import nearest_primitive, project_to_primitive
+from sb3_eil.envs.projection import hold_distances, nearest_primitive, project_to_primitive
 
 LIBRARY = build_library()
 
@@ -35,6 +35,17 @@ def test_a_short_segment_is_compared_over_its_own_steps():
         chosen = project_to_primitive(visited, paths[:, :4])
         # within the first segment (switch_step = 5) primitives differ only by their first steering
         assert LIBRARY.controls[chosen, 0] == LIBRARY.controls[a, 0]
+
+
+def test_a_tie_goes_to_the_tie_break_then_the_lowest_index():
+    paths = paths_from((0.0, 0.0, 0.0))
+    straight = int(np.flatnonzero(np.all(LIBRARY.controls == 0.0, axis=1))[0])
+    visited = paths[straight, :3]  # two steps: the primitives steering 0 first are equally near
+    tied = np.flatnonzero(LIBRARY.controls[:, 0] == 0.0)
+    assert len(tied) > 1 and project_to_primitive(visited, paths[:, :3]) == tied[0] != straight
+    assert project_to_primitive(visited, paths[:, :3], hold_distances(LIBRARY.controls, 0.0)) == straight
+    with pytest.raises(ValueError, match=r"tie_break has shape \(3,\)"):
+        project_to_primitive(visited, paths[:, :3], np.zeros(3))
 
 
 def test_the_distance_is_frechets_not_the_endpoints():

@@ -15,7 +15,7 @@ from gymnasium import spaces
 
 from sb3_eil.envs import DRIVING_ENVS  # noqa: F401  (the ids, registered by the package; read by the benchmarks)
 from sb3_eil.envs.primitives import bicycle_step, build_library
-from sb3_eil.envs.projection import nearest_primitive
+from sb3_eil.envs.projection import hold_distances, nearest_primitive
 from sb3_eil.envs.scenarios import HALLWAY, HALLWAY_HARD, RIGHT_TURN, TRACK, DrivingMap
 from sb3_eil.experts.base import LinearExpert
 
@@ -85,7 +85,8 @@ class PrimitiveDrivingEnv(gym.Env):
     :meth:`override_steering` makes the next ``step(action)`` execute that steering angle for one
     ``dt`` (clipped to ``max_steering``) instead of primitive ``action``'s first control; the
     action still passes through every wrapper (time limits, observation wrappers) as usual.
-    :meth:`nearest_primitive` gives a steering angle's provisional primitive and
+    :meth:`nearest_primitive` gives a steering angle's provisional primitive
+    (:meth:`hold_distances` every primitive's distance to holding it) and
     :meth:`primitive_paths` every primitive's predicted positions from a pose, for the
     projection (:func:`sb3_eil.envs.projection.project_to_primitive`).
 
@@ -273,6 +274,13 @@ class PrimitiveDrivingEnv(gym.Env):
         :param steering: the steering angle, rad
         """
         return nearest_primitive(self.library.controls, steering)
+
+    def hold_distances(self, steering: float) -> np.ndarray:
+        """Each primitive's distance to holding ``steering`` (:func:`~sb3_eil.envs.projection.hold_distances`).
+
+        :param steering: the steering angle, rad
+        """
+        return hold_distances(self.library.controls, steering)
 
     def step(self, action: int) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         if not self.action_space.contains(action):

@@ -7,6 +7,9 @@ Fréchet distance, to the states visited under those controls:
 ``argmin_a F((s_t..s_t+N | u_t..u_t+N), (s_t..s_t+N | a))``. :func:`project_to_primitive` is that
 argmin (``shapely.frechet_distance``, GEOS's discrete Fréchet distance, over all primitives at
 once); :func:`nearest_primitive` is the per-step label given while a sequence is still open.
+A segment shorter than the primitives' first control segment cannot tell their later controls
+apart; the wrapper breaks such ties toward holding the expert's mean steering
+(:func:`hold_distances`).
 """
 
 from __future__ import annotations
@@ -14,16 +17,20 @@ from __future__ import annotations
 import numpy as np
 
 
-def project_to_primitive(states: np.ndarray, primitive_states: np.ndarray) -> int:
+def project_to_primitive(states: np.ndarray, primitive_states: np.ndarray, tie_break: np.ndarray | None = None) -> int:
     """The primitive whose predicted positions have the smallest discrete Fréchet distance to ``states``.
 
     Both curves are compared as given, so pass the primitives' predictions over as many steps as
     were visited, from the same start (the wrapper does: ``primitive_paths(start)[:, :len(states)]``).
-    On a tie the lowest index wins.
+    Over fewer steps than a primitive's first control segment, primitives differing only later are
+    equally near: ``tie_break`` then decides.
 
     :param states: the visited positions, shape ``(k, 2)`` with ``k >= 2`` (the start included)
     :param primitive_states: each primitive's predicted positions, shape ``(n_primitives, m, 2)``
         with ``m >= 2``
+    :param tie_break: a second cost per primitive, shape ``(n_primitives,)``: among the equally
+        near (within 1e-9 m), the least wins (e.g. :func:`hold_distances` of the expert's mean
+        steering); without it, or on a tie of both, the lowest index
     :return: the index of the nearest primitive
     """
     visited = np.asarray(states, dtype=np.float64)
@@ -43,16 +50,31 @@ def project_to_primitive(states: np.ndarray, primitive_states: np.ndarray) -> in
     import shapely  # here, not at the top: 0.1 s of import that the wrapper's users without a continuous expert skip
 
     distances = shapely.frechet_distance(shapely.linestrings(visited), shapely.linestrings(predicted))
-    return int(np.argmin(distances))
+    nearest = np.flatnonzero(distances <= distances.min() + 1e-9)
+    if tie_break is None or len(nearest) == 1:
+        return int(nearest[0])
+    second = np.asarray(tie_break, dtype=np.float64)
+    if second.shape != distances.shape:
+        raise ValueError(f"tie_break has shape {second.shape}: pass one cost per primitive, {distances.shape}")
+    return int(nearest[np.argmin(second[nearest])])
 
 
-def nearest_primitive(controls: np.ndarray, steering: float) -> int:
-    """The primitive nearest to holding ``steering`` over its horizon: least ``sum_k |controls[a, k] - steering|``.
-
-    The label of a step whose continuous control is not yet projected (and the discrete action
-    of a continuous expert asked for one). On a tie the lowest index wins.
+def hold_distances(controls: np.ndarray, steering: float) -> np.ndarray:
+    """Each primitive's distance to holding ``steering`` over its horizon: ``sum_k |controls[a, k] - steering|``.
 
     :param controls: the library's steering sequences, shape ``(n_primitives, H)`` (rad)
     :param steering: the continuous steering angle (rad)
     """
-    return int(np.argmin(np.abs(np.asarray(controls, dtype=np.float64) - float(steering)).sum(axis=1)))
+    return np.abs(np.asarray(controls, dtype=np.float64) - float(steering)).sum(axis=1)
+
+
+def nearest_primitive(controls: np.ndarray, steering: float) -> int:
+    """The primitive nearest to holding ``steering`` (least :func:`hold_distances`; the lowest index on a tie).
+
+    The label of a step whose continuous control is not yet projected (and the discrete action
+    of a continuous expert asked for one).
+
+    :param controls: the library's steering sequences, shape ``(n_primitives, H)`` (rad)
+    :param steering: the continuous steering angle (rad)
+    """
+    return int(np.argmin(hold_distances(controls, steering)))

@@ -26,7 +26,7 @@ from sb3_eil.wrappers.gates import Gate, ThresholdGate
 
 MODES = ("gated", "label", "expert", "monitor")
 #: what a continuous expert's env offers (the motion-primitive driving envs do), besides ``info["pose"]``
-CONTINUOUS_ENV = ("override_steering", "nearest_primitive", "primitive_paths")
+CONTINUOUS_ENV = ("override_steering", "nearest_primitive", "hold_distances", "primitive_paths")
 
 
 def check_probability(value: float, name: str) -> float:
@@ -65,7 +65,8 @@ class InterventionWrapper(gym.Wrapper):
     executed (the env's ``override_steering``; in ``info["expert_control"]``) and the steps it drove
     are labelled when its takeover ends, every ``project_every`` steps, and on the episode's last
     step, with the primitive whose predicted positions are nearest (discrete Fréchet distance) to
-    the positions visited (:func:`~sb3_eil.envs.projection.project_to_primitive`). So labels
+    the positions visited (:func:`~sb3_eil.envs.projection.project_to_primitive`; a tie goes to the
+    primitive nearest to holding the segment's mean steering). So labels
     settle late, and every step's ``info`` says how: ``label_pending`` is true while the step's
     ``expert_action`` (meanwhile the primitive nearest to holding the expert's steering) may still
     change; on the step where a segment is projected, ``relabel = (n, actions)``: the last ``n``
@@ -124,6 +125,7 @@ class InterventionWrapper(gym.Wrapper):
         # a continuous expert's open segment: the primitives' paths from its start, the positions visited
         self._segment_paths: np.ndarray | None = None
         self._segment: list[np.ndarray] = []
+        self._segment_controls: list[float] = []
         self._mode = "monitor"
         self.set_mode(mode)
         self.beta = check_probability(beta, "beta")
@@ -246,7 +248,7 @@ class InterventionWrapper(gym.Wrapper):
             self.gate.reset(seed)
         self.expert.reset()
         self._in_control = False
-        self._segment = []
+        self._segment, self._segment_controls = [], []
         self._obs = obs
         return obs, info
 
@@ -276,6 +278,7 @@ class InterventionWrapper(gym.Wrapper):
             if not self._segment:  # a segment starts here: the primitives' predictions from this pose
                 self._segment_paths = self.env.get_wrapper_attr("primitive_paths")()
             self.env.get_wrapper_attr("override_steering")(steering)
+            self._segment_controls.append(steering)
 
         executed = expert_action if intervened else learner_action
         obs, reward, terminated, truncated, info = self.env.step(executed)
@@ -367,10 +370,13 @@ class InterventionWrapper(gym.Wrapper):
         assert self._segment_paths is not None  # set when the segment started
         k = len(self._segment)
         visited = np.vstack([self._segment_paths[0, :1], *self._segment])
-        labels = np.full(k, project_to_primitive(visited, self._segment_paths[:, : k + 1]), dtype=np.int64)
+        # a tie (a segment too short to tell the primitives' later controls apart) goes toward
+        # holding the expert's mean steering
+        hold = self.env.get_wrapper_attr("hold_distances")(float(np.mean(self._segment_controls)))
+        labels = np.full(k, project_to_primitive(visited, self._segment_paths[:, : k + 1], hold), dtype=np.int64)
         if not drove:  # the learner's hand-back step: its own label is final already
             labels = np.append(labels, np.int64(own_label))
-        self._segment = []
+        self._segment, self._segment_controls = [], []
         return len(labels), labels
 
     # -- helpers --------------------------------------------------------------------------------
