@@ -6,10 +6,12 @@ features) refitted by the default minibatch Adam (100 steps of 256) and by ``ref
 
 For each row count: fill each learner's buffer, fit once (the refit that came before, timed as
 "first"), then ``--repeats`` times append one episode (60 rows) and time the warm-started
-refit, as between the episodes of a teleop run; the learners take turns. Prints the median (and range) of those refits, the first
-fit, and the exact loss after the last (``evaluate_loss``: eq. 14 on all rows); the targets at
-1e4 rows are <= 100 ms for the linear head and <= 1 s for the MLP. One torch thread; the load
-average is printed before and after, since a busy machine slows every figure alike.
+refit, as between the episodes of a teleop run; the learners take turns. Prints the median
+(and range) of those refits, the first fit, and the exact loss after the last
+(``evaluate_loss``: eq. 14 on all rows), also relative to the linear head's optimum on those
+rows (L-BFGS run far past its tolerance); the targets at 1e4 rows are <= 100 ms for the linear
+head and <= 1 s for the MLP. One torch thread; the load average is printed before and after,
+since a busy machine slows every figure alike.
 
 Run: ``python benchmarks/bench_refit.py [--rows 1000 10000 100000] [--repeats 7]``
 """
@@ -20,6 +22,7 @@ import argparse
 import os
 import time
 from typing import Any
+from unittest import mock
 
 import numpy as np
 import torch as th
@@ -34,6 +37,8 @@ LEARNERS: tuple[tuple[str, dict[str, Any], float], ...] = (
     ("linear, L-BFGS, 10 evals", {"refit": "lbfgs", "gradient_steps": 10}, 0.1),
     ("MLP [64, 64], Adam", {"policy": "MlpPolicy"}, 1.0),
 )
+#: the reference optimum of the linear head: L-BFGS run far past the refit's tolerance
+OPTIMUM_EVALUATIONS, OPTIMUM_TOLERANCE = 300, 1e-8
 
 
 def make_model(kwargs: dict[str, Any]) -> EIL:
@@ -45,10 +50,13 @@ def make_model(kwargs: dict[str, Any]) -> EIL:
     return EIL(policy, "sb3_eil/RightTurn-v0", validation_set=None, seed=0, device="cpu", **kwargs)
 
 
-def refit_times(n_rows: int, repeats: int, pool: list[tuple[np.ndarray, ...]]) -> list[dict[str, Any]]:
+def refit_times(
+    n_rows: int, repeats: int, pool: list[tuple[np.ndarray, ...]]
+) -> tuple[list[dict[str, Any]], list[EIL]]:
     """Per learner: the first fit on ``n_rows`` rows, then ``repeats`` refits each after one
     more episode (the learners take turns, so a change in the machine's load hits them alike):
-    their times (s), the exact loss after the last, and the parameter updates per refit."""
+    their times (s), the exact loss after the last, and the parameter updates per refit; and
+    the models."""
     models = [make_model(kwargs) for _, kwargs, _ in LEARNERS]
     results: list[dict[str, Any]] = []
     for model in models:
@@ -65,7 +73,14 @@ def refit_times(n_rows: int, repeats: int, pool: list[tuple[np.ndarray, ...]]) -
     for model, result in zip(models, results, strict=True):
         result["loss"] = model.evaluate_loss().loss.item()
         result["updates"] = (model._n_updates - result["updates"]) / repeats
-    return results
+    return results, models
+
+
+def optimum(model: EIL) -> float:
+    """The exact loss at the optimum of an L-BFGS model's rows (the model is refitted to it)."""
+    with mock.patch("sb3_eil.common.base.LBFGS_TOLERANCE", OPTIMUM_TOLERANCE):
+        model.train(OPTIMUM_EVALUATIONS)
+    return model.evaluate_loss().loss.item()
 
 
 def main() -> None:
@@ -79,7 +94,7 @@ def main() -> None:
     print(f"refit after one more episode, median (min - max) of {args.repeats}; first fit; updates per refit")
     print(f"{'rows':>7}  {'learner':<26} {'refit ms':>22}  {'first ms':>9}  {'updates':>7}  {'exact loss':>10}")
     for n in args.rows:
-        results = refit_times(n, args.repeats, pool)
+        results, models = refit_times(n, args.repeats, pool)
         for (name, _, target), r in zip(LEARNERS, results, strict=True):
             ms = np.array(r["times"]) * 1e3
             median = float(np.median(ms))
@@ -89,7 +104,12 @@ def main() -> None:
                 f"  {r['first'] * 1e3:9.1f}  {r['updates']:7.1f}  {r['loss']:10.5f}{goal}"
             )
         adam, lbfgs = results[0]["loss"], results[1]["loss"]
-        print(f"{'':>7}  L-BFGS / Adam exact loss: {lbfgs / adam:.5f}")
+        best = optimum(models[1])
+        print(
+            f"{'':>7}  L-BFGS / Adam exact loss: {lbfgs / adam:.5f}; above the optimum {best:.5f} "
+            f"({OPTIMUM_EVALUATIONS} evaluations at tolerance {OPTIMUM_TOLERANCE:g}): "
+            f"Adam {(adam - best) / best:.1e}, L-BFGS {(lbfgs - best) / best:.1e} (relative)"
+        )
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
