@@ -363,3 +363,12 @@ def test_the_peer_comparison_is_written_once_and_read_by_the_report(tmp_path, mo
     assert calls == ["sb3-eil", "imitation"]
     suite.compare_with_imitation(tmp_path / "peer", range(2))  # other seeds: run again
     assert calls == ["sb3-eil", "imitation"] * 2
+
+
+def test_the_recorded_command_names_every_flag_that_changes_the_runs():
+    from sb3_eil import cli
+    from sb3_eil.cli.benchmark import command_of
+
+    argv = ["benchmark", "--experiments", "fig5", "--seeds", "3", "--peer", "imitation", "--results", "r"]
+    args = cli.build_parser().parse_args(argv)
+    assert command_of(args) == "sb3-eil benchmark --experiments fig5 --results r --seeds 3 --peer imitation"

@@ -41,6 +41,8 @@ def command_of(args: argparse.Namespace) -> str:
     for flag, value in (("--ray", args.ray), ("--seeds", args.seeds)):
         if value is not None:
             words += [flag, str(value)]
+    if args.peer:
+        words += ["--peer", *args.peer]
     return shlex.join(words)
 
 
