@@ -156,3 +156,13 @@ def test_eil_learns_from_a_continuous_expert_with_its_projected_labels():
             labels[t + 1 - n : t + 1] = actions.tolist()
     assert not any(i["label_pending"] for i in episode.infos[-1:])
     np.testing.assert_array_equal(model.replay_buffer.array("expert_actions")[-len(labels) :], labels)
+
+
+def test_the_yaml_factory_passes_project_every():
+    from sb3_eil.wrappers import intervention_wrapper
+
+    env = gym.make("sb3_eil/Hallway-v0")
+    wrapped = intervention_wrapper(
+        env, PurePursuitExpert.for_env(env), gate=HumanGate(lambda: True), expert_obs=driving_view, project_every=3
+    )
+    assert wrapped.project_every == 3

@@ -4,7 +4,7 @@ from typing import TYPE_CHECKING
 
 from sb3_eil.lazy import lazy_attributes
 from sb3_eil.wrappers.gates import DelayedGate, Gate, GateWrapper, HumanGate, MinTakeoverGate, NoisyGate, ThresholdGate
-from sb3_eil.wrappers.intervention import MODES, InterventionWrapper
+from sb3_eil.wrappers.intervention import MODES, InterventionWrapper, ReportedExpert, ReportedInterventionWrapper
 
 if TYPE_CHECKING:
     from sb3_eil.wrappers.factory import intervention_wrapper
@@ -18,6 +18,8 @@ __all__ = [
     "InterventionWrapper",
     "MinTakeoverGate",
     "NoisyGate",
+    "ReportedExpert",
+    "ReportedInterventionWrapper",
     "ThresholdGate",
     "intervention_wrapper",
 ]

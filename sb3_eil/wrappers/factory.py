@@ -34,6 +34,7 @@ def intervention_wrapper(
     gate_kwargs: dict[str, Any] | None = None,
     expert_obs: str | Callable[[gym.Env], Any] | None = None,
     mode: str = "monitor",
+    project_every: int | None = None,
 ) -> gym.Env:
     """Wrap ``env`` in an :class:`InterventionWrapper`: the ``env_wrapper`` of our algorithms' configs.
 
@@ -57,6 +58,8 @@ def intervention_wrapper(
         function defined in ``sb3_eil``, or a callable), where it differs from the learner's; default: with the default expert, its
         registered view (as ``EIL(env_id)`` wraps the env), else the learner's observation
     :param mode: the starting mode
+    :param project_every: a continuous expert's longest segment before it is projected (default:
+        the primitives' horizon; see :class:`InterventionWrapper`)
     """
     view: Callable[[gym.Env], Any] | None
     if isinstance(expert_obs, str):
@@ -66,7 +69,7 @@ def intervention_wrapper(
     else:
         view = expert_obs
     expert_, gate_ = _expert(expert, expert_kwargs, env), _gate(gate, gate_kwargs, threshold, release)
-    return InterventionWrapper(env, expert_, gate_, mode=mode, expert_obs=view)
+    return InterventionWrapper(env, expert_, gate_, mode=mode, expert_obs=view, project_every=project_every)
 
 
 def _expert(expert: Any, kwargs: dict[str, Any] | None, env: gym.Env) -> Expert:
