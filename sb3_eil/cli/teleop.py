@@ -33,7 +33,6 @@ from stable_baselines3.common.logger import Logger
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.cli.demo import COLUMNS, IterationPrinter
 from sb3_eil.cli.parsing import add_num_threads, at_least
-from sb3_eil.common.data_dir import DataDirError
 from sb3_eil.config import ConfigError
 from sb3_eil.experts.base import masked_argmin
 from sb3_eil.experts.keyboard import KeyboardExpert, pygame  # pygame imported there, its banner hidden
@@ -382,7 +381,7 @@ def teleop(
         expert = KeyboardExpert.for_env(env)
         wrapper = InterventionWrapper(end_episode, expert, expert.gate())
         model = ALGOS[algo](wrapper, data_dir=data_dir, n_demo_episodes=demo_episodes, seed=seed)
-    except (DataDirError, ValueError) as error:
+    except ValueError as error:  # an env without a key map, a data folder of another env (DataDirError)
         env.close()
         raise ConfigError(str(error)) from error
     refits = BackgroundRefit(model) if online else None
