@@ -6,7 +6,9 @@ expert let pass, and those just before a takeover) the script asks whether HG-DA
 never saw those labels, already orders them: the AUC of ``Q(s, a)`` of BAD rows above GOOD rows
 (1: every BAD step costs more than every GOOD step; 0.5: no better than chance), and the same AUC
 of the expert's own cost ``Q_E = theta_E . f(s, a)``: how separable the labels are in the paper's
-function class at all. It also prints
+function class at all, and the share of BAD rows whose action the expert's own cost rates good
+enough (``Q_E <= B_E``, the gate's threshold): a threshold expert lets a step pass only when it
+is, so every BAD step before a takeover is one. It also prints
 how often the two final policies choose the same primitive on EIL's visited states, and the
 direction of each one's feature weights (bias excluded; the greedy action ignores the bias)
 against the expert's ``theta_E``.
@@ -55,7 +57,8 @@ def main() -> None:
     th.set_num_threads(1)
     theta = np.asarray(default_expert().theta, dtype=np.float64)
     theta_e = direction(theta[:-1])
-    print("task seed | EIL rows GOOD BAD | AUC(BAD > GOOD): EIL HG-DAgger expert | same action | cos(theta, theta_E): EIL HG")
+    print("task seed | EIL rows GOOD BAD | AUC(BAD > GOOD): EIL HG-DAgger expert | BAD rows Q_E <= B_E | same action | "
+        "cos(theta, theta_E): EIL HG")
     summary: dict[str, list[tuple[float, ...]]] = {task: [] for task in TASKS}
     for task in TASKS:
         for seed in range(args.seeds):
@@ -71,6 +74,7 @@ def main() -> None:
                 row.append(mannwhitneyu(q[bad], q[good]).statistic / (bad.sum() * good.sum()))
             q_e = obs[np.arange(len(actions)), actions] @ theta
             row.append(mannwhitneyu(q_e[bad], q_e[good]).statistic / (bad.sum() * good.sum()))
+            row.append(float(np.mean(q_e[bad] <= eil.get_env().get_attr("gate")[0].threshold)))
             same = float(np.mean(costs(eil, obs).argmin(1) == costs(hg, obs).argmin(1)))
             cos = [
                 float(direction(next(m.policy.q_net.parameters()).detach().numpy().ravel()[:-1]) @ theta_e)
@@ -78,15 +82,15 @@ def main() -> None:
             ]
             summary[task].append((*row, same, *cos))
             print(
-                f"{task.split('/')[-1]} {seed} | {good.sum()} {bad.sum()} | {row[0]:.3f} {row[1]:.3f} {row[2]:.3f} | "
+                f"{task.split('/')[-1]} {seed} | {good.sum()} {bad.sum()} | {row[0]:.3f} {row[1]:.3f} {row[2]:.3f} | {row[3]:.3f} | "
                 f"{same:.3f} | {cos[0]:.3f} {cos[1]:.3f}",
                 flush=True,
             )
     for task, values in summary.items():
         med = np.median(np.asarray(values), axis=0)
         print(
-            f"{task}: median AUC EIL {med[0]:.3f}, HG-DAgger {med[1]:.3f}, expert {med[2]:.3f}; "
-            f"same action {med[3]:.3f}; cos to theta_E EIL {med[4]:.3f}, HG-DAgger {med[5]:.3f}"
+            f"{task}: median AUC EIL {med[0]:.3f}, HG-DAgger {med[1]:.3f}, expert {med[2]:.3f}; BAD rows with "
+            f"Q_E <= B_E {med[3]:.3f}; same action {med[4]:.3f}; cos to theta_E EIL {med[5]:.3f}, HG-DAgger {med[6]:.3f}"
         )
 
 
