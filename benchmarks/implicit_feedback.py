@@ -26,13 +26,14 @@ from scipy.stats import mannwhitneyu
 
 from sb3_eil.benchmark.presets import resolve
 from sb3_eil.benchmark.runs import RunSpec, build_env, build_model
+from sb3_eil.common.base import InterventionAlgorithm
 from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
 from sb3_eil.envs.driving import default_expert
 
 TASKS = ("sb3_eil/RightTurn-v0", "sb3_eil/HallwayHard-v0")
 
 
-def train(algorithm: str, task: str, seed: int, iterations: int):  # noqa: ANN201 (a model)
+def train(algorithm: str, task: str, seed: int, iterations: int) -> InterventionAlgorithm:
     spec = RunSpec(algorithm, task, "paper", seed, iterations)
     settings = resolve(task, algorithm, "paper")
     model = build_model(spec, settings, build_env(spec, settings))
@@ -40,7 +41,7 @@ def train(algorithm: str, task: str, seed: int, iterations: int):  # noqa: ANN20
     return model
 
 
-def costs(model, observations: np.ndarray) -> np.ndarray:  # noqa: ANN001
+def costs(model: InterventionAlgorithm, observations: np.ndarray) -> np.ndarray:
     with th.no_grad():
         return model.policy(th.as_tensor(observations)).numpy()
 
@@ -57,8 +58,10 @@ def main() -> None:
     th.set_num_threads(1)
     theta = np.asarray(default_expert().theta, dtype=np.float64)
     theta_e = direction(theta[:-1])
-    print("task seed | EIL rows GOOD BAD | AUC(BAD > GOOD): EIL HG-DAgger expert | BAD rows Q_E <= B_E | same action | "
-        "cos(theta, theta_E): EIL HG")
+    print(
+        "task seed | EIL rows GOOD BAD | AUC(BAD > GOOD): EIL HG-DAgger expert | BAD rows Q_E <= B_E | same action | "
+        "cos(theta, theta_E): EIL HG"
+    )
     summary: dict[str, list[tuple[float, ...]]] = {task: [] for task in TASKS}
     for task in TASKS:
         for seed in range(args.seeds):
