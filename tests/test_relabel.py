@@ -45,6 +45,16 @@ def test_pending_steps_wait_and_relabel_sets_their_expert_actions():
     step(buffer, 4, expert=1, relabel=(4, np.array([5, 6, 7, 3])))  # steps 1..4, this one included
     assert buffer.array("observations").ravel().tolist() == [0, 1, 2, 3, 4]
     assert buffer.array("expert_actions").tolist() == [1, 5, 6, 7, 3]
+    assert buffer.array("actions").tolist() == [1, 5, 6, 7, 3]  # the expert drove: its label is what it did
+
+
+def test_relabel_changes_the_executed_action_only_where_the_expert_drove():
+    buffer = new_buffer(EVERY_STEP)
+    step(buffer, 0, expert=1, intervened=False, label_pending=True)
+    step(buffer, 1, expert=1, label_pending=True)
+    step(buffer, 2, expert=2, intervened=False, relabel=(3, np.array([3, 4, 5])))
+    assert buffer.array("expert_actions").tolist() == [3, 4, 5]
+    assert buffer.array("actions").tolist() == [0, 4, 0]
 
 
 def test_the_settled_part_is_the_labelers_or_up_to_the_first_pending_step_whichever_is_shorter():

@@ -252,9 +252,9 @@ class InterventionBuffer(ReplayBuffer):
 
         The wrapper may leave a step's expert label open: ``info["label_pending"]`` (the label
         may still change; the step is not settled while it is) and ``info["relabel"] = (n,
-        actions)`` (the last ``n`` steps, this one included, get ``expert_action = actions[i]``
-        and are no longer pending). A step still pending when its episode closes keeps the
-        label it was given.
+        actions)`` (the last ``n`` steps, this one included, get ``expert_action = actions[i]``,
+        and the executed action too where the expert drove, and are no longer pending). A step
+        still pending when its episode closes keeps the label it was given.
 
         :param env_index: the env
         :param obs: the observation the action was taken in
@@ -308,6 +308,13 @@ class InterventionBuffer(ReplayBuffer):
                 "written already (their labels were settled): mark a step label_pending while its label may change"
             )
         episode.expert_actions[start:] = labels.tolist()
+        # where the expert drove, the executed action is its label (a continuous control's projection)
+        episode.actions[start:] = [
+            label if drove else executed
+            for label, drove, executed in zip(
+                labels.tolist(), episode.intervened[start:], episode.actions[start:], strict=True
+            )
+        ]
         episode.pending[start:] = [False] * int(n)
 
     def settle(self, env_index: int, iteration: int) -> None:
