@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch as th
 
 from sb3_eil import cli
 from sb3_eil.cli.teleop import SESSION_KEYS, teleop
@@ -136,3 +137,22 @@ def test_the_command_runs_headless_and_refuses_an_unknown_env(capsys):
         cli.main(["teleop", "--env", "sb3_eil/Nowhere-v0", "--max-episodes", "1"])
     assert exit_info.value.code == 2
     assert "--env 'sb3_eil/Nowhere-v0'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("refit", ["minibatch", "lbfgs"])
+def test_a_deferred_learn_changes_no_weight_and_the_background_refit_does(refit):
+    from sb3_eil.cli.teleop import BackgroundRefit
+    from sb3_eil.eil import EIL
+
+    model = EIL("sb3_eil/Hallway-v0", refit=refit, n_demo_episodes=0, validation_set=None, seed=0)
+    refits = BackgroundRefit(model)
+    before = [p.detach().clone() for p in model.policy.parameters()]
+    with refits.deferred():
+        model.learn(n_iterations=1)
+    assert all(th.equal(a, b) for a, b in zip(before, model.policy.parameters(), strict=True))
+    assert (model.gradient_steps, model.refit, model.n_refits) == (100, refit, 1)
+    refits.start(model.history[-1]["steps"])
+    refits.wait()
+    assert not refits.running
+    assert not all(th.equal(a, b) for a, b in zip(before, model.policy.parameters(), strict=True))
+    assert model._n_updates > 0

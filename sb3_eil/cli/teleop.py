@@ -51,6 +51,10 @@ PANEL_WIDTH = 400
 #: The session's own keys, shown under the key map's.
 SESSION_KEYS = ("p: pause / resume", "r: end the episode (reset)", "escape: quit (the episode is kept)")
 
+#: The settings under which the algorithm's own refit changes no weight and costs nothing: no
+#: minibatch step, no return to the first weights, and no L-BFGS (which evaluates the loss and
+#: its gradient over all rows once even when allowed no step).
+NO_REFIT: dict[str, Any] = {"gradient_steps": 0, "n_epochs": None, "reinit": False, "refit": "minibatch"}
 #: Where the window's events come from: ``pygame.event.get`` (a test posts its own first).
 EventSource = Callable[[], Iterable[Any]]
 
@@ -111,7 +115,7 @@ class BackgroundRefit:
 
     def __init__(self, model: InterventionAlgorithm) -> None:
         self.model = model
-        self.settings = (model.gradient_steps, model.n_epochs, model.reinit)
+        self.settings = {name: getattr(model, name) for name in NO_REFIT}
         self._thread: threading.Thread | None = None
         self._trained: InterventionAlgorithm | None = None
         self._error: BaseException | None = None
@@ -119,12 +123,13 @@ class BackgroundRefit:
     @contextmanager
     def deferred(self) -> Iterator[None]:
         """While ``learn`` runs, its own refit takes no gradient step (this worker does them)."""
-        model = self.model
-        model.gradient_steps, model.n_epochs, model.reinit = 0, None, False
+        for name, value in NO_REFIT.items():
+            setattr(self.model, name, value)
         try:
             yield
         finally:
-            model.gradient_steps, model.n_epochs, model.reinit = self.settings
+            for name, value in self.settings.items():
+                setattr(self.model, name, value)
 
     @property
     def running(self) -> bool:
@@ -138,7 +143,8 @@ class BackgroundRefit:
         """
         self.wait()
         trainer = copy.copy(self.model)  # shares the buffer; its policy and logger are its own
-        trainer.gradient_steps, trainer.n_epochs, trainer.reinit = self.settings
+        for name, value in self.settings.items():
+            setattr(trainer, name, value)
         trainer.policy = copy.deepcopy(self.model.policy)  # with its optimizer and its state
         trainer.set_logger(Logger(None, []))  # the model's logger is written by the main thread
         self._thread = threading.Thread(target=self._refit, args=(trainer, collected), daemon=True)
