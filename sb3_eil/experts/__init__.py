@@ -1,7 +1,8 @@
 """Experts: who takes over, and how bad they find the learner's action.
 
 The DQN experts (torch, SB3) are imported on first access of ``DQNExpert`` or
-``ExpertFeaturesExtractor`` (PEP 562), so the wrapper and the gates need only numpy.
+``ExpertFeaturesExtractor``, and the keyboard (pygame) on first access of ``KeyboardExpert``
+(PEP 562), so the wrapper and the gates need only numpy.
 """
 
 from typing import TYPE_CHECKING
@@ -14,6 +15,7 @@ from sb3_eil.lazy import lazy_attributes
 if TYPE_CHECKING:
     from sb3_eil.experts.dqn import DQNExpert
     from sb3_eil.experts.features import ExpertFeaturesExtractor
+    from sb3_eil.experts.keyboard import KeyboardExpert
 
 __all__ = [
     "CallableExpert",
@@ -21,6 +23,7 @@ __all__ = [
     "Expert",
     "ExpertFeaturesExtractor",
     "HumanLikeExpert",
+    "KeyboardExpert",
     "LinearExpert",
     "PolicyExpert",
     "human_like_gate",
@@ -31,5 +34,10 @@ __all__ = [
 ]
 
 __getattr__, __dir__ = lazy_attributes(
-    __name__, {"DQNExpert": "sb3_eil.experts.dqn", "ExpertFeaturesExtractor": "sb3_eil.experts.features"}
+    __name__,
+    {
+        "DQNExpert": "sb3_eil.experts.dqn",
+        "ExpertFeaturesExtractor": "sb3_eil.experts.features",
+        "KeyboardExpert": "sb3_eil.experts.keyboard",
+    },
 )
