@@ -1,7 +1,8 @@
 """Experts: who takes over, and how bad they find the learner's action.
 
 The DQN experts (torch, SB3) are imported on first access of ``DQNExpert`` or
-``ExpertFeaturesExtractor``, and the keyboard (pygame) on first access of ``KeyboardExpert``
+``ExpertFeaturesExtractor``, the keyboard (pygame) on first access of ``KeyboardExpert``, and the
+experts with continuous controls on first access of ``ContinuousExpert`` or ``PurePursuitExpert``
 (PEP 562), so the wrapper and the gates need only numpy.
 """
 
@@ -13,12 +14,14 @@ from sb3_eil.experts.registry import known_experts, make_expert, register_expert
 from sb3_eil.lazy import lazy_attributes
 
 if TYPE_CHECKING:
+    from sb3_eil.experts.continuous import ContinuousExpert, PurePursuitExpert
     from sb3_eil.experts.dqn import DQNExpert
     from sb3_eil.experts.features import ExpertFeaturesExtractor
     from sb3_eil.experts.keyboard import KeyboardExpert
 
 __all__ = [
     "CallableExpert",
+    "ContinuousExpert",
     "DQNExpert",
     "Expert",
     "ExpertFeaturesExtractor",
@@ -26,6 +29,7 @@ __all__ = [
     "KeyboardExpert",
     "LinearExpert",
     "PolicyExpert",
+    "PurePursuitExpert",
     "human_like_gate",
     "known_experts",
     "make_expert",
@@ -36,6 +40,8 @@ __all__ = [
 __getattr__, __dir__ = lazy_attributes(
     __name__,
     {
+        "ContinuousExpert": "sb3_eil.experts.continuous",
+        "PurePursuitExpert": "sb3_eil.experts.continuous",
         "DQNExpert": "sb3_eil.experts.dqn",
         "ExpertFeaturesExtractor": "sb3_eil.experts.features",
         "KeyboardExpert": "sb3_eil.experts.keyboard",
