@@ -103,9 +103,7 @@ def require_minari() -> Any:
 
 
 # -- import: demonstrations ---------------------------------------------------------------------------
-def demonstrations_of(
-    source: Any, observation_space: spaces.Space, action_space: spaces.Discrete
-) -> list[Demonstration]:
+def demonstrations_of(source: Any, observation_space: spaces.Space, action_space: spaces.Space) -> list[Demonstration]:
     """Expert demonstration episodes from a Minari dataset (or its id), :class:`Demonstration`\\ s
     or ``(observations, expert_actions)`` arrays, checked against a model's spaces.
 
@@ -116,6 +114,8 @@ def demonstrations_of(
     :param action_space: the model's (``Discrete``) action space
     :raises ValueError: another env's spaces, observations of another shape, actions outside the space
     """
+    if not isinstance(action_space, spaces.Discrete):
+        raise TypeError(f"demonstrations are of discrete actions: the action space is {action_space}")
     if isinstance(source, str):
         source = require_minari().load_dataset(source)
     if hasattr(source, "iterate_episodes") and hasattr(source, "observation_space"):
