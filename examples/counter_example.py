@@ -32,4 +32,6 @@ env = InterventionWrapper(gym.make(ENV), counter_example_expert())
 obs, _ = env.reset(seed=0)
 _, _, _, _, info = env.step(LEFT)
 _, _, _, _, info = env.step(LEFT)
-print(f"entering s1: intervened={info['intervened']}, expert_cost={info['expert_cost']}, expert_action={NAMES[info['expert_action']]}")
+print(
+    f"entering s1: intervened={info['intervened']}, expert_cost={info['expert_cost']}, expert_action={NAMES[info['expert_action']]}"
+)

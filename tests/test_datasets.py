@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from sb3_eil import EIL, HGDAgger
 from sb3_eil.cli import export
 from sb3_eil.common.buffers import InterventionBuffer, Labeler
 from sb3_eil.common.data_dir import ROW_DTYPES, DataDir
@@ -250,3 +251,21 @@ def test_the_export_command(tmp_path, capsys):
     write_format_1(tmp_path / "old")
     with pytest.raises(ConfigError, match="records no env spec.*--env ENV_ID"):
         export.run(parser.parse_args(["export", str(tmp_path / "old")]))
+
+
+def test_a_run_exports_every_step_and_a_model_demonstrates_from_the_dataset(tmp_path):
+    counter = "sb3_eil/CounterExample-v0"
+    hg = HGDAgger(counter, data_dir=str(tmp_path / "data"), validation_set=None, seed=0).learn(n_iterations=2)
+    assert json.loads(json.loads((tmp_path / "data" / "manifest.json").read_text())["env_spec"])["id"] == counter
+    dataset = export_minari(tmp_path / "data", "counter-v0")  # the env from the manifest
+    episodes = list(dataset.iterate_episodes())
+    assert sum(len(e.actions) for e in episodes) == hg.num_timesteps
+    assert all(e.terminations[-1] and len(e.observations) == len(e.actions) + 1 for e in episodes)
+    labels = np.concatenate([e.infos["label"][1:] for e in episodes])
+    assert np.count_nonzero(labels) == hg.replay_buffer.size()  # learner steps exported too, labelled 0
+    model = EIL(counter, demonstrations="counter-v0", validation_set=None, seed=0)
+    assert model.n_demo_episodes == 0
+    model.learn(n_iterations=0)
+    assert model.history[0]["demonstration"] and model.history[0]["expert_samples"] == hg.num_timesteps
+    assert model.num_timesteps == 0  # no env step for it
+    assert model.replay_buffer.label_counts() == {"good": 0, "bad": 0, "intervention": hg.num_timesteps}

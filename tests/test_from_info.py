@@ -148,10 +148,29 @@ def test_eil_trains_on_a_reporting_env_with_no_expert_object():
     assert LEFT not in actions.tolist()
 
 
-def test_eils_default_demonstration_is_refused_with_the_fix():
-    model = EIL("MlpPolicy", InterventionWrapper.from_info(HilLineEnv()), seed=0)
+def test_eils_default_demonstration_is_refused_with_the_fix_when_the_model_is_built():
     with pytest.raises(ValueError, match="n_demo_episodes=0"):
-        model.learn(n_iterations=1)
+        EIL("MlpPolicy", InterventionWrapper.from_info(HilLineEnv()), seed=0)
+
+
+class FailingLineEnv(HilLineEnv):
+    """Terminates without success at ``x = -1`` (before the human's threshold): a failure, or a
+    time-out reported as a termination, as loops of that ecosystem may do."""
+
+    def step(self, action):
+        obs, reward, _, truncated, info = super().step(action)
+        return obs, reward, self.x <= -1, truncated, info
+
+
+@pytest.mark.parametrize(("env_label_failures", "bad_rows"), [(False, 0), (True, 1)])
+def test_the_loop_reads_the_envs_label_failures(env_label_failures, bad_rows):
+    env = InterventionWrapper.from_info(FailingLineEnv(), label_failures=env_label_failures)
+    model = EIL("MlpPolicy", env, n_demo_episodes=0, alpha_l=1, seed=0)  # label_failures=True, its default
+    with th.no_grad():  # greedy LEFT: one step to x = -1, terminated without success
+        model.policy.q_net[-1].bias.add_(th.tensor([0.0, 3.0, 6.0]))
+    model.learn(n_iterations=1)
+    labels = model.closed_episodes[0].labels.tolist()
+    assert labels == [BAD if bad_rows else GOOD]
 
 
 def test_our_info_reads_as_gym_hils_keys_and_from_info_reads_it_back():

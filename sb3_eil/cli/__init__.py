@@ -17,6 +17,8 @@
 - ``sb3-eil teleop`` lets a person take over from the learner with the keyboard (or a gamepad)
   in a pygame window, the model refitting between episodes or in the background
   (:mod:`sb3_eil.cli.teleop`);
+- ``sb3-eil export --format minari DATA_DIR`` writes a run's ``data_dir`` as a Minari dataset
+  (:mod:`sb3_eil.cli.export`; it needs the ``minari`` extra);
 - ``sb3-eil train-expert ARGS`` forwards to :func:`sb3_eil.cli.train_expert.main` (it needs the
   ``zoo`` extra; nothing else here does).
 
@@ -37,7 +39,7 @@ from typing import Any
 import torch as th
 
 import sb3_eil
-from sb3_eil.cli import benchmark, demo, enjoy, teleop, train, train_expert
+from sb3_eil.cli import benchmark, demo, enjoy, export, teleop, train, train_expert
 from sb3_eil.cli.experiment import INTERRUPTED
 from sb3_eil.cli.parsing import Parser
 from sb3_eil.config import ConfigError
@@ -50,6 +52,7 @@ PARSERS: tuple[Callable[[Any], None], ...] = (
     train_expert.add_parser,
     benchmark.add_parser,
     teleop.add_parser,
+    export.add_parser,
 )
 #: subcommand -> what runs it (``train-expert`` forwards its raw arguments instead)
 COMMANDS: dict[str, Callable[[argparse.Namespace], Any]] = {
@@ -58,6 +61,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], Any]] = {
     "enjoy": enjoy.enjoy,
     "eval": enjoy.enjoy,
     "benchmark": benchmark.run,
+    "export": export.run,
     "teleop": teleop.run,
 }
 

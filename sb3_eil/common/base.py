@@ -29,8 +29,16 @@ from stable_baselines3.common.type_aliases import (
 )
 from stable_baselines3.common.utils import configure_logger
 
-from sb3_eil.common.buffers import ClosedEpisode, InterventionBuffer, InterventionSamples, Labeler, obs_at
+from sb3_eil.common.buffers import (
+    ClosedEpisode,
+    InterventionBuffer,
+    InterventionSamples,
+    IterationStats,
+    Labeler,
+    obs_at,
+)
 from sb3_eil.common.checks import check_budget, check_choice, check_env_to_learn_on
+from sb3_eil.common.datasets import demonstrations_of
 from sb3_eil.common.env_util import policy_and_env
 from sb3_eil.common.evaluation import ValidationSet, validation_set_of
 from sb3_eil.common.labeling import label_all
@@ -70,6 +78,11 @@ class InterventionAlgorithm(SB3Base):
         ``(n, "step")`` for ``n`` vectorised steps
     :param n_demo_episodes: expert episodes demonstrated before the first iteration (the paper
         gives every algorithm one)
+    :param demonstrations: the initial demonstration from data instead of ``n_demo_episodes``
+        live expert episodes (which is then 0): a Minari dataset or its id, a ``Demonstration``,
+        a tuple ``(observations, expert_actions)`` of arrays, or a list of those
+        (:func:`~sb3_eil.common.datasets.demonstrations_of`), checked against the env's spaces
+        here; written as an expert demonstration is (labelled INTERVENTION) and fitted first
     :param demonstrator: the expert who demonstrates and whose rollouts and cost make ``D_T``,
         when it is not the env's (acting) expert: every algorithm gets the same example
     :param initial_parameters: the policy's starting weights, a ``state_dict`` or a flat vector of
@@ -121,6 +134,7 @@ class InterventionAlgorithm(SB3Base):
         refit: Refit = "minibatch",
         train_freq: int | tuple[int, str] = 1,
         n_demo_episodes: int = 1,
+        demonstrations: Any = None,
         demonstrator: Expert | None = None,
         initial_parameters: dict[str, th.Tensor] | np.ndarray | list[float] | None = None,
         reinit: bool = False,
@@ -182,7 +196,15 @@ class InterventionAlgorithm(SB3Base):
             self._check_mode(self.env)
         self.n_epochs = n_epochs
         self.refit = refit
-        self.n_demo_episodes = n_demo_episodes
+        self.n_demo_episodes = 0 if demonstrations is not None else n_demo_episodes
+        #: the demonstration from data, until it is written (data: kept out of the zip)
+        self._demonstrations = None
+        if demonstrations is not None:
+            if self.env is None:
+                raise ValueError("demonstrations= needs the env (its spaces are checked): pass env= too")
+            self._demonstrations = demonstrations_of(demonstrations, self.observation_space, self.action_space)
+        if self.env is not None and self.n_demo_episodes > 0:  # an env whose expert cannot demonstrate (from_info)
+            self.env.env_method("check_mode", "expert")
         self.initial_parameters = initial_parameters
         self.reinit = reinit
         self.online = online
@@ -278,7 +300,7 @@ class InterventionAlgorithm(SB3Base):
             if reset_num_timesteps or self._last_obs is None or not self.replay_buffer.episodes:
                 # the env is about to be reset: episodes still open are kept, as truncated
                 labeler = Labeler(self.label_steps, self.settled_steps, self.label_rejected)
-                self.replay_buffer.start_episodes(env.num_envs, labeler, self._row_iteration)
+                self.replay_buffer.start_episodes(env.num_envs, labeler, self._row_iteration, self._last_obs)
             total_timesteps, callback = self._setup_learn(
                 budget, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
             )
@@ -308,7 +330,7 @@ class InterventionAlgorithm(SB3Base):
             self._validate()
         # (the demonstration's episodes excepted)
         self._step_budget = total_timesteps if n_iterations is None else None
-        demonstrate = self.n_refits == 0 and self.n_demo_episodes > 0
+        demonstrate = self.n_refits == 0 and (self.n_demo_episodes > 0 or self._demonstrations is not None)
         if demonstrate and not self._iterate(callback, log_interval, demonstration=True):
             return
         iterations = 0
@@ -325,12 +347,19 @@ class InterventionAlgorithm(SB3Base):
         """
         self._set_mode(self.wrapper_mode)
         self._on_iteration_start()
-        self._start_demonstrations(self.n_demo_episodes if demonstration else 0)
-        rollout = self.collect_rollouts(self._training_env, callback, self._train_frequency, self.replay_buffer)
-        if not rollout.continue_training:
-            return False
+        if demonstration and self._demonstrations is not None:  # from data: no env step
+            self.replay_buffer.stats = IterationStats()
+            collected = self.replay_buffer.add_demonstrations(self._demonstrations, self._row_iteration)
+            self.expert_samples += collected
+            self._demonstrations = None  # written (to the data_dir too: a resumed run has it)
+        else:
+            self._start_demonstrations(self.n_demo_episodes if demonstration else 0)
+            rollout = self.collect_rollouts(self._training_env, callback, self._train_frequency, self.replay_buffer)
+            if not rollout.continue_training:
+                return False
+            collected = rollout.episode_timesteps
         if demonstration or not self.online:  # online: refitted after every step already
-            self.train(self._gradient_steps(rollout.episode_timesteps), self.batch_size)
+            self.train(self._gradient_steps(collected), self.batch_size)
         suboptimality = self._validate()
         self._log_iteration(suboptimality, demonstration, log_interval)
         return True
@@ -362,13 +391,19 @@ class InterventionAlgorithm(SB3Base):
         settle_each_step = self.online or self._train_frequency.unit == TrainFrequencyUnit.STEP
         for i, info in enumerate(infos):
             self.expert_samples += int(info["expert_sample"])
-            replay_buffer.add_step(i, obs_at(self._current_obs, i), info, info.get("action_mask"))
+            replay_buffer.add_step(
+                i, obs_at(self._current_obs, i), info, info.get("action_mask"), float(reward[i]), bool(dones[i])
+            )
             if not dones[i]:
                 if settle_each_step:
                     replay_buffer.settle(i, self._row_iteration)
                 continue
             truncated = info.get("TimeLimit.truncated", False)
-            failed = self.label_failures and not truncated and not info.get("is_success", False)
+            # an env that cannot tell a failure from a time limit (from_info) says False
+            env_says = self._training_env.get_attr("label_failures", [i])[0]
+            failed = (
+                self.label_failures and env_says is not False and not truncated and not info.get("is_success", False)
+            )
             closed = replay_buffer.close_episode(i, failed, self._row_iteration)
             self.closed_episodes.append(closed)
             self._episode_num += 1

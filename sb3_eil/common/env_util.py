@@ -7,7 +7,7 @@ from typing import Any, overload
 
 import gymnasium as gym
 from gymnasium import spaces
-from gymnasium.envs.registration import WrapperSpec, load_env_creator
+from gymnasium.envs.registration import EnvSpec, WrapperSpec, load_env_creator
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.preprocessing import is_image_space
@@ -84,18 +84,14 @@ def intervention_env(env: Any) -> gym.Env | VecEnv:
     return InterventionWrapper(env, _default_expert(spec_id), expert_obs=expert_view(spec_id))
 
 
-def rebuild_env(env: gym.Env | VecEnv, index: int = 0) -> gym.Env:
-    """A fresh copy of ``env`` rebuilt from its spec: the env as it was before the ``InterventionWrapper``.
-
-    The spec's wrappers up to the first ``InterventionWrapper`` are re-applied, less SB3's
-    ``Monitor`` (it changes no observation, and cannot be rebuilt from a spec: rl_zoo3 and
-    ``make_vec_env`` put it under the wrapper). Serves the validation set (the expert's rollouts)
-    and :class:`~sb3_eil.common.callbacks.PolicyRolloutCallback` (the learner's).
+def rebuild_spec(env: gym.Env | VecEnv, index: int = 0) -> EnvSpec:
+    """The spec of ``env`` as it was before the ``InterventionWrapper``: its wrappers up to the
+    first ``InterventionWrapper``, less SB3's ``Monitor`` (it changes no observation, and cannot
+    be rebuilt from a spec: rl_zoo3 and ``make_vec_env`` put it under the wrapper).
 
     :param env: a ``gym.Env`` or a ``VecEnv`` (e.g. a model's training env)
-    :param index: which of a ``VecEnv``'s envs to copy
-    :raises ValueError: the env has no spec (it was not made by ``gym.make``), or a wrapper under
-        the ``InterventionWrapper`` cannot be rebuilt from it
+    :param index: which of a ``VecEnv``'s envs
+    :raises ValueError: the env has no spec (it was not made by ``gym.make``)
     """
     spec = env.get_attr("spec", [index])[0] if isinstance(env, VecEnv) else env.spec
     if spec is None:
@@ -103,8 +99,22 @@ def rebuild_env(env: gym.Env | VecEnv, index: int = 0) -> gym.Env:
     wrappers = spec.additional_wrappers
     inner = next((k for k, w in enumerate(wrappers) if _is_wrapper(w, InterventionWrapper)), len(wrappers))
     kept = tuple(w for w in wrappers[:inner] if not _is_wrapper(w, Monitor))
+    return dataclasses.replace(spec, additional_wrappers=kept)
+
+
+def rebuild_env(env: gym.Env | VecEnv, index: int = 0) -> gym.Env:
+    """A fresh copy of ``env`` rebuilt from its spec (:func:`rebuild_spec`): the env as it was
+    before the ``InterventionWrapper``. Serves the validation set (the expert's rollouts) and
+    :class:`~sb3_eil.common.callbacks.PolicyRolloutCallback` (the learner's).
+
+    :param env: a ``gym.Env`` or a ``VecEnv`` (e.g. a model's training env)
+    :param index: which of a ``VecEnv``'s envs to copy
+    :raises ValueError: the env has no spec (it was not made by ``gym.make``), or a wrapper under
+        the ``InterventionWrapper`` cannot be rebuilt from it
+    """
+    spec = rebuild_spec(env, index)
     try:
-        return gym.make(dataclasses.replace(spec, additional_wrappers=kept))
+        return gym.make(spec)
     except (ValueError, gym.error.Error) as error:
         raise ValueError(
             f"cannot rebuild {spec.id!r} from its spec ({error}): a wrapper applied after gym.make must "

@@ -21,6 +21,7 @@ from typing import Any, ClassVar, TypeVar, cast
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 from sb3_contrib.common.maskable.utils import get_action_masks, is_masking_supported
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise
@@ -33,7 +34,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from sb3_eil.common.buffers import ClosedEpisode, InterventionBuffer, IterationStats
 from sb3_eil.common.checks import check_env_to_learn_on, check_saved_class
 from sb3_eil.common.data_dir import DataDir, describe_space
-from sb3_eil.common.env_util import intervention_env
+from sb3_eil.common.env_util import intervention_env, rebuild_spec
 from sb3_eil.common.files import atomic_pickle, atomic_write
 from sb3_eil.common.losses import EILLoss
 from sb3_eil.common.policies import ActionFeaturePolicy, CnnPolicy, LinearPolicy, MlpPolicy, MultiInputPolicy, QPolicy
@@ -147,7 +148,9 @@ class SB3Base(OffPolicyAlgorithm):
 
     def _attach_data_dir(self, path: str, skip_corrupt: bool) -> None:
         """Load the rows of a data folder and write every new chunk there."""
-        data = DataDir(path, self.observation_space, self.action_space, type(self).__name__, skip_corrupt)
+        data = DataDir(
+            path, self.observation_space, self.action_space, type(self).__name__, skip_corrupt, self._env_spec()
+        )
         resumed = self.replay_buffer.attach(data)
         # the first refit of a fresh model fits the newest resumed rows (aggregate=False)
         self.iteration_offset = max(self.iteration_offset, self.replay_buffer.max_iteration() - self.n_refits)
@@ -155,6 +158,14 @@ class SB3Base(OffPolicyAlgorithm):
             print(f"resumed {resumed} labelled rows from {path}")
         if data.skipped:
             print(f"skipped {len(data.skipped)} corrupt chunk(s) in {path}")
+
+    def _env_spec(self) -> EnvSpec | None:
+        """The training env's spec before the wrapper (a dataset exported from ``data_dir`` names
+        it), or ``None`` without an env or a spec."""
+        try:
+            return rebuild_spec(self.env) if self.env is not None else None
+        except ValueError:  # not made by gym.make: a dataset names no env
+            return None
 
     def _estimated_steps(self, n_iterations: int) -> int:
         """A step budget for SB3's progress bar and schedules when the budget is in iterations."""
@@ -276,6 +287,7 @@ class SB3Base(OffPolicyAlgorithm):
             "initial_parameters",
             "demonstrator",
             "_validation",
+            "_demonstrations",
             "_best",
             "_stats",
             "closed_episodes",
