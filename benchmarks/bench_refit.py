@@ -13,7 +13,11 @@ rows (L-BFGS run far past its tolerance); the targets at 1e4 rows are <= 100 ms 
 head and <= 1 s for the MLP. One torch thread; the load average is printed before and after,
 since a busy machine slows every figure alike.
 
-Run: ``python benchmarks/bench_refit.py [--rows 1000 10000 100000] [--repeats 7]``
+``--data driving`` takes the episodes from EIL itself on RightTurn (the rows of a short run, its
+takeovers, GOOD, BAD and INTERVENTION labels, in 60-row pieces) instead of the synthetic pool
+of random features: the refit a teleop session sees.
+
+Run: ``python benchmarks/bench_refit.py [--rows 1000 10000 100000] [--repeats 7] [--data driving]``
 """
 
 from __future__ import annotations
@@ -39,6 +43,15 @@ LEARNERS: tuple[tuple[str, dict[str, Any], float], ...] = (
 )
 #: the reference optimum of the linear head: L-BFGS run far past the refit's tolerance
 OPTIMUM_EVALUATIONS, OPTIMUM_TOLERANCE = 300, 1e-8
+
+
+def driving_episodes(length: int = 60, iterations: int = 60) -> list[tuple[np.ndarray, ...]]:
+    """A pool of ``length``-row pieces of EIL's own rows on RightTurn (cheap refits while collecting)."""
+    model = EIL("sb3_eil/RightTurn-v0", gradient_steps=1, validation_set=None, seed=0, device="cpu")
+    model.learn(n_iterations=iterations)
+    buffer = model.replay_buffer
+    fields = [buffer.array(name) for name in ("observations", "actions", "learner_actions", "expert_actions", "labels")]
+    return [tuple(f[k : k + length] for f in fields) for k in range(0, buffer.size() - length + 1, length)]
 
 
 def make_model(kwargs: dict[str, Any]) -> EIL:
@@ -87,9 +100,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rows", type=int, nargs="+", default=[1_000, 10_000, 100_000])
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--data", choices=("synthetic", "driving"), default="synthetic")
     args = parser.parse_args()
     th.set_num_threads(1)
-    pool = synthetic_episodes()
+    pool = synthetic_episodes() if args.data == "synthetic" else driving_episodes()
+    print(f"episodes: {args.data} ({len(pool)} in the pool)")
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
     print(f"refit after one more episode, median (min - max) of {args.repeats}; first fit; updates per refit")
     print(f"{'rows':>7}  {'learner':<26} {'refit ms':>22}  {'first ms':>9}  {'updates':>7}  {'exact loss':>10}")

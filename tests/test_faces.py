@@ -62,7 +62,7 @@ def test_the_scene_drawing_knows_the_map_but_not_the_core():
 
 def test_cli_and_zoo_share_the_algorithm_table_without_importing_each_other():
     cli_modules = [m for m in MODULES if inside(m, "sb3_eil.cli")]
-    parts = ["demo", "enjoy", "experiment", "teleop", "train", "train_expert"]  # a new command adds a module
+    parts = ["demo", "enjoy", "experiment", "export", "teleop", "train", "train_expert"]  # a new command adds a module
     assert {"sb3_eil.cli", *(f"sb3_eil.cli.{part}" for part in parts)} <= set(cli_modules)
     assert not any(inside(m, "sb3_eil.zoo") for module in cli_modules for m in imports(module))
     assert not any(inside(m, "sb3_eil.cli") for m in imports("sb3_eil.zoo"))

@@ -83,10 +83,19 @@ def test_teleop_keeps_its_data_in_data_dir_and_a_second_run_resumes_it(tmp_path:
 
 
 def test_online_refits_in_a_worker_thread_and_swaps_the_weights_in():
-    model = run(online=True)
+    model = run(online=True, refit="minibatch")  # a fixed number of updates per refit
     assert model.replay_buffer.array("labels")[:6].tolist() == FIRST_EPISODE
     assert model._n_updates == 2 * model.gradient_steps  # both background refits swapped in
     assert model.gradient_steps == 100  # the model's own settings are back after each learn()
+
+
+def test_auto_refits_a_linear_head_by_bounded_lbfgs_and_minibatch_stays_adam():
+    from sb3_eil.cli.teleop import TELEOP_LBFGS_EVALUATIONS
+
+    auto = run(max_episodes=1)
+    assert (auto.refit, auto.gradient_steps) == ("lbfgs", TELEOP_LBFGS_EVALUATIONS)
+    chosen = run(max_episodes=1, refit="minibatch")
+    assert (chosen.refit, chosen.gradient_steps) == ("minibatch", 100)
 
 
 def test_reset_and_quit_keys_end_the_episode_and_keep_it():
