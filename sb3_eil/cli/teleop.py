@@ -390,7 +390,7 @@ def teleop(
     try:
         expert = KeyboardExpert.for_env(env)
         wrapper = InterventionWrapper(end_episode, expert, expert.gate())
-        chosen = {} if refit == "auto" else {"refit": refit}
+        chosen: dict[str, Any] = {} if refit == "auto" else {"refit": refit}
         model = ALGOS[algo](wrapper, data_dir=data_dir, n_demo_episodes=demo_episodes, seed=seed, **chosen)
         if refit == "auto" and model.policy.linear_head:  # bounded: a person never waits (docs/teleop.md)
             model.refit, model.gradient_steps = "lbfgs", TELEOP_LBFGS_EVALUATIONS
