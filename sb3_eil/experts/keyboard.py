@@ -30,6 +30,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from sb3_eil.envs.projection import nearest_primitive  # a key steers to the primitive the wrapper labels it with
 from sb3_eil.experts.base import Expert
 from sb3_eil.wrappers.gates import HumanGate
 
@@ -110,15 +111,6 @@ class KeyMap:
     def is_control_key(self, key: int) -> bool:
         """Whether holding ``key`` takes control (a binding's key or a takeover key)."""
         return key in self.takeover_keys or any(key in b.keys for b in self.bindings)
-
-
-def nearest_primitive(controls: np.ndarray, steering: float) -> int:
-    """The primitive whose steering sequence is closest (mean absolute difference) to constant ``steering``.
-
-    :param controls: the library's steering sequences, shape ``(n_primitives, H)``
-    :param steering: the steering angle (rad; positive turns left)
-    """
-    return int(np.argmin(np.abs(np.asarray(controls) - steering).mean(axis=1)))
 
 
 def primitive_key_map(controls: np.ndarray, max_steering: float, strength: float = 0.5) -> KeyMap:
