@@ -114,11 +114,6 @@ def model_policy(model: Any) -> Policy:
     return lambda obs, mask: model.predict(obs, deterministic=True, action_masks=mask)[0]
 
 
-def expert_policy(expert: Expert, env: gym.Env, expert_obs: Callable[[gym.Env], Any] | None = None) -> Policy:
-    """An expert acting on its own view of ``env`` (``expert_obs``, else the observation)."""
-    return lambda obs, mask: expert.act_masked(expert_obs(env) if expert_obs is not None else obs, mask)
-
-
 def collect_validation_set(
     env: gym.Env,
     expert: Expert,
