@@ -30,7 +30,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import sys
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from functools import partial
 from typing import Any
 from unittest import mock
@@ -166,22 +166,15 @@ class InterventionTrialEvalCallback(InterventionEvalCallback):
         return True
 
 
-@contextlib.contextmanager
-def _zoo_evaluation(objective: str) -> Iterator[None]:
+def _zoo_evaluation(objective: str) -> contextlib.AbstractContextManager[Any]:
     """rl_zoo3's eval callbacks replaced by the intervention-aware ones while the zoo runs."""
     from rl_zoo3 import exp_manager
 
-    # the module's globals, replaced in its namespace (the names are classes to the type checker)
-    replacements = {
-        "EvalCallback": partial(InterventionEvalCallback, objective=objective),
-        "TrialEvalCallback": partial(InterventionTrialEvalCallback, objective=objective),
-    }
-    saved = {name: vars(exp_manager)[name] for name in replacements}
-    vars(exp_manager).update(replacements)
-    try:
-        yield
-    finally:
-        vars(exp_manager).update(saved)
+    return mock.patch.multiple(
+        exp_manager,
+        EvalCallback=partial(InterventionEvalCallback, objective=objective),
+        TrialEvalCallback=partial(InterventionTrialEvalCallback, objective=objective),
+    )
 
 
 def _has_flag(argv: Sequence[str], *flags: str) -> bool:

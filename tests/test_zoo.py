@@ -16,6 +16,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from sb3_eil import zoo
 from sb3_eil.algorithms import ALGOS
+from sb3_eil.common.callbacks import InterventionEvalCallback
 from sb3_eil.config import valid_keys
 
 HALLWAY = "sb3_eil/Hallway-v0"
@@ -94,3 +95,18 @@ def test_objective_is_only_for_training_our_algorithms():
         zoo.main(["enjoy", "--algo", "eil", "--env", HALLWAY, "--objective", "takeover_rate"])
     with pytest.raises(SystemExit):
         zoo.main(["train", "--algo", "dqn", "--env", "CartPole-v1", "--objective", "takeover_rate"])
+
+
+def test_zoo_evaluation_replaces_the_eval_callbacks_only_while_the_zoo_runs():
+    from rl_zoo3 import exp_manager
+
+    saved = exp_manager.EvalCallback, exp_manager.TrialEvalCallback
+    with zoo._zoo_evaluation("takeover_rate"):
+        assert exp_manager.EvalCallback.func is InterventionEvalCallback
+        assert exp_manager.TrialEvalCallback.func is zoo.InterventionTrialEvalCallback
+        assert (
+            exp_manager.EvalCallback.keywords
+            == exp_manager.TrialEvalCallback.keywords
+            == {"objective": "takeover_rate"}
+        )
+    assert (exp_manager.EvalCallback, exp_manager.TrialEvalCallback) == saved
