@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.type_aliases import GymEnv
@@ -10,8 +10,6 @@ from stable_baselines3.common.type_aliases import GymEnv
 from sb3_eil.common.base import InterventionAlgorithm
 from sb3_eil.common.labeling import Alpha, check_alpha, label_episode, settled_steps
 from sb3_eil.common.policies import QPolicy
-
-SelfEIL = TypeVar("SelfEIL", bound="EIL")
 
 
 class EIL(InterventionAlgorithm):
