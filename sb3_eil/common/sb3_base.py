@@ -289,7 +289,6 @@ class SB3Base(OffPolicyAlgorithm):
             "_validation",
             "_demonstrations",
             "_best",
-            "_stats",
             "closed_episodes",
         ]
 
