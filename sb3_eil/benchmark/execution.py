@@ -52,12 +52,16 @@ def load_results(results: Path) -> dict[str, dict[str, Any]]:
     return found
 
 
-def write_csv(results: Path) -> Path:
-    """``iterations.csv``: every record of every run in the folder, with the run's identity first."""
+def write_csv(results: Path, found: dict[str, dict[str, Any]] | None = None) -> Path:
+    """``iterations.csv``: every record of every run in the folder, with the run's identity first.
+
+    :param results: the results folder
+    :param found: its runs, when already read (:func:`load_results`)
+    """
     buffer = io.StringIO()
     writer = csv.writer(buffer)
     writer.writerow([*RUN_COLUMNS, *RECORD_FIELDS])
-    for key, result in sorted(load_results(results).items()):
+    for key, result in sorted((load_results(results) if found is None else found).items()):
         spec = result["spec"]
         identity = [key, spec["algorithm"], spec["task"], spec["preset"], spec["seed"], json.dumps(spec["overrides"])]
         for record in result["records"]:

@@ -625,7 +625,7 @@ def build_report(results_dir: str | os.PathLike, report_dir: str | os.PathLike |
     manifest = json.loads(manifest_path.read_text()) if manifest_path.is_file() else {"invocations": []}
     results = load_results(folder)
     if results:
-        write_csv(folder)
+        write_csv(folder, results)
     lines = header(manifest, results)
     seeds = experiment_seeds(manifest)
     paper_runs = [(spec, results[spec.key]) for spec in ex.fig5(seeds.get("fig5")) if spec.key in results]
