@@ -29,7 +29,7 @@ from matplotlib.figure import Figure
 
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.benchmark import experiments as ex
-from sb3_eil.benchmark.execution import load_results, write_csv
+from sb3_eil.benchmark.execution import load_results, unique, write_csv
 from sb3_eil.benchmark.presets import PRESETS, describe
 from sb3_eil.benchmark.runs import RunSpec
 
@@ -631,7 +631,7 @@ def build_report(results_dir: str | os.PathLike, report_dir: str | os.PathLike |
     paper_runs = [(spec, results[spec.key]) for spec in ex.fig5(seeds.get("fig5")) if spec.key in results]
     targets = hg_targets(paper_runs)
     for name, n_seeds in seeds.items():
-        specs = list({spec.key: spec for spec in ex.EXPERIMENTS[name](n_seeds)}.values())
+        specs = unique(ex.EXPERIMENTS[name](n_seeds))
         found = [(spec, results[spec.key]) for spec in specs if spec.key in results]
         title, write = SECTIONS[name]
         lines += [f"## {title}", ""]
