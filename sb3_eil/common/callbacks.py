@@ -32,6 +32,7 @@ from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 from stable_baselines3.common.logger import Figure, Logger, TensorBoardOutputFormat
 from stable_baselines3.common.vec_env import VecEnv, sync_envs_normalization
 
+from sb3_eil.common.checks import check_choice
 from sb3_eil.common.env_util import rebuild_env
 from sb3_eil.common.figures import label_figure, rollout_figure, rollout_poses
 from sb3_eil.common.seeds import FIGURE_SEED
@@ -238,8 +239,7 @@ class InterventionEvalCallback(EvalCallback):
     """
 
     def __init__(self, eval_env: gym.Env | VecEnv, *args: Any, objective: str = "reward", **kwargs: Any):
-        if objective not in OBJECTIVES:
-            raise ValueError(f"objective={objective!r} is unknown: use one of {', '.join(map(repr, OBJECTIVES))}")
+        check_choice(objective, "objective", OBJECTIVES)
         super().__init__(eval_env, *args, **kwargs)
         self.objective = objective
         self.last_takeover_rate: float | None = None
