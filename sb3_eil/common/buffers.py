@@ -318,8 +318,17 @@ class InterventionBuffer(ReplayBuffer):
         episode.pending[start:] = [False] * int(n)
 
     def settle(self, env_index: int, iteration: int) -> None:
-        """Aggregate the rows of env ``env_index``'s open episode whose labels are settled."""
-        self._write(self.episodes[env_index], final=False, failed=False, iteration=iteration)
+        """Aggregate the rows of env ``env_index``'s open episode whose labels are settled: up to the
+        algorithm's ``settled_steps``, or to the first pending step."""
+        episode = self.episodes[env_index]
+        intervened = np.asarray(episode.intervened, dtype=bool)
+        end = self._labeling().settled_steps(intervened)
+        # no step before `written` is pending: writing stops at the first one
+        pending = np.flatnonzero(episode.pending[episode.written :])
+        if len(pending):
+            end = min(end, episode.written + int(pending[0]))
+        if end > episode.written:  # labelling costs the episode's length: only when rows are written
+            self._write(episode, intervened, end, final=False, failed=False, iteration=iteration)
 
     def close_episode(self, env_index: int, failed: bool, iteration: int) -> ClosedEpisode:
         """Label env ``env_index``'s episode as closed, aggregate its remaining rows, open a new one
@@ -330,7 +339,8 @@ class InterventionBuffer(ReplayBuffer):
         :param iteration: the iteration number stored with the rows
         """
         episode = self.episodes[env_index]
-        labels = self._write(episode, final=True, failed=failed, iteration=iteration)
+        intervened = np.asarray(episode.intervened, dtype=bool)
+        labels = self._write(episode, intervened, len(intervened), final=True, failed=failed, iteration=iteration)
         demonstrate = episode.demonstration and self.demonstrations_to_start > 0
         self.demonstrations_to_start -= int(demonstrate)
         self.demonstrations_closed += int(episode.demonstration)
@@ -354,57 +364,71 @@ class InterventionBuffer(ReplayBuffer):
         """Whether env ``env_index``'s open episode is a demonstration."""
         return self.episodes[env_index].demonstration
 
-    def _write(self, episode: OpenEpisode, final: bool, failed: bool, iteration: int) -> np.ndarray:
-        """Label an episode and aggregate its rows not yet written (all of them when it closed,
-        else those whose labels are settled, up to the first pending one). Returns the episode's labels."""
+    def _labeling(self) -> Labeler:
         if self._labeler is None:
             raise RuntimeError("InterventionBuffer.start_episodes(...) must be called before steps are added")
-        intervened = np.asarray(episode.intervened, dtype=bool)
-        end = len(intervened)
-        if not final:
-            pending = np.flatnonzero(episode.pending)
-            end = min(self._labeler.settled_steps(intervened), int(pending[0]) if len(pending) else end)
-        labels = self._labeler.label_steps(intervened, failed)
+        return self._labeler
+
+    def _write(
+        self, episode: OpenEpisode, intervened: np.ndarray, end: int, final: bool, failed: bool, iteration: int
+    ) -> np.ndarray:
+        """Label an episode and aggregate its rows not yet written, up to ``end`` (all of them when
+        it closed). Returns the episode's labels.
+
+        :param intervened: the episode's ``intervened`` flags, as an array
+        """
+        labeler = self._labeling()
+        labels = labeler.label_steps(intervened, failed)
         if episode.demonstration:  # expert data only: no state in it was judged bad
             labels[:] = INTERVENTION
         # a closing chunk is written even with no step left: it holds the episode's end
-        if end > episode.written or (final and episode.actions):
-            steps = np.arange(episode.written, end)
-            row_labels = labels[steps]
-            executed = np.asarray(episode.actions, dtype=np.int64)[steps]
-            n_steps = len(steps)
-            if self._labeler.rejected_bad and not episode.demonstration:
-                takeover = intervened[steps] & ~np.concatenate([[False], intervened])[steps]
-                rejected = steps[takeover & (np.asarray(episode.learner_actions)[steps] != executed)]
-                steps = np.concatenate([steps, rejected])  # one more row per rejected proposal
-                row_labels = np.concatenate([row_labels, np.full(len(rejected), BAD, dtype=np.uint8)])
-                executed = np.concatenate([executed, np.asarray(episode.learner_actions, dtype=np.int64)[rejected]])
-            if episode.id is None:
-                episode.id = self._new_episode_id()
-            part = EpisodePart(
-                steps=steps,
-                rewards=np.asarray(episode.rewards, dtype=np.float64)[steps],
-                terminated=np.asarray(episode.terminated, dtype=bool)[steps],
-                truncated=np.asarray(episode.truncated, dtype=bool)[steps],
-                intervened=intervened[steps],
-                takeover=np.asarray(episode.takeovers, dtype=bool)[steps],
-                rejected=np.arange(len(steps)) >= n_steps,
-                episode=episode.id,
-                closed=final,
-                demonstration=episode.demonstration,
-                final_observation=episode.final_observation if final else None,
-            )
-            self.add_episode(
-                stack_obs([episode.observations[t] for t in steps]) if len(steps) else self._no_observations(),
-                executed,
-                np.asarray(episode.learner_actions, dtype=np.int64)[steps],
-                np.asarray(episode.expert_actions, dtype=np.int64)[steps],
-                row_labels,
-                iteration=iteration,
-                action_masks=self._masks_of(episode, steps),
-                part=part,
-            )
-            episode.written = end
+        if not (end > episode.written or (final and episode.actions)):
+            return labels
+        first = episode.written
+        steps = np.arange(first, end)
+
+        def window(values: list[Any], dtype: Any) -> np.ndarray:
+            """Rows ``[first, end)`` of one of the episode's lists: converting the whole list at
+            every settled step would cost the episode's length per env step."""
+            return np.asarray(values[first:end], dtype=dtype)
+
+        row_labels = labels[steps]
+        executed = window(episode.actions, np.int64)
+        learner = window(episode.learner_actions, np.int64)
+        n_steps = len(steps)
+        if labeler.rejected_bad and not episode.demonstration:
+            takeover = intervened[steps] & ~(intervened[steps - 1] & (steps > 0))
+            rejected = steps[takeover & (learner != executed)]
+            steps = np.concatenate([steps, rejected])  # one more row per rejected proposal
+            row_labels = np.concatenate([row_labels, np.full(len(rejected), BAD, dtype=np.uint8)])
+            executed = np.concatenate([executed, learner[rejected - first]])
+        rows = steps - first  # the rows' indices in the windows
+        if episode.id is None:
+            episode.id = self._new_episode_id()
+        part = EpisodePart(
+            steps=steps,
+            rewards=window(episode.rewards, np.float64)[rows],
+            terminated=window(episode.terminated, bool)[rows],
+            truncated=window(episode.truncated, bool)[rows],
+            intervened=intervened[steps],
+            takeover=window(episode.takeovers, bool)[rows],
+            rejected=np.arange(len(steps)) >= n_steps,
+            episode=episode.id,
+            closed=final,
+            demonstration=episode.demonstration,
+            final_observation=episode.final_observation if final else None,
+        )
+        self.add_episode(
+            stack_obs([episode.observations[t] for t in steps]) if len(steps) else self._no_observations(),
+            executed,
+            learner[rows],
+            window(episode.expert_actions, np.int64)[rows],
+            row_labels,
+            iteration=iteration,
+            action_masks=self._masks_of(episode, steps),
+            part=part,
+        )
+        episode.written = end
         return labels
 
     def _masks_of(self, episode: OpenEpisode, steps: np.ndarray) -> np.ndarray | None:
