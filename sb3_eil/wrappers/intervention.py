@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numbers
 from collections.abc import Callable, Sequence
-from typing import Any, SupportsFloat
+from typing import Any, ClassVar, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -138,43 +138,10 @@ class InterventionWrapper(gym.Wrapper):
         self.takeovers = 0
         self.would_takeovers = 0
 
-    @classmethod
-    def from_info(
-        cls,
-        env: gym.Env,
-        intervention_key: str = "is_intervention",
-        action_key: str = "teleop_action",
-        success_keys: Sequence[str] = ("succeed", "next.success"),
-        to_discrete: Callable[[Any], int] | None = None,
-        label_failures: bool = False,
-        mode: str = "monitor",
-    ) -> ReportedInterventionWrapper:
-        """An env that reports interventions in its step ``info`` itself (as gym-hil and HIL-SERL
-        do), as an intervention env with no expert object.
-
-        The env's own teleoperator acts: after each ``env.step(learner_action)``,
-        ``info[intervention_key]`` says whether the human's action was executed instead, and
-        ``info[action_key]`` is that action, the step's expert label. ``info[success_keys[i]]``
-        (the first present) becomes ``info["is_success"]`` unless the env writes that itself.
-        The algorithms that learn from takeovers (EIL, HG-DAgger) accept the result; it runs in
-        gated and monitor mode only (nobody can be made to demonstrate a whole episode or label
-        every step: pass ``n_demo_episodes=0``). See :class:`ReportedInterventionWrapper`.
-
-        :param env: the env; its action space must be ``Discrete`` (the learner's actions)
-        :param intervention_key: the info key of the intervention flag
-        :param action_key: the info key of the executed (human's) action
-        :param success_keys: info keys of success, mapped to ``is_success``
-        :param to_discrete: ``teleop_action -> action`` for a teleoperator whose actions are not
-            the env's discrete ones (continuous steering: e.g. ``env.unwrapped.nearest_primitive``
-            on the driving envs); required for a continuous ``teleop_action``
-        :param label_failures: let the algorithms label a termination without success a failure
-            (the last ``alpha_l`` learner steps BAD); only right when the env reports a time limit
-            as truncation, never as termination (gym-hil's and HIL-SERL's loops may not)
-        :param mode: the starting mode, ``"monitor"`` or ``"gated"``
-        """
-        return ReportedInterventionWrapper(
-            env, intervention_key, action_key, success_keys, to_discrete, label_failures, mode
-        )
+    #: An env that reports interventions in its step ``info`` itself (as gym-hil and HIL-SERL do),
+    #: as an intervention env with no expert object: ``InterventionWrapper.from_info(env, ...)``
+    #: builds a :class:`ReportedInterventionWrapper` (its arguments and behaviour are that class's).
+    from_info: ClassVar[type[ReportedInterventionWrapper]]
 
     # -- settings the algorithms switch -------------------------------------------------------
     @property
@@ -468,7 +435,17 @@ class ReportedExpert(Expert):
 
 
 class ReportedInterventionWrapper(InterventionWrapper):
-    """:meth:`InterventionWrapper.from_info`'s wrapper: the env's info is the gate and the expert.
+    """An env that reports interventions in its step ``info`` itself (as gym-hil and HIL-SERL
+    do), as an intervention env with no expert object (also :meth:`InterventionWrapper.from_info`):
+    the env's info is the gate and the expert.
+
+    The env's own teleoperator acts: after each ``env.step(learner_action)``,
+    ``info[intervention_key]`` says whether the human's action was executed instead, and
+    ``info[action_key]`` is that action, the step's expert label. ``info[success_keys[i]]``
+    (the first present) becomes ``info["is_success"]`` unless the env writes that itself.
+    The algorithms that learn from takeovers (EIL, HG-DAgger) accept the result; it runs in
+    gated and monitor mode only (nobody can be made to demonstrate a whole episode or label
+    every step: pass ``n_demo_episodes=0``).
 
     The intervention is known only after ``env.step``, the env having executed the human's
     action itself, so each step's info contract is filled from the env's report:
@@ -480,13 +457,17 @@ class ReportedInterventionWrapper(InterventionWrapper):
     ``teleop_action`` is kept as it wrote it. The human cannot be kept out, so monitor mode
     reports the same steps (evaluate with the env's intervention device idle).
 
-    :param env: the env; its action space must be ``Discrete``
+    :param env: the env; its action space must be ``Discrete`` (the learner's actions)
     :param intervention_key: the info key of the intervention flag
     :param action_key: the info key of the executed (human's) action
     :param success_keys: info keys of success, mapped to ``is_success``
-    :param to_discrete: ``teleop_action -> action`` for a non-discrete teleoperator
-    :param label_failures: the algorithms may label a termination without success a failure
-    :param mode: ``"monitor"`` or ``"gated"``
+    :param to_discrete: ``teleop_action -> action`` for a teleoperator whose actions are not
+        the env's discrete ones (continuous steering: e.g. ``env.unwrapped.nearest_primitive``
+        on the driving envs); required for a continuous ``teleop_action``
+    :param label_failures: let the algorithms label a termination without success a failure
+        (the last ``alpha_l`` learner steps BAD); only right when the env reports a time limit
+        as truncation, never as termination (gym-hil's and HIL-SERL's loops may not)
+    :param mode: the starting mode, ``"monitor"`` or ``"gated"``
     """
 
     def __init__(
@@ -580,6 +561,10 @@ class ReportedInterventionWrapper(InterventionWrapper):
                 f"step {step}: info[{self.action_key!r}] = {raw!r} is not an action of {self.action_space}: {fix}"
             )
         return int(action)
+
+
+# set here, the subclass being defined after its base: from_info has the constructor's one signature
+InterventionWrapper.from_info = ReportedInterventionWrapper
 
 
 def has_wrapper_attr(env: gym.Env, name: str) -> bool:
