@@ -540,6 +540,40 @@ class InterventionAlgorithm(SB3Base):
                 del part  # one chunk in memory at a time
         return total
 
+    # -- logging (SB3's logger; history saved with the model) -------------------------------------------
+    def _log_iteration(self, suboptimality: float | None, demonstration: bool, log_interval: int) -> None:
+        stats = self.replay_buffer.stats
+        record = {
+            "iteration": sum(not h["demonstration"] for h in self.history) + (not demonstration),
+            "demonstration": demonstration,
+            "steps": stats.steps,
+            "expert_samples": self.expert_samples,
+            "total_samples": self.num_timesteps,
+            "takeovers": stats.takeovers,
+            "intervention_rate": stats.intervened_steps / max(stats.steps, 1),
+            "suboptimality": suboptimality,
+        }
+        self.history.append(record)
+        fitted = None if self.aggregate else self._row_iteration - 1  # the data of the last refit
+        final, counts = self.evaluate_loss(fitted), self.replay_buffer.label_counts(fitted)
+        scalars = {
+            "train/loss": final.loss.item(),
+            "train/loss_bounds": final.bounds.item(),
+            "train/loss_classification": final.classification.item(),
+            **{f"train/n_{label}": n for label, n in counts.items()},
+            "rollout/expert_samples": self.expert_samples,
+            "rollout/total_samples": self.num_timesteps,
+            "rollout/interventions": stats.takeovers,  # the contract's name: takeovers, events
+            "rollout/intervention_rate": record["intervention_rate"],
+            **({"eval/suboptimality": suboptimality} if suboptimality is not None else {}),
+        }
+        for key, value in scalars.items():
+            self.logger.record(key, value)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("time/iterations", len(self.history), exclude="tensorboard")
+        if log_interval and len(self.history) % log_interval == 0:
+            self.dump_logs()
+
     # -- validation ----------------------------------------------------------------------------------
     def validation_suboptimality(self) -> float | None:
         """``mean over D_T of Q_E(s, pi(s)) - Q_E(s, pi_E(s))`` for the current policy (None without ``D_T``)."""

@@ -36,7 +36,6 @@ from sb3_eil.common.checks import check_env_to_learn_on, check_saved_class
 from sb3_eil.common.data_dir import DataDir, describe_space
 from sb3_eil.common.env_util import intervention_env, rebuild_spec
 from sb3_eil.common.files import atomic_pickle, atomic_write
-from sb3_eil.common.losses import EILLoss
 from sb3_eil.common.policies import ActionFeaturePolicy, CnnPolicy, LinearPolicy, MlpPolicy, MultiInputPolicy, QPolicy
 
 SelfSB3Base = TypeVar("SelfSB3Base", bound="SB3Base")
@@ -67,9 +66,6 @@ class SB3Base(OffPolicyAlgorithm):
         "supported_action_spaces": (spaces.Discrete,),
     }
     # set by the algorithm's constructor
-    aggregate: bool
-    expert_samples: int
-    history: list[dict[str, Any]]
     data_dir: str | None
     skip_corrupt_data: bool
     initial_parameters: Any
@@ -371,41 +367,3 @@ class SB3Base(OffPolicyAlgorithm):
         """Release the ``data_dir`` writer lock (``learn()`` does when it returns or raises)."""
         if self.replay_buffer is not None and self.replay_buffer.data is not None:
             self.replay_buffer.data.unlock()
-
-    # -- logging (SB3's logger; history saved with the model) -------------------------------------------
-    def evaluate_loss(self, iteration: int | None = None) -> EILLoss:
-        """The exact training loss on all rows or one iteration's (the algorithm's)."""
-        raise NotImplementedError
-
-    def _log_iteration(self, suboptimality: float | None, demonstration: bool, log_interval: int) -> None:
-        stats = self.replay_buffer.stats
-        record = {
-            "iteration": sum(not h["demonstration"] for h in self.history) + (not demonstration),
-            "demonstration": demonstration,
-            "steps": stats.steps,
-            "expert_samples": self.expert_samples,
-            "total_samples": self.num_timesteps,
-            "takeovers": stats.takeovers,
-            "intervention_rate": stats.intervened_steps / max(stats.steps, 1),
-            "suboptimality": suboptimality,
-        }
-        self.history.append(record)
-        fitted = None if self.aggregate else self._row_iteration - 1  # the data of the last refit
-        final, counts = self.evaluate_loss(fitted), self.replay_buffer.label_counts(fitted)
-        scalars = {
-            "train/loss": final.loss.item(),
-            "train/loss_bounds": final.bounds.item(),
-            "train/loss_classification": final.classification.item(),
-            **{f"train/n_{label}": n for label, n in counts.items()},
-            "rollout/expert_samples": self.expert_samples,
-            "rollout/total_samples": self.num_timesteps,
-            "rollout/interventions": stats.takeovers,  # the contract's name: takeovers, events
-            "rollout/intervention_rate": record["intervention_rate"],
-            **({"eval/suboptimality": suboptimality} if suboptimality is not None else {}),
-        }
-        for key, value in scalars.items():
-            self.logger.record(key, value)
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        self.logger.record("time/iterations", len(self.history), exclude="tensorboard")
-        if log_interval and len(self.history) % log_interval == 0:
-            self.dump_logs()
