@@ -231,15 +231,22 @@ class Context:
     targets: dict[str, float]
 
 
+def by_task_and_algorithm(found: Found) -> dict[str, dict[str, list[Result]]]:
+    """The results by task, then by algorithm (both in first-seen order)."""
+    tasks = dict.fromkeys(spec.task for spec, _ in found)
+    return {
+        task: {a: rs for (a,), rs in groups([(s, r) for s, r in found if s.task == task], "algorithm").items()}
+        for task in tasks
+    }
+
+
 def section_curves(found: Found, context: Context) -> list[str]:
     """Fig. 5's analysis of any algorithms x tasks grid: the curves, the headline and the areas."""
     lines = []
-    tasks = list(dict.fromkeys(spec.task for spec, _ in found))
-    by_task = {t: groups([(s, r) for s, r in found if s.task == t], "algorithm") for t in tasks}
-    panels = [(short(t), {a: rs for (a,), rs in by_task[t].items()}) for t in tasks]
+    by_task = by_task_and_algorithm(found)
+    panels = [(short(task), by_algorithm) for task, by_algorithm in by_task.items()]
     lines += [curves_png(panels, context.out / f"{context.stem}.png"), ""]
-    for task in tasks:
-        by_algorithm = {a: rs for (a,), rs in by_task[task].items()}
+    for task, by_algorithm in by_task.items():
         lines.append(f"**{short(task)}**")
         lines.append("")
         hg = by_algorithm.get("hg_dagger")
@@ -397,11 +404,7 @@ def section_fig6(found: Found, context: Context) -> list[str]:
 def section_fig8(found: Found, context: Context) -> list[str]:
     """Fig. 8's analysis: the curves on CarRacing and highway, and the learner's return."""
     lines = section_curves(found, context)
-    tasks = list(dict.fromkeys(spec.task for spec, _ in found))
-    panels = [
-        (short(t), {a: rs for (a,), rs in groups([f for f in found if f[0].task == t], "algorithm").items()})
-        for t in tasks
-    ]
+    panels = [(short(task), by_algorithm) for task, by_algorithm in by_task_and_algorithm(found).items()]
     every = found[0][0].eval_every
     lines += [
         f"The learner alone, its mean return on the evaluation episodes of every {every}th iterate:",
