@@ -200,8 +200,6 @@ def threshold_for(task: str, b_e: float) -> float:
     :param task: a motion-primitive driving task (whose expert's cost is on the paper's scale)
     :param b_e: in ``[-1, 1]``
     """
-    from sb3_eil.envs import DRIVING_ENVS
-
     if not -1.0 <= b_e <= 1.0:
         raise ValueError(f"b_e={b_e} is outside the paper's scale [-1, 1] (-1 aggressive, +1 passive)")
     if task not in DRIVING_ENVS:
