@@ -37,7 +37,7 @@ from sb3_eil.common.buffers import (
     Labeler,
     obs_at,
 )
-from sb3_eil.common.checks import check_budget, check_choice, check_env_to_learn_on
+from sb3_eil.common.checks import check_budget, check_choice
 from sb3_eil.common.datasets import demonstrations_of
 from sb3_eil.common.env_util import policy_and_env
 from sb3_eil.common.evaluation import ValidationSet, validation_set_of
@@ -288,7 +288,7 @@ class InterventionAlgorithm(SB3Base):
         :param n_iterations: iterations to run (after the demonstration)
         :return: the trained model
         """
-        env = check_env_to_learn_on(self.env, type(self).__name__)
+        env = self._training_env  # a model loaded without one says how to give it one
         total_timesteps, n_iterations = check_budget(total_timesteps, n_iterations)
         if total_timesteps is None and n_iterations is None:
             n_iterations = self.default_iterations
