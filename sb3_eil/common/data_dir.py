@@ -226,14 +226,18 @@ class DataDir:
         return self._lock_fd is not None
 
     # -- chunks ------------------------------------------------------------------------------------
+    def _numbered(self) -> list[tuple[int, Path]]:
+        """The chunks and their numbers, in the order they were written."""
+        return sorted((chunk_number(p), p) for p in self.path.iterdir() if CHUNK.fullmatch(p.name))
+
     def chunk_paths(self) -> list[Path]:
         """The chunks, in the order they were written."""
-        numbered = [(int(m.group(1)), p) for p in self.path.iterdir() if (m := CHUNK.fullmatch(p.name))]
-        return [p for _, p in sorted(numbered)]
+        return [p for _, p in self._numbered()]
 
     def next_number(self) -> int:
-        numbers = [int(m.group(1)) for p in self.path.iterdir() if (m := CHUNK.fullmatch(p.name))]
-        return max(numbers, default=-1) + 1
+        """The next chunk's number: the highest there + 1, never the count."""
+        numbered = self._numbered()
+        return numbered[-1][0] + 1 if numbered else 0
 
     def write(self, rows: dict[str, np.ndarray]) -> Path:
         """Write one chunk of rows under a new number (taking the lock first if needed)."""
@@ -241,13 +245,12 @@ class DataDir:
         start = self._next
         # numpy's stubs let **rows fill savez's allow_pickle flag; rows holds arrays only
         path = write_new_file(self.path, lambda k: f"chunk_{start + k:08d}.npz", lambda f: np.savez(f, **rows))  # type: ignore[arg-type]
-        self._next = int(path.stem.removeprefix("chunk_")) + 1  # the number write_new_file took
+        self._next = chunk_number(path) + 1  # the number write_new_file took
         return path
 
     def chunk_version(self, path: Path) -> int:
         """The format of a chunk of this folder (1 or 2), from its number and the manifest."""
-        number = int(path.stem.removeprefix("chunk_"))
-        return 1 if self.format_1_below is None or number < self.format_1_below else 2
+        return 1 if self.format_1_below is None or chunk_number(path) < self.format_1_below else 2
 
     def read(self) -> list[Chunk]:
         """Every chunk, checked against the folder's spaces; chunks of format 1 are read with a warning.
@@ -276,6 +279,11 @@ class DataDir:
                 "observation repeated as the final one)"
             )
         return chunks
+
+
+def chunk_number(path: Path) -> int:
+    """A chunk's number, from its name."""
+    return int(path.stem.removeprefix("chunk_"))
 
 
 def read_manifest(path: Path) -> dict[str, Any]:
