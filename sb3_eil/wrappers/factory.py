@@ -13,7 +13,7 @@ hands these strings over as written, gets the same refusal as ``sb3-eil train``.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, TypeVar
 
 import gymnasium as gym
 
@@ -22,6 +22,8 @@ from sb3_eil.experts.registry import expert_view
 from sb3_eil.names import resolve_name
 from sb3_eil.wrappers.gates import Gate, ThresholdGate
 from sb3_eil.wrappers.intervention import InterventionWrapper
+
+T = TypeVar("T")
 
 
 def intervention_wrapper(
@@ -80,15 +82,9 @@ def _expert(expert: Any, kwargs: dict[str, Any] | None, env: gym.Env) -> Expert:
         if env.spec is None:
             raise ValueError("the env has no id to find its default expert: name one in 'expert'")
         return make_expert(env.spec.id)
-    if isinstance(expert, Expert):
-        return expert
     if isinstance(expert, str) and expert.endswith(".zip"):
         return DQNExpert.load(expert, **kwargs)
-    factory = resolve_name(expert, "expert") if isinstance(expert, str) else expert
-    built = factory(**kwargs)
-    if not isinstance(built, Expert):
-        raise TypeError(f"expert {expert!r} built {built!r}, not an sb3_eil.experts.Expert")
-    return built
+    return _built("expert", expert, kwargs, Expert, "sb3_eil.experts.Expert")
 
 
 def _gate(gate: Any, kwargs: dict[str, Any] | None, threshold: float | None, release: float | None) -> Gate | None:
@@ -100,10 +96,15 @@ def _gate(gate: Any, kwargs: dict[str, Any] | None, threshold: float | None, rel
                 raise ValueError("release is given without a threshold")
             return None
         return ThresholdGate(threshold, release)
-    if isinstance(gate, Gate):
-        return gate
-    factory = resolve_name(gate, "gate") if isinstance(gate, str) else gate
-    built = factory(**(kwargs or {}))
-    if not isinstance(built, Gate):
-        raise TypeError(f"gate {gate!r} built {built!r}, not an sb3_eil.wrappers.Gate")
+    return _built("gate", gate, kwargs or {}, Gate, "sb3_eil.wrappers.Gate")
+
+
+def _built(kind: str, given: Any, kwargs: dict[str, Any], cls: type[T], class_name: str) -> T:
+    """``given`` if it is a ``cls`` already, else what its factory (a callable, or its name) builds from ``kwargs``."""
+    if isinstance(given, cls):
+        return given
+    factory = resolve_name(given, kind) if isinstance(given, str) else given
+    built = factory(**kwargs)
+    if not isinstance(built, cls):
+        raise TypeError(f"{kind} {given!r} built {built!r}, not an {class_name}")
     return built
