@@ -14,11 +14,11 @@ from collections.abc import Callable
 from typing import Any
 
 from sb3_eil.algorithms import ALGOS
+from sb3_eil.benchmark.presets import COUNTER_EXAMPLE, DQN_TASKS
 from sb3_eil.benchmark.runs import RunSpec
 
 HALLWAY_HARD, RIGHT_TURN = "sb3_eil/HallwayHard-v0", "sb3_eil/RightTurn-v0"
-CAR_RACING, HIGHWAY = "sb3_eil/CarRacingSteer-v0", "sb3_eil/HighwayKinematics-v0"
-COUNTER_EXAMPLE = "sb3_eil/CounterExample-v0"
+CAR_RACING, HIGHWAY = DQN_TASKS
 #: The tasks of Fig. 5 and of the ablations.
 MOTION_TASKS = (HALLWAY_HARD, RIGHT_TURN)
 ALL_ALGORITHMS = tuple(ALGOS)
