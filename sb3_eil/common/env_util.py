@@ -8,6 +8,7 @@ from typing import Any, overload
 import gymnasium as gym
 from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec, WrapperSpec, load_env_creator
+from stable_baselines3.common.env_util import is_wrapped
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.preprocessing import is_image_space
@@ -76,7 +77,7 @@ def intervention_env(env: Any) -> gym.Env | VecEnv:
                 "make_vec_env(lambda: InterventionWrapper(gym.make(env_id), expert, gate), n_envs=...)"
             )
         return env
-    if _is_wrapped(env):
+    if is_wrapped(env, InterventionWrapper):
         return env
     spec_id = env.spec.id if env.spec is not None else None
     if spec_id is None:
@@ -152,14 +153,6 @@ def default_policy(observation_space: spaces.Space, metadata: dict[str, Any]) ->
     if is_image_space(observation_space):
         return "CnnPolicy"
     return "MlpPolicy"
-
-
-def _is_wrapped(env: gym.Env) -> bool:
-    while isinstance(env, gym.Wrapper):
-        if isinstance(env, InterventionWrapper):
-            return True
-        env = env.env
-    return False
 
 
 def _default_expert(env_id: str):
