@@ -24,7 +24,6 @@ import numpy as np
 import torch as th
 from scipy.stats import mannwhitneyu
 
-from sb3_eil.benchmark.presets import resolve
 from sb3_eil.benchmark.runs import RunSpec, build_env, build_model
 from sb3_eil.common.base import InterventionAlgorithm
 from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
@@ -35,7 +34,7 @@ TASKS = ("sb3_eil/RightTurn-v0", "sb3_eil/HallwayHard-v0")
 
 def train(algorithm: str, task: str, seed: int, iterations: int) -> InterventionAlgorithm:
     spec = RunSpec(algorithm, task, "paper", seed, iterations)
-    settings = resolve(task, algorithm, "paper")
+    settings = spec.settings()
     model = build_model(spec, settings, build_env(spec, settings))
     model.learn(n_iterations=iterations)
     return model

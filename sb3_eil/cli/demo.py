@@ -158,7 +158,7 @@ def compare_on_counter_example(iterations: int, seed: int, eval_episodes: int) -
     :param eval_episodes: episodes of each learner alone at the end
     :return: algorithm name -> takeovers per iteration
     """
-    from sb3_eil.benchmark.presets import COUNTER_EXAMPLE, resolve
+    from sb3_eil.benchmark.presets import COUNTER_EXAMPLE
     from sb3_eil.benchmark.runs import RunSpec, build_env, build_model
 
     print(
@@ -169,7 +169,7 @@ def compare_on_counter_example(iterations: int, seed: int, eval_episodes: int) -
     takeovers: dict[str, list[int]] = {}
     for algo in ("eil", "hg_dagger"):
         spec = RunSpec(algo, COUNTER_EXAMPLE, "paper", seed, iterations)
-        settings = resolve(spec.task, algo, spec.preset)
+        settings = spec.settings()
         env = build_env(spec, settings)
         model = build_model(spec, settings, env)
         model.learn(n_iterations=iterations)
