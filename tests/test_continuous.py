@@ -166,3 +166,30 @@ def test_the_yaml_factory_passes_project_every():
         env, PurePursuitExpert.for_env(env), gate=HumanGate(lambda: True), expert_obs=driving_view, project_every=3
     )
     assert wrapped.project_every == 3
+
+
+class FixedControl(ContinuousExpert):
+    """Steers with one given value, whatever it is."""
+
+    def __init__(self, control: object) -> None:
+        super().__init__()
+        self.control = control
+
+    def act_continuous(self, obs: object) -> object:
+        return self.control
+
+
+@pytest.mark.parametrize("control", [math.nan, math.inf, "left", True, None])
+def test_a_control_that_is_no_finite_angle_is_refused_naming_the_step(control):
+    env = InterventionWrapper(gym.make("sb3_eil/Hallway-v0"), FixedControl(control), mode="expert")
+    env.reset(seed=0)
+    with pytest.raises(
+        ValueError, match=r"step 0: expert .* returned control .*: act_continuous\(obs\) must return a finite"
+    ):
+        env.step(0)
+
+
+def test_a_one_element_control_array_is_its_angle():
+    env = InterventionWrapper(gym.make("sb3_eil/Hallway-v0"), FixedControl(np.array([0.1])), mode="expert")
+    env.reset(seed=0)
+    assert env.step(0)[4]["expert_control"] == 0.1

@@ -45,11 +45,20 @@ def check_observation(obs: Any, step: int, where: str) -> None:
             )
 
 
+def _scalar(value: Any) -> Any:
+    """A one-element array as its element (an expert may return ``np.array([x])``)."""
+    return value.reshape(()).item() if isinstance(value, np.ndarray) and value.size == 1 else value
+
+
+def _is_real(value: Any) -> bool:
+    """A real number, not a bool (``True`` would pass ``numbers.Real`` as 1)."""
+    return not isinstance(value, bool) and isinstance(value, numbers.Real)
+
+
 def check_cost(cost: Any, step: int, expert: Any) -> float:
     """An expert's cost is a real number, not NaN (``+-inf`` is allowed: always / never take over)."""
-    if isinstance(cost, np.ndarray) and cost.size == 1:
-        cost = cost.reshape(()).item()
-    if isinstance(cost, bool) or not isinstance(cost, numbers.Real):
+    cost = _scalar(cost)
+    if not _is_real(cost):
         raise TypeError(
             f"step {step}: expert {expert!r} returned cost {cost!r} ({type(cost).__name__}): "
             "cost(obs, action) must return a float (higher is worse)"
@@ -57,6 +66,17 @@ def check_cost(cost: Any, step: int, expert: Any) -> float:
     if math.isnan(cost):
         raise ValueError(f"step {step}: expert {expert!r} returned a NaN cost: cost(obs, action) must be a number")
     return float(cost)
+
+
+def check_control(control: Any, step: int, expert: Any) -> float:
+    """A continuous expert's steering is a finite real number."""
+    value = _scalar(control)
+    if not _is_real(value) or not math.isfinite(value):
+        raise ValueError(
+            f"step {step}: expert {expert!r} returned control {control!r}: act_continuous(obs) must return a "
+            "finite steering angle (rad)"
+        )
+    return float(value)
 
 
 def check_gate(decision: Any, step: int, gate: Any) -> bool:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numbers
 from collections.abc import Callable, Sequence
 from typing import Any, ClassVar, SupportsFloat
 
@@ -14,6 +13,7 @@ from sb3_eil.envs.projection import project_to_primitive
 from sb3_eil.experts.base import Expert
 from sb3_eil.experts.continuous import ContinuousExpert
 from sb3_eil.wrappers.checks import (
+    check_control,
     check_cost,
     check_discrete,
     check_expert_action,
@@ -227,7 +227,9 @@ class InterventionWrapper(gym.Wrapper):
         mask = self._action_mask(step)
         view = self.expert_obs(self.env) if self.expert_obs is not None else self._obs
         acting = self._acting_expert()
-        control = self._control(acting, view, step) if isinstance(acting, ContinuousExpert) else None
+        control = (
+            check_control(acting.act_continuous(view), step, acting) if isinstance(acting, ContinuousExpert) else None
+        )
         expert_action = self._expert_action(acting, view, mask, control)
         cost = check_cost(self.expert.cost(view, learner_action), step, self.expert) if self.expert.has_cost else None
 
@@ -365,17 +367,6 @@ class InterventionWrapper(gym.Wrapper):
     def _acting_expert(self) -> Expert:
         # in expert mode a demonstrator, when set, gives the action (the demonstration)
         return self.demonstrator if self.demonstrator is not None and self._mode == "expert" else self.expert
-
-    def _control(self, expert: ContinuousExpert, view: Any, step: int) -> float:
-        """A continuous expert's steering, checked to be a finite number."""
-        raw = expert.act_continuous(view)
-        value = raw.reshape(()).item() if isinstance(raw, np.ndarray) and raw.size == 1 else raw
-        if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(value):
-            raise ValueError(
-                f"step {step}: expert {expert!r} returned control {raw!r}: act_continuous(obs) must return a "
-                "finite steering angle (rad)"
-            )
-        return float(value)
 
     def _expert_action(self, expert: Expert, view: Any, mask: np.ndarray | None, control: float | None) -> Any:
         """The expert's discrete action: a continuous expert's is the primitive nearest its control."""
