@@ -1,7 +1,6 @@
 """Options beyond the paper's defaults: a demonstrator, the learner's rejected proposals as BAD
 rows, feature columns left out of the learner's view."""
 
-import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
@@ -106,4 +105,3 @@ def test_unknown_loss_options_are_refused():
         EIL("sb3_eil/RightTurn-v0", ranking_reduction="max")
     with pytest.raises(ValueError, match="loss_mean='median' is unknown: use one of 'per_set', 'pooled'"):
         EIL("sb3_eil/RightTurn-v0", loss_mean="median")
-    assert gym  # the envs are registered
