@@ -145,14 +145,14 @@ def test_lam_zero_learns_from_implicit_feedback_only():
 # -- what each algorithm keeps -------------------------------------------------------------------
 
 
-class RecordMode(BaseCallback):
-    """Records the training env's wrapper mode at every step."""
+class RecordModes(BaseCallback):
+    """Each env's wrapper mode at every step."""
 
     def _on_training_start(self) -> None:
-        self.modes: set[str] = set()
+        self.modes: list[list[str]] = []
 
     def _on_step(self) -> bool:
-        self.modes |= set(self.training_env.get_attr("mode"))
+        self.modes.append(self.training_env.get_attr("mode"))
         return True
 
 
@@ -161,9 +161,9 @@ def test_each_algorithm_sets_its_wrapper_mode_and_keeps_its_rows():
     assert env.mode == "monitor"  # the default: evaluation scores the learner alone
     for cls, mode in ((BC, "expert"), (DAgger, "label"), (HGDAgger, "gated"), (EIL, "gated")):
         model = cls(env, n_demo_episodes=0, initial_parameters=TRAP, seed=0)
-        record = RecordMode()
+        record = RecordModes()
         model.learn(n_iterations=1, callback=record)
-        assert record.modes == {mode}
+        assert {m for modes in record.modes for m in modes} == {mode}
         assert env.mode == "monitor"  # restored when learn() returns
         labels = model.replay_buffer.array("labels").tolist()
         if cls in (BC, DAgger):  # every visited state labelled by the expert
@@ -282,17 +282,6 @@ def test_online_refits_once_after_every_step_and_scores_once_per_episode(monkeyp
 def lane_vec_env(lengths):
     expert = LinearExpert(LANE_THETA_E, default_threshold=LANE_THRESHOLD)
     return DummyVecEnv([lambda n=n: InterventionWrapper(LaneEnv(n), expert) for n in lengths])
-
-
-class RecordModes(BaseCallback):
-    """Each env's wrapper mode at every step."""
-
-    def _on_training_start(self) -> None:
-        self.modes: list[list[str]] = []
-
-    def _on_step(self) -> bool:
-        self.modes.append(self.training_env.get_attr("mode"))
-        return True
 
 
 def test_demonstration_runs_only_the_first_envs_in_expert_mode():
