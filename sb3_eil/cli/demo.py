@@ -30,6 +30,8 @@ if TYPE_CHECKING:
 COMPARE_ITERATIONS = 6
 #: The demo's table: a column's title and width.
 COLUMNS = (("iteration", 9), ("takeovers", 9), ("expert samples", 14), ("total samples", 13), ("suboptimality", 13))
+#: The table's header line (the demo's and teleop's).
+TABLE_HEADER = " ".join(f"{title:>{width}}" for title, width in COLUMNS)
 #: What the columns mean, printed above the table.
 COLUMN_HELP = """\
   takeovers       times the expert took control from the learner in the iteration's episode(s)
@@ -127,7 +129,7 @@ def demo(algo: str, env_id: str, iterations: int, seed: int, eval_episodes: int)
         f"{type(model).__name__} on {env_id}: {model.n_demo_episodes} expert demonstration(s), then {iterations} "
         "iterations, each line printed as its iteration ends (refit and validation done)",
         COLUMN_HELP,
-        " ".join(f"{title:>{width}}" for title, width in COLUMNS),
+        TABLE_HEADER,
         sep="\n",
         flush=True,
     )

@@ -31,7 +31,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import Logger
 
 from sb3_eil.algorithms import ALGOS
-from sb3_eil.cli.demo import COLUMNS, IterationPrinter
+from sb3_eil.cli.demo import TABLE_HEADER, IterationPrinter
 from sb3_eil.cli.parsing import add_num_threads, at_least
 from sb3_eil.config import ConfigError
 from sb3_eil.experts.base import masked_argmin
@@ -402,7 +402,7 @@ def teleop(
     title = f"{type(model).__name__} on {env_id}" + (" (online refits)" if online else "")
     session = TeleopSession(wrapper, expert, end_episode, window, events or pygame.event.get, refits, title)
     callback = CallbackList([IterationPrinter(), session])
-    print(" ".join(f"{name:>{width}}" for name, width in COLUMNS), flush=True)
+    print(TABLE_HEADER, flush=True)
     iterations = 0
     try:
         if refits is not None and model.replay_buffer.size():  # resumed rows: fitted while the learner drives
