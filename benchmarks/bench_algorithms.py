@@ -29,20 +29,8 @@ import torch as th
 from stable_baselines3 import DQN
 
 from sb3_eil import EIL
+from sb3_eil.benchmark.peer import cartpole_env  # README.md's expert and gate on CartPole-v1
 from sb3_eil.common.labeling import label_episode
-from sb3_eil.experts import CallableExpert
-from sb3_eil.wrappers import InterventionWrapper, ThresholdGate
-
-
-def cartpole_expert_action(obs: np.ndarray) -> int:
-    return int(obs[2] + 0.5 * obs[3] > 0)
-
-
-def cartpole_env() -> gym.Env:
-    expert = CallableExpert(
-        cartpole_expert_action, lambda obs, a: float(a != cartpole_expert_action(obs)) * abs(obs[2])
-    )
-    return InterventionWrapper(gym.make("CartPole-v1"), expert, ThresholdGate(0.05))
 
 
 def time_per_step(steps: int, seed: int) -> tuple[float, float]:

@@ -12,24 +12,13 @@ from __future__ import annotations
 import argparse
 
 import gymnasium as gym
-import numpy as np
 import torch as th
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_eil import EIL
-from sb3_eil.experts import CallableExpert
-from sb3_eil.wrappers import InterventionWrapper, ThresholdGate
-
-
-def cartpole_expert_action(obs: np.ndarray) -> int:
-    return int(obs[2] + 0.5 * obs[3] > 0)
-
-
-def cartpole() -> gym.Env:
-    expert = CallableExpert(cartpole_expert_action, lambda obs, a: abs(obs[2]) * (a != cartpole_expert_action(obs)))
-    return InterventionWrapper(gym.make("CartPole-v1"), expert, ThresholdGate(0.05))
+from sb3_eil.benchmark.peer import cartpole_env  # README.md's expert and gate on CartPole-v1
 
 
 def scores(model: EIL, env_id: str, episodes: int, seed: int = 0) -> tuple[float, float]:
@@ -50,7 +39,7 @@ def main() -> None:
     th.set_num_threads(1)
     cases = {
         "sb3_eil/RightTurn-v0": EIL("sb3_eil/RightTurn-v0", seed=0),
-        "CartPole-v1": EIL("MlpPolicy", cartpole(), validation_set=None, seed=0),
+        "CartPole-v1": EIL("MlpPolicy", cartpole_env(), validation_set=None, seed=0),
     }
     for env_id, model in cases.items():
         on_wrapped, alone = scores(model, env_id, args.episodes)
