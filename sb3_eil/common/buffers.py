@@ -41,7 +41,9 @@ from sb3_eil.common.data_dir import (
     STEP_DTYPES,
     DataDir,
     field_shape,
+    join_observations,
     observation_fields,
+    split_observations,
 )
 from sb3_eil.common.datasets import Demonstration
 from sb3_eil.common.files import atomic_pickle
@@ -440,8 +442,7 @@ class InterventionBuffer(ReplayBuffer):
 
     def _no_observations(self) -> np.ndarray | dict[str, np.ndarray]:
         """Zero rows of observations (a closing chunk whose steps were all written before)."""
-        empty = {name: self._empty(name) for name in self.obs_fields}
-        return empty["observations"] if "observations" in empty else {name[4:]: v for name, v in empty.items()}
+        return join_observations({name: self._empty(name) for name in self.obs_fields})
 
     def _new_episode_id(self) -> int:
         self.next_episode += 1
@@ -518,11 +519,8 @@ class InterventionBuffer(ReplayBuffer):
             INTERVENTION rows)
         """
         labels = np.asarray(labels, dtype=np.uint8)
-        obs = observations if isinstance(observations, dict) else {"": observations}
-        rows = {
-            name: np.asarray(obs[name[4:] if name.startswith("obs:") else ""], dtype=space.dtype)
-            for name, space in self.obs_fields.items()
-        }
+        obs = split_observations(observations)
+        rows = {name: np.asarray(obs[name], dtype=space.dtype) for name, space in self.obs_fields.items()}
         given = {"actions": actions, "learner_actions": learner_actions, "expert_actions": expert_actions}
         rows |= {name: np.asarray(value, dtype=ROW_DTYPES[name]) for name, value in given.items()}
         rows["labels"] = labels
@@ -545,10 +543,10 @@ class InterventionBuffer(ReplayBuffer):
         """A chunk's format-2 fields (:data:`~sb3_eil.common.data_dir.STEP_DTYPES`, ``EPISODE_DTYPES``, final observation)."""
         fields = {name: np.asarray(getattr(part, name), dtype=dtype) for name, dtype in STEP_DTYPES.items()}
         fields |= {name: np.asarray(getattr(part, name), dtype=dtype) for name, dtype in EPISODE_DTYPES.items()}
-        final = part.final_observation
+        finals = None if part.final_observation is None else split_observations(part.final_observation)
         for name, space in self.obs_fields.items():
             shape = (0, *field_shape(space))
-            value = None if final is None else (final[name[4:]] if isinstance(final, dict) else final)
+            value = None if finals is None else finals[name]
             fields[FINAL + name] = (
                 np.zeros(shape, dtype=space.dtype) if value is None else np.asarray(value, dtype=space.dtype)[None]
             )
@@ -704,10 +702,7 @@ class InterventionBuffer(ReplayBuffer):
         def get(name: str) -> th.Tensor:
             return th.from_numpy(self.gather(name, indices)).to(self.device)
 
-        if "observations" in self.obs_fields:
-            observations: th.Tensor | dict[str, th.Tensor] = get("observations")
-        else:
-            observations = {name[4:]: get(name) for name in self.obs_fields}
+        observations = join_observations({name: get(name) for name in self.obs_fields})
         masks = get("action_masks") if self.masked else None
         return InterventionSamples(observations, get("actions"), get("expert_actions"), get("labels"), masks)
 

@@ -34,8 +34,9 @@ import os
 import re
 import warnings
 import zipfile
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, NamedTuple, cast
+from typing import Any, NamedTuple, TypeVar, cast
 
 import numpy as np
 from gymnasium import error as gym_error
@@ -45,6 +46,7 @@ from stable_baselines3.common.preprocessing import get_obs_shape
 
 from sb3_eil.common.files import atomic_write, is_temporary, write_new_file
 
+T = TypeVar("T")
 #: version of the chunk format and manifest
 FORMAT_VERSION = 2
 CHUNK = re.compile(r"chunk_(\d+)\.npz")
@@ -86,11 +88,30 @@ class Chunk(NamedTuple):
     rows: dict[str, np.ndarray]
 
 
+def split_observations(observations: T | dict[str, T]) -> dict[str, T]:
+    """Observations by stored field: ``observations``, or ``obs:<key>`` per entry of a dict
+    (a ``Dict`` space's); :func:`join_observations` undoes it.
+
+    :param observations: an observation (or rows of them), or a dict of those
+    """
+    if isinstance(observations, dict):
+        return {f"obs:{key}": value for key, value in observations.items()}
+    return {"observations": observations}
+
+
+def join_observations(fields: Mapping[str, T]) -> T | dict[str, T]:
+    """Stored fields as observations again: the ``observations`` field, or a dict by key.
+
+    :param fields: values by stored field name (:func:`split_observations`)
+    """
+    if "observations" in fields:
+        return fields["observations"]
+    return {name.removeprefix("obs:"): value for name, value in fields.items()}
+
+
 def observation_fields(space: spaces.Space) -> dict[str, spaces.Space]:
     """The stored observation fields: ``observations``, or ``obs:<key>`` per sub-space of a ``Dict``."""
-    if isinstance(space, spaces.Dict):
-        return {f"obs:{key}": sub for key, sub in space.spaces.items()}
-    return {"observations": space}
+    return split_observations(dict(space.spaces) if isinstance(space, spaces.Dict) else space)
 
 
 def field_shape(space: spaces.Space) -> tuple[int, ...]:

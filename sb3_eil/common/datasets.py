@@ -43,8 +43,10 @@ from sb3_eil.common.data_dir import (
     DataDirError,
     describe_space,
     field_shape,
+    join_observations,
     observation_fields,
     read_manifest,
+    split_observations,
 )
 from sb3_eil.common.labeling import INTERVENTION
 
@@ -198,7 +200,7 @@ def _check_episode(
         )
     fields = observation_fields(observation_space)
     obs = episode.observations
-    given = {f"obs:{key}": value for key, value in obs.items()} if isinstance(obs, dict) else {"observations": obs}
+    given = split_observations(obs)
     if set(given) != set(fields):
         raise ValueError(f"{where}: observation fields {sorted(given)}, this model's are {sorted(fields)}")
     for name, space in fields.items():
@@ -292,7 +294,8 @@ def _episodes(chunks: list[Chunk], observation_space: spaces.Space) -> list[dict
         key = int(chunk.rows["episode"]) if chunk.version >= 2 else ("format 1", chunk.path)
         grouped.setdefault(key, []).append(chunk)
     fields = observation_fields(observation_space)
-    episodes, unfinished, gaps = [], 0, 0
+    episodes: list[dict[str, Any]] = []
+    unfinished = gaps = 0
     for parts in grouped.values():
         version = parts[0].version
         rows = {
@@ -341,7 +344,7 @@ def _episodes(chunks: list[Chunk], observation_space: spaces.Space) -> list[dict
             infos["action_mask"] = np.concatenate([np.zeros_like(masks[:1]), masks])
         episodes.append(
             {
-                "observations": observations.get("observations", {name[4:]: v for name, v in observations.items()}),
+                "observations": join_observations(observations),
                 "actions": rows["actions"][step_rows],
                 "rewards": rows["rewards"][step_rows],
                 "terminations": terminated,
