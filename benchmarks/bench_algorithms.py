@@ -23,7 +23,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch as th
 from stable_baselines3 import DQN
@@ -65,9 +64,6 @@ def time_per_step(steps: int, seed: int) -> tuple[float, float]:
     eil.learn(steps)
     eil_time = (time.perf_counter() - start) / eil.num_timesteps
     return dqn_time, eil_time
-
-
-FEATURES = gym.spaces.Box(0.0, 1.0, shape=(64, 5), dtype=np.float32)  # the driving tasks' observation
 
 
 def synthetic_episodes(n: int = 50, length: int = 60, seed: int = 0) -> list[tuple[np.ndarray, ...]]:
