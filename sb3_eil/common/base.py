@@ -328,7 +328,7 @@ class InterventionAlgorithm(SB3Base):
         if self.n_refits == 0 and self.replay_buffer.size() > 0:  # resumed data: fit it first
             self.train(self._gradient_steps(self.replay_buffer.size()), self.batch_size)
             self._validate()
-        # (the demonstration's episodes excepted)
+        # a step budget stops collection exactly there (the demonstration's episodes excepted)
         self._step_budget = total_timesteps if n_iterations is None else None
         demonstrate = self.n_refits == 0 and (self.n_demo_episodes > 0 or self._demonstrations is not None)
         if demonstrate and not self._iterate(callback, log_interval, demonstration=True):
