@@ -24,6 +24,7 @@ import shutil
 import tempfile
 import time
 from typing import Any
+from unittest import mock
 
 import numpy as np
 import torch as th
@@ -88,15 +89,14 @@ def session(data_dir: str, episodes: int, online: bool, refit: str) -> dict[str,
         if not online:
             times["of which the refit"].append(time.perf_counter() - start)
 
-    Session._on_step, Session._on_rollout_start = timed_step, timed_start  # type: ignore[method-assign]
-    InterventionAlgorithm.train = timed_train  # type: ignore[method-assign]
-    try:
+    with (
+        mock.patch.object(Session, "_on_step", timed_step),
+        mock.patch.object(Session, "_on_rollout_start", timed_start),
+        mock.patch.object(InterventionAlgorithm, "train", timed_train),
+    ):
         teleop_module.teleop(
             "eil", ENV, fps=0, online=online, data_dir=data_dir, max_episodes=episodes, events=events, refit=refit
         )
-    finally:
-        Session._on_step, Session._on_rollout_start = on_step, on_rollout_start  # type: ignore[method-assign]
-        InterventionAlgorithm.train = train  # type: ignore[method-assign]
     return times
 
 
