@@ -259,13 +259,14 @@ class InterventionWrapper(gym.Wrapper):
             executed = expert_action if intervened else learner_action
         if control is not None:
             info["expert_control"] = steering
+        started = self._in_control and not was_in_control
         self._record(
             info,
             intervened=intervened,
             expert_sample=intervened or self._mode == "label",
-            takeover=self._in_control and not was_in_control and self._mode == "gated",
+            takeover=started and self._mode == "gated",
             would=self._in_control if self._mode == "monitor" else intervened,
-            would_takeover=self._mode == "monitor" and self._in_control and not was_in_control,
+            would_takeover=started and self._mode == "monitor",
             learner_action=learner_action,
             expert_action=expert_action,
             executed=executed,
