@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -466,20 +466,16 @@ class InterventionBuffer(ReplayBuffer):
                     "(Demonstration(action_masks=...), or infos['action_mask'] in a Minari dataset)"
                 )
             actions = np.asarray(demo.actions, dtype=np.int64)
-            part = EpisodePart(
-                steps=np.arange(n),
+            labels = np.full(n, INTERVENTION, dtype=np.uint8)
+            # a new closed episode of expert rows, with the data's rewards, end flags and final observation
+            part = replace(
+                self._plain_part(labels),
                 rewards=np.asarray(demo.rewards, dtype=np.float64),
                 terminated=np.asarray(demo.terminated, dtype=bool),
                 truncated=np.asarray(demo.truncated, dtype=bool),
-                intervened=np.ones(n, dtype=bool),
-                takeover=np.zeros(n, dtype=bool),
-                rejected=np.zeros(n, dtype=bool),
-                episode=self._new_episode_id(),
-                closed=True,
                 demonstration=True,
                 final_observation=demo.final_observation,
             )
-            labels = np.full(n, INTERVENTION, dtype=np.uint8)
             self.add_episode(
                 demo.observations, actions, actions, actions, labels, iteration, demo.action_masks, part=part
             )
