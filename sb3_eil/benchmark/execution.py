@@ -16,7 +16,7 @@ import json
 import os
 import traceback
 from collections.abc import Callable, Iterable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -177,13 +177,10 @@ def _run_in_pool(
     with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker) as pool:
         futures: dict[Future[dict[str, Any]], RunSpec] = {pool.submit(run, spec): spec for spec in pending}
         try:
-            while futures:
-                done, _ = wait(futures, return_when=FIRST_COMPLETED)
-                for future in done:
-                    spec = futures.pop(future)
-                    error = future.exception()
-                    trace = "".join(traceback.format_exception(error)) if error is not None else None
-                    finished(spec, None if error is not None else future.result(), trace)
+            for future in as_completed(futures):
+                error = future.exception()
+                trace = "".join(traceback.format_exception(error)) if error is not None else None
+                finished(futures[future], None if error is not None else future.result(), trace)
         except BaseException:  # Ctrl-C: start no queued run (the pool's exit waits for running ones only)
             for future in futures:
                 future.cancel()
