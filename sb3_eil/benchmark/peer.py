@@ -62,15 +62,20 @@ def pip_install_command(python: Path) -> list[str]:
     return [str(python), "-I", "-m", "pip", "install", *PEER_REQUIREMENTS]
 
 
+def _failed(command: list[str], output: str) -> str:
+    """A failed command and the last :data:`ERROR_TAIL_LINES` lines of its output, for an error message."""
+    tail = "\n".join(output.splitlines()[-ERROR_TAIL_LINES:])
+    return f"  {' '.join(command)}\n--- last lines of its output ---\n{tail}\n---\n"
+
+
 def _run_or_explain(command: list[str], what: str, venv: Path) -> str:
     """Run ``command``; its output, or a ``RuntimeError`` with its tail and what to try."""
     result = subprocess.run(command, capture_output=True, text=True)
     output = result.stdout + result.stderr
     if result.returncode != 0:
-        tail = "\n".join(output.splitlines()[-ERROR_TAIL_LINES:])
         raise RuntimeError(
             f"building the imitation peer's venv failed while {what} (exit code {result.returncode}):\n"
-            f"  {' '.join(command)}\n--- last lines of its output ---\n{tail}\n---\n"
+            f"{_failed(command, output)}"
             f"Try: run that command by hand to see the whole output; check that the package index is "
             f"reachable (pip config list); delete {venv} to start afresh, or pass another cache_dir."
         )
@@ -340,10 +345,9 @@ def run_imitation_peer(
         # one thread each for torch's pools: two shared cores
         result = subprocess.run(command, capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
         if result.returncode != 0:
-            tail = "\n".join((result.stdout + result.stderr).splitlines()[-ERROR_TAIL_LINES:])
             raise RuntimeError(
-                f"the imitation peer failed (exit code {result.returncode}):\n  {' '.join(command)}\n"
-                f"--- last lines of its output ---\n{tail}\n---\n"
+                f"the imitation peer failed (exit code {result.returncode}):\n"
+                f"{_failed(command, result.stdout + result.stderr)}"
                 f"Try: run that command by hand; if imports fail, delete {python.parents[1]} to rebuild the venv."
             )
         return parse_peer_lines(out.read_text())
