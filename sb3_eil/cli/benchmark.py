@@ -35,11 +35,15 @@ def command_of(args: argparse.Namespace) -> str:
     """The command line of a run with these arguments (the flags given, in canonical form)."""
     words = ["sb3-eil", "benchmark"]
     words += ["--quick"] if args.quick else ["--experiments", *(args.experiments or ["all"])]
-    for flag, value in (("--results", args.results), ("--report", args.report), ("--workers", args.workers)):
+    given = (
+        ("--results", args.results),
+        ("--report", args.report),
+        ("--workers", args.workers),
+        ("--ray", args.ray),
+        ("--seeds", args.seeds),
+    )
+    for flag, value in given:
         if value is not None and not (flag == "--results" and value == DEFAULT_RESULTS):
-            words += [flag, str(value)]
-    for flag, value in (("--ray", args.ray), ("--seeds", args.seeds)):
-        if value is not None:
             words += [flag, str(value)]
     if args.peer:
         words += ["--peer", *args.peer]
