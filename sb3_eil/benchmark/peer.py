@@ -122,7 +122,7 @@ TARGET_RETURN = 475.0
 #: a run stops once it has used this many expert samples without reaching the target
 MAX_EXPERT_SAMPLES = 5000
 #: our algorithms, by their ``--algo`` keys; the imitation side runs the two it has
-OUR_ALGORITHMS = ("eil", "hg_dagger", "dagger", "bc")
+OUR_ALGORITHMS = tuple(ALGOS)
 PEER_ALGORITHMS = ("dagger", "bc")
 #: the keys every run's record carries (both sides)
 RECORD_KEYS = ("algorithm", "library", "seed", "reached", "expert_samples", "total_samples", "curve")
