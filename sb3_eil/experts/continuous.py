@@ -11,7 +11,7 @@ it visited (:func:`sb3_eil.envs.projection.project_to_primitive`; the paper's se
 from __future__ import annotations
 
 import math
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -30,9 +30,6 @@ class ContinuousExpert(Expert):
     :param controls: the primitive library's steering sequences ``(n_primitives, H)``, for :meth:`act`
     :param default_threshold: the cost above which this expert takes over by default
     """
-
-    #: the wrapper executes :meth:`act_continuous` while this expert is in control
-    continuous: ClassVar[bool] = True
 
     def __init__(self, controls: np.ndarray | None = None, default_threshold: float | None = None) -> None:
         super().__init__(default_threshold)
