@@ -1,21 +1,24 @@
-"""The refit between episodes (issue 13's target: a person never waits for the learner), measured
-side by side in one run: the linear head (the driving tasks' ``ActionFeaturePolicy`` on (64, 5)
-features) refitted by the default minibatch Adam (100 steps of 256) and by ``refit="lbfgs"``
-(at most 100 loss evaluations, the default ``gradient_steps``, or 10), and an MLP
-(``MlpPolicy``, [64, 64], on the same features flattened) by the default refit.
+"""The refit against the exact optimum of eq. (14), and its time, side by side in one run.
 
-For each row count: fill each learner's buffer, fit once (the refit that came before, timed as
-"first"), then ``--repeats`` times append one episode (60 rows) and time the warm-started
-refit, as between the episodes of a teleop run; the learners take turns. Prints the median
-(and range) of those refits, the first fit, and the exact loss after the last
-(``evaluate_loss``: eq. 14 on all rows), also relative to the linear head's optimum on those
-rows (L-BFGS run far past its tolerance); the targets at 1e4 rows are <= 100 ms for the linear
-head and <= 1 s for the MLP. One torch thread; the load average is printed before and after,
-since a busy machine slows every figure alike.
+For each row count: fill each learner's buffer, fit once ("first"), then ``--repeats`` times
+append one episode (60 rows) and time the warm-started refit, as between the episodes of a teleop
+run; the learners take turns, so a change in load hits them alike. After the last refit, the
+linear heads' loss is computed in float64 on their hinges (:mod:`sb3_eil.common.hinges`) and
+compared with the optimum of the linear program on those rows (``exact_optimum``: HiGHS, one
+program; its own time is printed too). Targets: the default linear refit (L-BFGS) within
+``max(1e-3 x optimum, 1e-6)`` of the optimum at every row count and <= 100 ms at 1e4 rows; the
+MLP's default refit (epochs until the loss stops improving) <= 1 s at 1e4 rows.
 
-``--data driving`` takes the episodes from EIL itself on RightTurn (the rows of a short run, its
-takeovers, GOOD, BAD and INTERVENTION labels, in 60-row pieces) instead of the synthetic pool
-of random features: the refit a teleop session sees.
+The learners: the driving tasks' ``ActionFeaturePolicy`` on (64, 5) features by the default
+refit (``refit="auto"``: L-BFGS), by the exact refit (``refit="exact"``, constraint generation
+from the current weights) and by the refit of before (``refit="minibatch"``, 100 Adam steps of
+256); and ``MlpPolicy`` ([64, 64], on the same features flattened) by the default refit
+(``"auto"``: epochs) and by 100 Adam steps. One torch thread; the load average is printed
+before and after, since a busy machine slows every figure alike.
+
+``--data driving`` (the default) takes the episodes from EIL on RightTurn (the rows of a run with
+one Adam step per refit, so a learner that keeps being taken over: GOOD, BAD and INTERVENTION
+rows, in 60-row pieces); ``synthetic`` a pool of random features.
 
 Run: ``python benchmarks/bench_refit.py [--rows 1000 10000 100000] [--repeats 7] [--data driving]``
 """
@@ -26,7 +29,6 @@ import argparse
 import os
 import time
 from typing import Any
-from unittest import mock
 
 import numpy as np
 import torch as th
@@ -35,19 +37,18 @@ from bench_algorithms import fill, synthetic_episodes, synthetic_model
 from sb3_eil import EIL
 
 #: the learners compared: a name, the model's keyword arguments, the target at 1e4 rows (s)
-LEARNERS: tuple[tuple[str, dict[str, Any], float], ...] = (
-    ("linear, Adam (default)", {}, 0.1),
-    ("linear, L-BFGS", {"refit": "lbfgs"}, 0.1),
-    ("linear, L-BFGS, 10 evals", {"refit": "lbfgs", "gradient_steps": 10}, 0.1),
-    ("MLP [64, 64], Adam", {"policy": "MlpPolicy"}, 1.0),
+LEARNERS: tuple[tuple[str, dict[str, Any], float | None], ...] = (
+    ("linear, L-BFGS (default)", {}, 0.1),
+    ("linear, exact LP", {"refit": "exact"}, None),
+    ("linear, 100 Adam steps (before)", {"refit": "minibatch", "gradient_steps": 100}, None),
+    ("MLP [64, 64], epochs (default)", {"policy": "MlpPolicy"}, 1.0),
+    ("MLP [64, 64], 100 Adam steps", {"policy": "MlpPolicy", "refit": "minibatch", "gradient_steps": 100}, None),
 )
-#: the reference optimum of the linear head: L-BFGS run far past the refit's tolerance
-OPTIMUM_EVALUATIONS, OPTIMUM_TOLERANCE = 300, 1e-8
 
 
 def driving_episodes(length: int = 60, iterations: int = 60) -> list[tuple[np.ndarray, ...]]:
     """A pool of ``length``-row pieces of EIL's own rows on RightTurn (cheap refits while collecting)."""
-    model = EIL("sb3_eil/RightTurn-v0", gradient_steps=1, validation_set=None, seed=0, device="cpu")
+    model = EIL("sb3_eil/RightTurn-v0", refit="minibatch", gradient_steps=1, validation_set=None, seed=0, device="cpu")
     model.learn(n_iterations=iterations)
     buffer = model.replay_buffer
     fields = [buffer.array(name) for name in ("observations", "actions", "learner_actions", "expert_actions", "labels")]
@@ -84,46 +85,58 @@ def refit_times(
             model.train(model.gradient_steps, model.batch_size)
             result["times"].append(time.perf_counter() - start)
     for model, result in zip(models, results, strict=True):
-        result["loss"] = model.evaluate_loss().loss.item()
+        result["loss"] = exact_loss(model)
         result["updates"] = (model._n_updates - result["updates"]) / repeats
     return results, models
 
 
-def optimum(model: EIL) -> float:
-    """The exact loss at the optimum of an L-BFGS model's rows (the model is refitted to it)."""
-    with mock.patch("sb3_eil.common.base.LBFGS_TOLERANCE", OPTIMUM_TOLERANCE):
-        model.train(OPTIMUM_EVALUATIONS)
-    return model.evaluate_loss().loss.item()
+def exact_loss(model: EIL) -> float:
+    """Eq. (14) at the model's weights: in float64 on its hinges for a linear head, else ``evaluate_loss``."""
+    if not model.policy.linear_head:
+        return model.evaluate_loss().loss.item()
+    theta = th.nn.utils.parameters_to_vector(model.trainable_parameters()).detach().double().numpy()
+    return model._hinges(None, model.replay_buffer.label_counts()).value(theta)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rows", type=int, nargs="+", default=[1_000, 10_000, 100_000])
     parser.add_argument("--repeats", type=int, default=7)
-    parser.add_argument("--data", choices=("synthetic", "driving"), default="synthetic")
+    parser.add_argument("--data", choices=("synthetic", "driving"), default="driving")
     args = parser.parse_args()
     th.set_num_threads(1)
     pool = synthetic_episodes() if args.data == "synthetic" else driving_episodes()
     print(f"episodes: {args.data} ({len(pool)} in the pool)")
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
     print(f"refit after one more episode, median (min - max) of {args.repeats}; first fit; updates per refit")
-    print(f"{'rows':>7}  {'learner':<26} {'refit ms':>22}  {'first ms':>9}  {'updates':>7}  {'exact loss':>10}")
+    header = f"{'rows':>7}  {'learner':<34} {'refit ms':>22}  {'first ms':>9}  {'updates':>7}  {'exact loss':>12}"
+    print(header)
     for n in args.rows:
         results, models = refit_times(n, args.repeats, pool)
+        started = time.perf_counter()
+        optimum = models[0].exact_optimum()
+        lp_seconds = time.perf_counter() - started
         for (name, _, target), r in zip(LEARNERS, results, strict=True):
             ms = np.array(r["times"]) * 1e3
             median = float(np.median(ms))
-            goal = f"  target <= {target * 1e3:.0f} ms: ratio {median / (target * 1e3):.2f}" if n == 10_000 else ""
-            print(
-                f"{int(n):>7}  {name:<26} {median:8.1f} ({ms.min():6.1f} - {ms.max():6.1f})"
-                f"  {r['first'] * 1e3:9.1f}  {r['updates']:7.1f}  {r['loss']:10.5f}{goal}"
+            goal = (
+                f"  target <= {target * 1e3:.0f} ms: ratio {median / (target * 1e3):.2f}"
+                if target and n == 10_000
+                else ""
             )
-        adam, lbfgs = results[0]["loss"], results[1]["loss"]
-        best = optimum(models[1])
+            print(
+                f"{int(n):>7}  {name:<34} {median:8.1f} ({ms.min():6.1f} - {ms.max():6.1f})"
+                f"  {r['first'] * 1e3:9.1f}  {r['updates']:7.1f}  {r['loss']:12.7g}{goal}"
+            )
+        tolerance = max(1e-3 * optimum.value, 1e-6)
+        gaps = ", ".join(
+            f"{name.split(',')[1].strip()} {r['loss'] - optimum.value:.2g}"
+            for (name, _, _), r in zip(LEARNERS[:3], results[:3], strict=True)
+        )
+        met = "met" if results[0]["loss"] - optimum.value <= tolerance else "MISSED"
         print(
-            f"{'':>7}  L-BFGS / Adam exact loss: {lbfgs / adam:.5f}; above the optimum {best:.5f} "
-            f"({OPTIMUM_EVALUATIONS} evaluations at tolerance {OPTIMUM_TOLERANCE:g}): "
-            f"Adam {(adam - best) / best:.1e}, L-BFGS {(lbfgs - best) / best:.1e} (relative)"
+            f"{'':>7}  LP optimum {optimum.value:.7g} ({optimum.n_hinges} hinges merged, {lp_seconds:.2f} s); "
+            f"above it: {gaps}; target gap <= {tolerance:.2g} for the default: {met}"
         )
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 

@@ -16,7 +16,8 @@ the objective, so that comparisons between them are fair::
 from __future__ import annotations
 
 import copy
-from typing import Any, ClassVar, Literal, TypeVar, cast
+import time
+from typing import Any, ClassVar, TypeVar, cast
 
 import numpy as np
 import torch as th
@@ -37,23 +38,28 @@ from sb3_eil.common.buffers import (
     Labeler,
     obs_at,
 )
-from sb3_eil.common.checks import check_budget, check_choice
+from sb3_eil.common.checks import check_budget, check_choice, check_refit, check_refit_head
 from sb3_eil.common.datasets import demonstrations_of
 from sb3_eil.common.env_util import policy_and_env
 from sb3_eil.common.evaluation import ValidationSet, validation_set_of
+from sb3_eil.common.exact import ExactSolution, solve
+from sb3_eil.common.hinges import HingeCache, Hinges, Objective
 from sb3_eil.common.labeling import label_all
 from sb3_eil.common.losses import ClassificationLoss, EILLoss, LossMean, RankingReduction, eil_loss
 from sb3_eil.common.policies import QPolicy
+from sb3_eil.common.refit import (
+    EPOCH_TOLERANCE,
+    LBFGS_TOLERANCE,
+    Refit,
+    epoch_refit,
+    lbfgs_refit,
+    minibatch_refit,
+)
 from sb3_eil.common.sb3_base import SB3Base
 from sb3_eil.common.seeds import VALIDATION_SEED
 from sb3_eil.experts.base import Expert
 
 SelfInterventionAlgorithm = TypeVar("SelfInterventionAlgorithm", bound="InterventionAlgorithm")
-#: how a refit minimises eq. (14): minibatch steps of the policy's optimizer, or full-batch L-BFGS
-Refit = Literal["minibatch", "lbfgs"]
-#: L-BFGS stops when an iteration changes the loss (divided by its value at the start of the
-#: refit) or a weight by less than this: float32 sums over 1e4+ rows hold about 6 digits
-LBFGS_TOLERANCE = 1e-5
 
 
 class InterventionAlgorithm(SB3Base):
@@ -65,15 +71,19 @@ class InterventionAlgorithm(SB3Base):
         env id with a default expert (``make_expert``); ``None`` only when loading
     :param learning_rate: the refit's learning rate (constant or schedule)
     :param batch_size: minibatch size of the refit (the whole data when it is smaller)
-    :param gradient_steps: gradient steps per refit (``-1``: as many as env steps collected in the
-        iteration, as SB3's off-policy algorithms)
-    :param n_epochs: if set, passes over the training data per refit instead of ``gradient_steps``
-    :param refit: how a refit minimises eq. (14): ``"minibatch"``, ``gradient_steps`` steps of the
-        policy's optimizer (Adam) on minibatches of ``batch_size``; or ``"lbfgs"``, full-batch
-        L-BFGS on the exact loss of all rows (``learning_rate`` and ``batch_size`` unused), at most
-        ``gradient_steps`` loss evaluations, stopping earlier at a relative tolerance of 1e-5: for
-        heads linear in their trainable parameters (``LinearPolicy``, ``ActionFeaturePolicy``,
-        ``net_arch=[]``), where that loss is convex
+    :param gradient_steps: the most parameter updates of a refit: L-BFGS loss evaluations, or
+        minibatch steps; with ``refit="minibatch"`` exactly this many (``-1``: as many as env steps
+        collected in the iteration, as SB3's off-policy algorithms). ``0``: no refit
+    :param n_epochs: with ``refit="minibatch"``, passes over the data per refit instead of
+        ``gradient_steps``
+    :param refit: how a refit minimises eq. (14) (docs/algorithms.md, "The refit"): ``"auto"``
+        (``"lbfgs"`` for a head linear in its trainable parameters with hinge losses, else
+        ``"epochs"``); ``"lbfgs"``, L-BFGS on the smoothed hinges until the loss stalls;
+        ``"epochs"``, passes of minibatches until the full-data loss stops improving;
+        ``"exact"``, the linear program's optimum (linear heads, hinge losses, ``l2=0``);
+        ``"minibatch"``, ``gradient_steps`` optimizer steps
+    :param refit_tolerance: the relative decrease of the loss below which a refit has converged:
+        of an L-BFGS step (scipy's ``ftol``), or of the best epoch; ``None``: 1e-9 and 1e-3
     :param train_freq: one iteration = this many closed episodes, counted across all envs; or
         ``(n, "step")`` for ``n`` vectorised steps
     :param n_demo_episodes: expert episodes demonstrated before the first iteration (the paper
@@ -129,9 +139,10 @@ class InterventionAlgorithm(SB3Base):
         env: GymEnv | str | None = None,
         learning_rate: float | Schedule = 1e-2,
         batch_size: int = 256,
-        gradient_steps: int = 100,
+        gradient_steps: int = 1000,
         n_epochs: int | None = None,
-        refit: Refit = "minibatch",
+        refit: Refit = "auto",
+        refit_tolerance: float | None = None,
         train_freq: int | tuple[int, str] = 1,
         n_demo_episodes: int = 1,
         demonstrations: Any = None,
@@ -165,17 +176,7 @@ class InterventionAlgorithm(SB3Base):
         check_choice(classification_loss, "classification_loss", ("hinge", "cross_entropy"))
         check_choice(ranking_reduction, "ranking_reduction", ("sum", "mean"))
         check_choice(loss_mean, "loss_mean", ("per_set", "pooled"))
-        check_choice(refit, "refit", ("minibatch", "lbfgs"))
-        if refit == "lbfgs" and n_epochs is not None:
-            raise ValueError(
-                f"n_epochs={n_epochs} counts passes of minibatches, but refit='lbfgs' fits all rows at once: "
-                "leave n_epochs unset (gradient_steps bounds the loss evaluations of an L-BFGS refit)"
-            )
-        if refit == "lbfgs" and gradient_steps < 1:
-            raise ValueError(
-                f"gradient_steps={gradient_steps}: with refit='lbfgs' it is the most loss evaluations of a refit "
-                "(full batch, not one per env step collected): give a number >= 1, e.g. 100"
-            )
+        check_refit(refit, gradient_steps, n_epochs, refit_tolerance)
         if isinstance(train_freq, int):
             train_freq = (train_freq, "episode")
         super().__init__(
@@ -196,6 +197,7 @@ class InterventionAlgorithm(SB3Base):
             self._check_mode(self.env)
         self.n_epochs = n_epochs
         self.refit = refit
+        self.refit_tolerance = refit_tolerance
         self.n_demo_episodes = 0 if demonstrations is not None else n_demo_episodes
         #: the demonstration from data, until it is written (data: kept out of the zip)
         self._demonstrations = None
@@ -237,15 +239,13 @@ class InterventionAlgorithm(SB3Base):
         self._demonstration_target = 0  # the demonstration in progress: its episodes
         #: the episodes closed in the current iteration (labels and step infos), for callbacks
         self.closed_episodes: list[ClosedEpisode] = []
+        #: the refits since the last logged iteration: seconds, L-BFGS evaluations, epochs
+        self._refit_totals: dict[str, float] = {}
+        #: a linear head's hinges, built once per row (run-time state, not saved)
+        self._hinge_cache = HingeCache()
         if _init_setup_model:
             self._setup_model()
-            if refit == "lbfgs" and not self.policy.linear_head:
-                raise ValueError(
-                    f"refit='lbfgs' is for heads linear in their trainable parameters (LinearPolicy, "
-                    f"ActionFeaturePolicy, net_arch=[] and a features extractor with nothing to train), where the "
-                    f"loss is convex; this {type(self.policy).__name__} has net_arch={self.policy.net_arch} and "
-                    f"a {type(self.policy.features_extractor).__name__}: use refit='minibatch'"
-                )
+            check_refit_head(refit, self.policy, l2, classification_loss)
 
     # -- the labels each algorithm keeps (overridden by EIL and HG-DAgger) ---------------------------
     def label_steps(self, intervened: np.ndarray, failed: bool) -> np.ndarray:
@@ -418,95 +418,103 @@ class InterventionAlgorithm(SB3Base):
         if self.online and not self._demonstration_target:
             self.train(self._gradient_steps(1), self.batch_size)
 
+    @property
+    def refit_method(self) -> str:
+        """The refit ``refit`` resolves to: ``"auto"`` is ``"lbfgs"`` on a linear head, else ``"epochs"``."""
+        if self.refit != "auto":
+            return self.refit
+        return "lbfgs" if self.policy.linear_head and self.classification_loss == "hinge" else "epochs"
+
     def train(self, gradient_steps: int, batch_size: int = 256) -> None:
         """Refit (Follow-the-Leader): minimise eq. (14) on all aggregated data, or on the newest
         iteration's when ``aggregate=False``, as ``refit`` says.
 
-        :param gradient_steps: minibatch steps (ignored when ``n_epochs`` is set); with
-            ``refit="lbfgs"``, the most loss evaluations
-        :param batch_size: minibatch size; the whole data when it is smaller (unused by L-BFGS)
+        :param gradient_steps: the most parameter updates (``refit="minibatch"``: exactly this many
+            minibatch steps, unless ``n_epochs`` is set); 0: no refit
+        :param batch_size: minibatch size; the whole data when it is smaller (unused by L-BFGS and the LP)
         """
         if not hasattr(self, "_logger"):  # a refit outside learn(), e.g. on loaded data
             self.set_logger(configure_logger(self.verbose, None, "", reset_num_timesteps=False))
-        buffer = self.replay_buffer
+        started = time.perf_counter()
         iteration = None if self.aggregate else self._row_iteration
         if self.reinit:
             # a copy: the parameters become views of the vector, which the refit then changes
             th.nn.utils.vector_to_parameters(self._first_weights.clone(), self.policy.parameters())
             self.policy.optimizer = self.policy.make_optimizer(self.lr_schedule(1))
         self._update_learning_rate(self.policy.optimizer)
-        counts = buffer.label_counts(iteration)
+        counts = self.replay_buffer.label_counts(iteration)
+        method = self.refit_method
         self.policy.set_training_mode(True)
-        if self.refit == "lbfgs":
-            n_updates = self._lbfgs_refit(iteration, counts, gradient_steps)
-        else:
-            n_updates = 0
-            for batch, scale in buffer.minibatches(iteration, gradient_steps, batch_size, self.n_epochs):
-                loss = self._objective(batch, counts, scale).loss
-                if self.l2:
-                    loss = loss + self._l2_penalty()
-                self.policy.optimizer.zero_grad()
-                loss.backward()
-                self.policy.optimizer.step()
-                n_updates += 1
-                del batch, loss  # one minibatch in memory at a time
+        n_updates = 0
+        if gradient_steps > 0 or (method == "minibatch" and self.n_epochs is not None):
+            n_updates = self._refit(method, iteration, counts, gradient_steps, batch_size)
         self.policy.set_training_mode(False)
         self.n_refits += 1
         self._n_updates += n_updates
+        self._refit_totals["time"] = self._refit_totals.get("time", 0.0) + time.perf_counter() - started
+
+    def _refit(
+        self, method: str, iteration: int | None, counts: dict[str, int], gradient_steps: int, batch_size: int
+    ) -> int:
+        """Run one refit of ``method``; returns its parameter updates."""
+
+        def loss_of(batch: InterventionSamples, scale: float) -> th.Tensor:
+            return self._objective(batch, counts, scale).loss
+
+        def batch_loss(batch: InterventionSamples, scale: float) -> th.Tensor:
+            return loss_of(batch, scale) + self._l2_penalty() if self.l2 else loss_of(batch, scale)
+
+        buffer, totals = self.replay_buffer, self._refit_totals
+        if method in ("lbfgs", "exact"):
+            hinges = self._hinges(iteration, counts)
+            start = th.nn.utils.parameters_to_vector(self.trainable_parameters()).detach().double().cpu().numpy()
+            if method == "exact":
+                theta = solve(hinges, len(start), start, self.margin or 1.0).theta
+            else:
+                tolerance = self.refit_tolerance or LBFGS_TOLERANCE
+                theta, evaluations = lbfgs_refit(hinges, start, gradient_steps, self.margin, self.l2, tolerance)
+                totals["evaluations"] = totals.get("evaluations", 0) + evaluations
+            vector = th.tensor(theta, dtype=th.float32, device=self.device)
+            th.nn.utils.vector_to_parameters(vector, self.trainable_parameters())
+            return 1 if method == "exact" else evaluations
+        if method == "epochs":
+            steps, passes = epoch_refit(
+                self.policy,
+                self.policy.optimizer,
+                lambda: buffer.minibatches(iteration, 0, batch_size, n_epochs=1),
+                batch_loss,
+                lambda: self.evaluate_loss(iteration).loss.item() + (self._l2_penalty().item() if self.l2 else 0.0),
+                gradient_steps,
+                self.refit_tolerance or EPOCH_TOLERANCE,
+            )
+            totals["epochs"] = totals.get("epochs", 0) + passes
+            return steps
+        return minibatch_refit(
+            self.policy.optimizer, buffer.minibatches(iteration, gradient_steps, batch_size, self.n_epochs), batch_loss
+        )
 
     def _l2_penalty(self) -> th.Tensor:
-        """``l2`` times the squared norm of the trainable parameters (both refits add it)."""
+        """``l2`` times the squared norm of the trainable parameters (every refit adds it)."""
         # a sum of tensors (typed Tensor | int: sum() starts from 0)
         return cast(th.Tensor, self.l2 * sum((p**2).sum() for p in self.trainable_parameters()))
 
-    def _lbfgs_refit(self, iteration: int | None, counts: dict[str, int], max_evaluations: int) -> int:
-        """Full-batch L-BFGS on the exact loss (what ``evaluate_loss`` computes, plus the L2 term);
-        returns its iterations (parameter updates).
+    def _hinges(self, iteration: int | None, counts: dict[str, int]) -> Hinges:
+        """Eq. (14) on all rows (or one iteration's) as hinges: a linear head's refit works on them."""
+        objective = Objective(self.lam, self.bound, self.margin, self.ranking_reduction, self.loss_mean)
+        return self._hinge_cache.rows(self.policy, self.replay_buffer, iteration).weighted(counts, objective)
 
-        The hinge is piecewise linear: at a kink autograd's gradient is a subgradient (ReLU's is 0
-        at 0), and the loss is a mean over many rows' kinks, nearly smooth at the scale of a
-        step. Where the strong Wolfe line search finds no point meeting its curvature condition
-        it ends at the lowest loss it evaluated (never above the start), and the refit stops when
-        the loss stalls (``LBFGS_TOLERANCE``) or after ``max_evaluations``: it never raises the
-        loss, and its cost is bounded. A fresh L-BFGS each refit (the rows changed): no
-        curvature history to save, and a loaded model refits exactly as the saved one.
+    def exact_optimum(self, iteration: int | None = None) -> ExactSolution:
+        """The minimum of eq. (14) on all aggregated rows (or one iteration's), solved exactly as
+        one linear program (:mod:`~sb3_eil.common.exact`); the weights are left alone. The
+        reference the other refits are measured against.
+
+        :param iteration: ``None`` for all rows, or the iteration whose rows to use
+        :return: the optimal value, the weights (least L1 norm among the minimisers, in
+            ``trainable_parameters`` order), the hinges and the solver's time
         """
-        # read once (views of full blocks, a copy of the last one's rows): every evaluation reads all rows
-        parts = list(self.replay_buffer.chunks(iteration))
-        if not parts:
-            return 0
-        parameters = self.trainable_parameters()
-        optimizer = th.optim.LBFGS(
-            parameters,
-            lr=1.0,  # the line search picks the step; 1 is the quasi-Newton step
-            max_iter=max_evaluations,
-            max_eval=max_evaluations,
-            tolerance_grad=LBFGS_TOLERANCE,
-            tolerance_change=LBFGS_TOLERANCE,
-            line_search_fn="strong_wolfe",
-        )
-        start: list[float] = []  # the loss at the start: dividing by it makes the tolerances relative
-
-        def closure() -> th.Tensor:
-            optimizer.zero_grad()
-            total = th.zeros(())
-            for part in parts:  # one part's graph in memory at a time; the gradients add up
-                loss = self._objective(part, counts, 1.0).loss
-                loss.backward()
-                total += loss.detach().cpu()
-            if self.l2:
-                penalty = self._l2_penalty()
-                penalty.backward()
-                total += penalty.detach().cpu()
-            if not start:
-                start.append(max(total.item(), 1e-12))
-            for p in parameters:
-                if p.grad is not None:
-                    p.grad /= start[0]
-            return total / start[0]
-
-        optimizer.step(closure)
-        return int(optimizer.state[parameters[0]]["n_iter"])
+        check_refit_head("exact", self.policy, self.l2, self.classification_loss)
+        n_params = sum(p.numel() for p in self.trainable_parameters())
+        return solve(self._hinges(iteration, self.replay_buffer.label_counts(iteration)), n_params)
 
     def _objective(self, batch: InterventionSamples, counts: dict[str, int], scale: float) -> EILLoss:
         return eil_loss(
@@ -567,6 +575,9 @@ class InterventionAlgorithm(SB3Base):
             "rollout/intervention_rate": record["intervention_rate"],
             **({"eval/suboptimality": suboptimality} if suboptimality is not None else {}),
         }
+        # the refits of this iteration: their time, and the L-BFGS evaluations or epochs they took
+        scalars.update({f"train/refit_{name}": value for name, value in self._refit_totals.items()})
+        self._refit_totals = {}
         for key, value in scalars.items():
             self.logger.record(key, value)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")

@@ -25,6 +25,44 @@ def check_choice(value: Any, name: str, choices: tuple[str, ...]) -> None:
         raise ValueError(f"{name}={value!r} is unknown: use one of {', '.join(map(repr, choices))}")
 
 
+def check_refit(refit: Any, gradient_steps: Any, n_epochs: Any, tolerance: Any) -> None:
+    """The refit's settings agree: ``-1`` steps and ``n_epochs`` count minibatches of a fixed refit."""
+    check_choice(refit, "refit", ("auto", "lbfgs", "epochs", "minibatch", "exact"))
+    if refit != "minibatch" and n_epochs is not None:
+        raise ValueError(
+            f"n_epochs={n_epochs} fixes the passes of refit='minibatch', but refit={refit!r} runs until the loss "
+            "stops improving: leave n_epochs unset (gradient_steps bounds its updates), or use refit='minibatch'"
+        )
+    if refit != "minibatch" and gradient_steps < 0:
+        raise ValueError(
+            f"gradient_steps={gradient_steps}: with refit={refit!r} it is the most updates of a refit (-1, one per "
+            "env step collected, is for refit='minibatch'): give a number >= 0 (0: no refit), e.g. 1000"
+        )
+    if tolerance is not None and not (isinstance(tolerance, int | float) and 0 < tolerance < 1):
+        raise ValueError(f"refit_tolerance={tolerance!r} must be a number in (0, 1), e.g. 1e-6 (None: the default)")
+
+
+def check_refit_head(refit: str, policy: Any, l2: float, classification_loss: str) -> None:
+    """``"lbfgs"`` and ``"exact"`` need a head linear in its weights; ``"exact"`` an LP (hinges, no L2)."""
+    if refit in ("lbfgs", "exact") and not policy.linear_head:
+        raise ValueError(
+            f"refit={refit!r} is for heads linear in their trainable parameters (LinearPolicy, "
+            f"ActionFeaturePolicy, net_arch=[] and a features extractor with nothing to train), where the "
+            f"loss is convex; this {type(policy).__name__} has net_arch={policy.net_arch} and "
+            f"a {type(policy.features_extractor).__name__}: use refit='epochs' (or 'auto')"
+        )
+    if refit == "exact" and l2:
+        raise ValueError(
+            f"refit='exact' solves eq. (14) as a linear program, and l2={l2} makes it a quadratic one: "
+            "use l2=0 (the exact refit breaks ties by the least L1 norm) or refit='lbfgs'"
+        )
+    if refit in ("lbfgs", "exact") and classification_loss != "hinge":
+        raise ValueError(
+            f"refit={refit!r} works on the hinges of eq. (14), and classification_loss={classification_loss!r} "
+            "is not one: use classification_loss='hinge', or refit='epochs' (or 'auto')"
+        )
+
+
 def check_env_to_learn_on(env: VecEnv | None, algorithm: str) -> VecEnv:
     """A model loaded without an env predicts; ``learn`` needs one. Returns the env."""
     if env is None:

@@ -286,6 +286,8 @@ class SB3Base(OffPolicyAlgorithm):
             "_demonstrations",
             "_best",
             "closed_episodes",
+            "_refit_totals",
+            "_hinge_cache",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

@@ -1,0 +1,202 @@
+"""Eq. (14) on a head linear in its parameters, as a weighted sum of hinges.
+
+With ``Q(s, a) = g(s, a) . theta`` every hinge of eq. (14) is ``max(0, c . theta + d)``, so the
+loss is ``L(theta) = sum_j w_j max(0, c_j . theta + d_j)``:
+
+- GOOD: ``c = g(s, a)``, ``d = m - B``; BAD: ``c = -g(s, a)``, ``d = m + B``;
+- INTERVENTION, one hinge per other available action ``a'``: ``c = g(s, a_E) - g(s, a')``, ``d = m``;
+- ``w``: ``1 / n_B`` or ``lam / n_C`` (eq. 14's means; divided by the other actions with
+  ``ranking_reduction="mean"``; by ``n_B + n_C`` with ``loss_mean="pooled"``).
+
+The refits of linear heads work on this form, in float64: the L-BFGS refit
+(:func:`~sb3_eil.common.refit.lbfgs_refit`) and the linear program (:mod:`~sb3_eil.common.exact`).
+A row's hinges never change (the features are fixed, the rows are never overwritten), so
+:class:`HingeCache` builds them once per row; the weights and offsets follow the settings.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple, TypeAlias
+
+import numpy as np
+import torch as th
+from scipy import sparse
+from stable_baselines3.common.type_aliases import PyTorchObs
+from torch.func import functional_call, jacfwd
+
+from sb3_eil.common.buffers import InterventionBuffer, InterventionSamples
+from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
+from sb3_eil.common.losses import LossMean, RankingReduction
+from sb3_eil.common.policies import QPolicy
+
+#: the entries of one part's ``G`` (rows x actions x weights): parts are sized to stay below it
+DENSE_ENTRIES = 4_000_000
+#: hinges over more weights than this are stored sparse (a linear head per action touches few)
+SPARSE_ABOVE = 64
+#: the kinds of hinge, which set their offset and weight
+KIND_GOOD, KIND_BAD, KIND_RANKING = 0, 1, 2
+
+Matrix: TypeAlias = "np.ndarray | sparse.csr_matrix"
+
+
+class Objective(NamedTuple):
+    """The settings of eq. (14) that shape its hinges (the algorithm's)."""
+
+    lam: float
+    bound: float
+    margin: float
+    ranking_reduction: RankingReduction
+    loss_mean: LossMean
+
+
+class Hinges(NamedTuple):
+    """``L(theta) = sum_j w_j max(0, c_j . theta + d_j)``."""
+
+    c: Matrix
+    d: np.ndarray
+    w: np.ndarray
+
+    def value(self, theta: np.ndarray) -> float:
+        """``L(theta)``, in float64."""
+        return float(self.w @ np.maximum(0.0, self.c @ np.asarray(theta, dtype=np.float64) + self.d))
+
+    def select(self, kept: np.ndarray) -> Hinges:
+        """The hinges where ``kept`` is true."""
+        return Hinges(self.c[kept], self.d[kept], self.w[kept])
+
+    def merged(self) -> Hinges:
+        """Equal hinges as one (their weights add), in sorted order; zero-weight ones dropped.
+        Sparse hinges (many weights) are only filtered."""
+        kept = self.select(self.w > 0)
+        if sparse.issparse(kept.c):
+            return kept
+        key = np.ascontiguousarray(np.concatenate([kept.c, kept.d[:, None]], axis=1))
+        unique, inverse = np.unique(key, axis=0, return_inverse=True)
+        weights = np.bincount(inverse.ravel(), weights=kept.w, minlength=len(unique))
+        return Hinges(unique[:, :-1], unique[:, -1].copy(), weights)
+
+
+class RowHinges(NamedTuple):
+    """The hinges of some rows, before the settings give them offsets and weights:
+    ``c``, the linear map's own offset ``q0`` (0 for the package's heads), the kind
+    (``KIND_*``) and, for a ranking hinge, the number of other actions of its row."""
+
+    c: Matrix
+    q0: np.ndarray
+    kind: np.ndarray
+    others: np.ndarray
+
+    def weighted(self, counts: dict[str, int], objective: Objective) -> Hinges:
+        """The loss of these rows with label counts ``counts`` (of all the rows of the loss)."""
+        n_bounds = counts["good"] + counts["bad"]
+        n_intervention = counts["intervention"]
+        pooled = n_bounds + n_intervention if objective.loss_mean == "pooled" else None
+        per_kind = np.array(
+            [1.0 / (pooled or max(n_bounds, 1))] * 2 + [objective.lam / (pooled or max(n_intervention, 1))]
+        )
+        w = per_kind[self.kind]
+        if objective.ranking_reduction == "mean":
+            w = w / self.others
+        m, b = objective.margin, objective.bound
+        return Hinges(self.c, self.q0 + np.array([m - b, m + b, m])[self.kind], w)
+
+    @classmethod
+    def concatenate(cls, parts: list[RowHinges], n_params: int) -> RowHinges:
+        if not parts:
+            empty: Matrix = sparse.csr_matrix((0, n_params)) if n_params > SPARSE_ABOVE else np.zeros((0, n_params))
+            return cls(empty, np.zeros(0), np.zeros(0, dtype=np.int64), np.ones(0))
+        c = (
+            sparse.vstack([p.c for p in parts], format="csr")
+            if n_params > SPARSE_ABOVE
+            else np.concatenate([p.c for p in parts])
+        )
+        return cls(c, *(np.concatenate([getattr(p, f) for p in parts]) for f in ("q0", "kind", "others")))
+
+
+def linear_map(policy: QPolicy, observations: PyTorchObs) -> tuple[np.ndarray, np.ndarray]:
+    """``G, q0`` with ``Q(s, a) = G[s, a] . theta + q0[s, a]`` for a head linear in its trainable
+    parameters ``theta`` (in ``parameters_to_vector`` order): shapes ``(n, A, P)`` and ``(n, A)``."""
+    named = [(name, p) for name, p in policy.named_parameters() if p.requires_grad]
+    sizes = [p.numel() for _, p in named]
+
+    def q_of(vector: th.Tensor) -> th.Tensor:
+        pieces = th.split(vector, sizes)
+        params = {name: piece.view_as(p) for (name, p), piece in zip(named, pieces, strict=True)}
+        return functional_call(policy, params, (observations,))
+
+    zero = th.zeros(sum(sizes), dtype=th.float32, device=policy.device)
+    with th.no_grad():
+        q0 = q_of(zero)
+    jacobian = jacfwd(q_of)(zero)
+    return jacobian.detach().double().cpu().numpy(), q0.double().cpu().numpy()
+
+
+def row_hinges(policy: QPolicy, part: InterventionSamples) -> RowHinges:
+    """The hinges of a part's rows (GOOD, BAD, then each INTERVENTION row's other available actions)."""
+    g, q0 = linear_map(policy, part.observations)
+    labels = part.labels.cpu().numpy().astype(np.int64)
+    actions = part.actions.long().cpu().numpy()
+    expert = part.expert_actions.long().cpu().numpy()
+    cs, offsets, kinds, others = [], [], [], []
+    for flag, sign, kind in ((GOOD, 1.0, KIND_GOOD), (BAD, -1.0, KIND_BAD)):
+        kept = np.flatnonzero(labels & int(flag))
+        cs.append(sign * g[kept, actions[kept]])
+        offsets.append(sign * q0[kept, actions[kept]])
+        kinds.append(np.full(len(kept), kind))
+        others.append(np.ones(len(kept)))
+    kept = np.flatnonzero(labels & int(INTERVENTION))
+    available = np.ones((len(kept), g.shape[1]), dtype=bool)
+    available[np.arange(len(kept)), expert[kept]] = False
+    if part.action_masks is not None:
+        available &= part.action_masks.cpu().numpy().astype(bool)[kept]
+    row, action = np.nonzero(available)
+    source = kept[row]
+    cs.append(g[source, expert[source]] - g[source, action])
+    offsets.append(q0[source, expert[source]] - q0[source, action])
+    kinds.append(np.full(len(row), KIND_RANKING))
+    others.append(np.maximum(available.sum(axis=1), 1)[row].astype(np.float64))
+    c = np.concatenate(cs)
+    return RowHinges(
+        sparse.csr_matrix(c) if c.shape[1] > SPARSE_ABOVE else c,
+        np.concatenate(offsets),
+        np.concatenate(kinds),
+        np.concatenate(others),
+    )
+
+
+def rows_per_part(policy: QPolicy) -> int:
+    """Rows whose ``G`` stays within :data:`DENSE_ENTRIES`."""
+    n_params = sum(p.numel() for p in policy.parameters() if p.requires_grad)
+    return max(1, DENSE_ENTRIES // (int(policy.action_space.n) * n_params))
+
+
+class HingeCache:
+    """The hinges of a buffer's rows, built once per row: rows are only ever appended.
+
+    Rebuilt from the start when the buffer or the policy is another object, or has fewer rows.
+    """
+
+    def __init__(self) -> None:
+        self._key: tuple[int, int] | None = None
+        self._parts: list[RowHinges] = []
+        self._rows = 0
+        self._all: RowHinges | None = None
+
+    def rows(self, policy: QPolicy, buffer: InterventionBuffer, iteration: int | None = None) -> RowHinges:
+        """The hinges of all rows of ``buffer`` (or of one iteration's, built afresh)."""
+        n_params = sum(p.numel() for p in policy.parameters() if p.requires_grad)
+        if iteration is not None:
+            parts = [row_hinges(policy, part) for part in buffer.chunks(iteration, rows_per_part(policy))]
+            return RowHinges.concatenate(parts, n_params)
+        key = (id(buffer), id(policy))
+        if key != self._key or buffer.pos < self._rows:
+            self._key, self._parts, self._rows, self._all = key, [], 0, None
+        step = rows_per_part(policy)
+        for start in range(self._rows, buffer.pos, step):
+            self._parts.append(row_hinges(policy, buffer.samples(slice(start, min(start + step, buffer.pos)))))
+            self._all = None
+        self._rows = buffer.pos
+        if self._all is None:
+            self._all = RowHinges.concatenate(self._parts, n_params)
+            self._parts = [self._all]  # one part from now on: the next refit appends to it
+        return self._all

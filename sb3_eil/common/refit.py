@@ -1,0 +1,164 @@
+"""The refit of Algorithm 1 (Follow-the-Leader): minimise eq. (14) on the aggregated rows.
+
+- :func:`lbfgs_refit`: L-BFGS on the hinges of a linear head (:mod:`~sb3_eil.common.hinges`),
+  smoothed and then less and less, until the loss stalls: the loss is convex;
+- :func:`epoch_refit`: passes of shuffled minibatches until the full-data loss stops improving,
+  for any head; the best pass's weights are kept;
+- :func:`minibatch_refit`: a fixed number of optimizer steps on minibatches.
+
+The exact refit, a linear program, is :mod:`~sb3_eil.common.exact`.
+"""
+
+from __future__ import annotations
+
+import copy
+import itertools
+from collections.abc import Callable, Iterable, Iterator
+from typing import Literal
+
+import numpy as np
+import torch as th
+from scipy.optimize import minimize
+from threadpoolctl import threadpool_limits
+
+from sb3_eil.common.buffers import InterventionSamples
+from sb3_eil.common.hinges import Hinges
+
+#: how a refit minimises eq. (14) (see ``InterventionAlgorithm``'s ``refit``)
+Refit = Literal["auto", "lbfgs", "epochs", "minibatch", "exact"]
+REFITS: tuple[str, ...] = ("auto", "lbfgs", "epochs", "minibatch", "exact")
+#: L-BFGS stops when a step lowers the loss by less than this, relative to the loss (absolute below 1)
+LBFGS_TOLERANCE = 1e-9
+#: the widths of the smoothed hinge, in margins: from wide (a quadratic model that sees far) to a
+#: millionth (within a millionth of a margin per hinge of the hinge itself)
+SMOOTHING = (1.0, 1e-2, 1e-4, 1e-6)
+#: an epoch refit divides the learning rate by ``1 / EPOCH_LR_FACTOR`` after two passes that lower
+#: the best loss by less than ``EPOCH_TOLERANCE`` (relative), and stops at the ``EPOCH_CUTS``-th cut
+EPOCH_TOLERANCE, EPOCH_LR_FACTOR, EPOCH_CUTS = 1e-3, 0.2, 2
+
+#: a batch's loss: ``(rows, scale) -> loss`` (``scale``: rows in the data / rows in the batch)
+BatchLoss = Callable[[InterventionSamples, float], th.Tensor]
+
+
+def smoothed_loss(theta: np.ndarray, hinges: Hinges, width: float, l2: float = 0.0) -> tuple[float, np.ndarray]:
+    """The hinges smoothed over ``width`` (Huber: ``z^2 / 2 width`` up to ``width``, then
+    ``z - width / 2``) plus ``l2 |theta|^2``, and its gradient."""
+    z = hinges.c @ theta + hinges.d
+    inside = np.clip(z, 0.0, width)
+    value = (hinges.w @ (inside * inside)) / (2 * width) + hinges.w @ np.maximum(z - width, 0.0)
+    gradient = hinges.c.T @ (hinges.w * inside / width)
+    if l2:
+        value += l2 * float(theta @ theta)
+        gradient = gradient + 2 * l2 * theta
+    return float(value), np.asarray(gradient)
+
+
+def lbfgs_refit(
+    hinges: Hinges,
+    theta: np.ndarray,
+    max_evaluations: int,
+    margin: float = 1.0,
+    l2: float = 0.0,
+    tolerance: float = LBFGS_TOLERANCE,
+) -> tuple[np.ndarray, int]:
+    """Minimise ``L`` (plus ``l2 |theta|^2``) from ``theta``; returns the weights and the loss
+    evaluations.
+
+    The hinge is piecewise linear, and a quasi-Newton method stalls at its kinks (its model of
+    the loss has no curvature, its line search no point that meets the Wolfe conditions). So
+    each hinge is smoothed (:func:`smoothed_loss`) over a width that shrinks (:data:`SMOOTHING`),
+    each stage starting from the last (scipy's L-BFGS-B). Only the hinges within a margin of their
+    kink take part; when the solution activates any other, they join and the stages run again,
+    so the result minimises the whole smoothed loss. The last width is a millionth of the
+    margin: the hinge loss there is within that per hinge at its kink of the smoothed one.
+
+    :param hinges: the loss
+    :param theta: the starting weights
+    :param max_evaluations: the most loss evaluations, all stages together
+    :param margin: the hinge margin (the unit of the widths; 1 when it is 0)
+    :param l2: the L2 penalty's weight
+    :param tolerance: scipy's ``ftol``: the relative decrease of the loss at which a stage stops
+    """
+    unit = margin if margin > 0 else 1.0
+    theta = np.asarray(theta, dtype=np.float64)
+    evaluations = 0
+    with threadpool_limits(1, "blas"):  # BLAS threads cost more than they give on these sizes
+        working = hinges.c @ theta + hinges.d > -unit
+        while evaluations < max_evaluations:
+            part = hinges.select(working)
+            for width in SMOOTHING:
+                if evaluations >= max_evaluations:
+                    break
+                result = minimize(
+                    smoothed_loss,
+                    theta,
+                    args=(part, width * unit, l2),
+                    jac=True,
+                    method="L-BFGS-B",
+                    options={"maxfun": max_evaluations - evaluations, "ftol": tolerance, "gtol": 0.0},
+                )
+                theta, evaluations = result.x, evaluations + int(result.nfev)
+            z = hinges.c @ theta + hinges.d
+            if not np.any((z > 0) & ~working):
+                break
+            working |= z > -unit
+    return theta, evaluations
+
+
+def minibatch_refit(
+    optimizer: th.optim.Optimizer, batches: Iterable[tuple[InterventionSamples, float]], batch_loss: BatchLoss
+) -> int:
+    """One optimizer step per minibatch of ``batches``; returns the steps taken."""
+    steps = 0
+    for batch, scale in batches:
+        loss = batch_loss(batch, scale)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        steps += 1
+        del batch, loss  # one minibatch in memory at a time
+    return steps
+
+
+def epoch_refit(
+    module: th.nn.Module,
+    optimizer: th.optim.Optimizer,
+    epoch: Callable[[], Iterator[tuple[InterventionSamples, float]]],
+    batch_loss: BatchLoss,
+    full_loss: Callable[[], float],
+    max_steps: int,
+    tolerance: float = EPOCH_TOLERANCE,
+) -> tuple[int, int]:
+    """Passes of shuffled minibatches until the full-data loss stops improving; the weights of the
+    pass with the lowest loss (or the starting ones) are kept. Returns the steps and the passes.
+
+    Minibatch steps are noisy, so "stops improving" is judged as the learning rate falls
+    (torch's ``ReduceLROnPlateau``): after two passes in a row that do not lower the best loss by
+    ``tolerance`` (relative), the rate is divided by 5; at the second cut the refit ends. The
+    optimizer's rate is put back afterwards.
+
+    :param module: the policy whose ``state_dict`` is kept at the best pass
+    :param optimizer: the policy's optimizer
+    :param epoch: one pass over the rows, as ``(batch, scale)`` pairs
+    :param batch_loss: the loss of a minibatch
+    :param full_loss: the objective on all rows (the regulariser included)
+    :param max_steps: the most optimizer steps of the refit
+    :param tolerance: the relative improvement of the best loss that counts
+    """
+    rates = [group["lr"] for group in optimizer.param_groups]
+    plateau = th.optim.lr_scheduler.ReduceLROnPlateau(
+        optimizer, factor=EPOCH_LR_FACTOR, patience=1, threshold=tolerance
+    )
+    best, best_state = full_loss(), copy.deepcopy(module.state_dict())
+    steps = passes = 0
+    while steps < max_steps and optimizer.param_groups[0]["lr"] > rates[0] * EPOCH_LR_FACTOR**EPOCH_CUTS * 1.001:
+        steps += minibatch_refit(optimizer, itertools.islice(epoch(), max_steps - steps), batch_loss)
+        passes += 1
+        loss = full_loss()
+        if loss < best:
+            best, best_state = loss, copy.deepcopy(module.state_dict())
+        plateau.step(loss)
+    module.load_state_dict(best_state)
+    for group, rate in zip(optimizer.param_groups, rates, strict=True):
+        group["lr"] = rate
+    return steps, passes
