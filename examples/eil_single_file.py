@@ -17,8 +17,10 @@ gate is inline in ``run_episode`` (three lines, not ``sb3_eil.wrappers.Intervent
 it is what a robot replaces, with the takeover button or e-stop that sets ``in_control``.
 On your own task replace the env, the expert (``act``, and ``cost`` for the simulated gate and
 the validation; a human has none: return the last iterate) and ``q_values`` (any differentiable
-function with one cost per action). With the same settings it reproduces ``sb3_eil.EIL``: the
-same rows, weights and final loss (tests/test_single_file.py).
+function with one cost per action). Its refit is a fixed number of Adam steps on the exact loss:
+with the same settings it reproduces ``sb3_eil.EIL(refit="minibatch")``, the same rows, weights
+and final loss (tests/test_single_file.py). The library's default refit runs until the loss
+stops improving (docs/algorithms.md, "The refit").
 
 Run: ``python examples/eil_single_file.py`` (``--help`` for the options).
 """

@@ -63,7 +63,7 @@ def test_eil_stops_being_intervened_on_and_hg_dagger_does_not(seed):
     eil.learn(n_iterations=8)
     interventions = [h["takeovers"] for h in eil.history]
     assert interventions[0] == 1  # started in the trap
-    assert interventions[3:] == [0] * 5  # free of interventions within three iterations, and stays so
+    assert interventions[1:] == [0] * 7  # free of interventions from the second iteration on, and stays so
     assert eil.predict(gym.make(COUNTER).reset()[0])[0] == RIGHT
 
     hg = HGDAgger(COUNTER, n_demo_episodes=0, initial_parameters=TRAP, seed=seed)
@@ -133,7 +133,8 @@ def test_eil_needs_fewer_expert_samples_than_dagger_and_bc(seed):
 def test_lam_zero_learns_from_implicit_feedback_only():
     model = EIL(COUNTER, alpha_l=1, alpha_e=1, lam=0.0, n_demo_episodes=0, initial_parameters=TRAP, seed=0)
     model.learn(n_iterations=6, log_interval=0)  # no dump: the last iteration's values stay readable
-    assert [h["takeovers"] for h in model.history] == [1, 1, 0, 0, 0, 0]
+    # the converged refit of the first takeover's labels leaves the trap: (s0, L) is BAD
+    assert [h["takeovers"] for h in model.history] == [1, 0, 0, 0, 0, 0]
     logged = model.logger.name_to_value
     assert logged["train/loss"] == logged["train/loss_bounds"]  # lam = 0: l_C has no weight...
     assert logged["train/loss_classification"] > 0.5  # ...and is not fitted: (s1, L) is still ranked last
@@ -262,7 +263,9 @@ def test_two_env_vec_env_with_step_iterations():
 
 
 def test_online_refits_once_after_every_step_and_scores_once_per_episode(monkeypatch):
-    model = EIL(lane_env(), alpha_l=3, online=True, gradient_steps=2, validation_set=None, n_demo_episodes=0, seed=0)
+    model = EIL(
+        lane_env(), alpha_l=3, online=True, refit="minibatch", gradient_steps=2, validation_set=None, n_demo_episodes=0, seed=0
+    )
     sizes, exact = [], []
     train = model.train
     monkeypatch.setattr(model, "train", lambda *a, **k: (sizes.append(model.replay_buffer.size()), train(*a, **k)))
@@ -454,7 +457,9 @@ def test_image_and_dict_observations(as_dict, policy_cls):
 
 
 def test_epochs_and_reinit():
-    model = EIL(lane_env(), alpha_l=3, n_epochs=2, batch_size=16, validation_set=None, n_demo_episodes=0, seed=0)
+    model = EIL(
+        lane_env(), alpha_l=3, refit="minibatch", n_epochs=2, batch_size=16, validation_set=None, n_demo_episodes=0, seed=0
+    )
     model.learn(n_iterations=1)
     assert model._n_updates == 2 * 3  # two passes over 40 rows in batches of 16
     start = [0.5, 0.5, 0.5]

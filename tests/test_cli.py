@@ -384,12 +384,12 @@ def test_version_is_the_packages(capsys):
 
 
 def test_demo_compares_eil_and_hg_dagger_on_the_counter_example(capsys):
-    # measured live: EIL leaves the trap after two takeovers, HG-DAgger is taken over every time
+    # measured live: EIL leaves the trap after one takeover, HG-DAgger is taken over every time
     cli.main(["demo", "--env", COUNTER, "--iterations", "1", "--eval-episodes", "2"])
     out = capsys.readouterr().out
     tail = out[out.index("EIL against HG-DAgger") :].splitlines()
     rows = {line.split(":")[0].strip(): line for line in tail if "alone on" in line}
-    assert rows["EIL"].split(":")[1].split("alone")[0].split() == ["1", "1", "0", "0", "0", "0"]
+    assert rows["EIL"].split(":")[1].split("alone")[0].split() == ["1", "0", "0", "0", "0", "0"]
     assert rows["HGDAgger"].split(":")[1].split("alone")[0].split() == ["1"] * 6
     assert rows["EIL"].endswith("0 would-be takeovers") and rows["HGDAgger"].endswith("2 would-be takeovers")
 

@@ -144,7 +144,7 @@ def test_eil_learns_from_a_continuous_expert_with_its_projected_labels():
     env = gym.make("sb3_eil/Hallway-v0", config={"max_steps": 20})
     expert = PurePursuitExpert.for_env(env, base=default_expert())
     wrapped = InterventionWrapper(env, expert, expert_obs=driving_view)
-    model = EIL(wrapped, validation_set=None, gradient_steps=5, seed=0)
+    model = EIL(wrapped, validation_set=None, n_demo_episodes=0, seed=0)  # random weights: taken over
     model.learn(n_iterations=1)
     episode = model.closed_episodes[-1]
     assert any(i["intervened"] for i in episode.infos)

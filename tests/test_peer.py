@@ -21,19 +21,20 @@ def test_our_cartpole_stops_at_the_expert_sample_budget():
     # the demonstration alone is a full expert episode: 500 expert samples, the whole budget
     (record,) = peer.our_cartpole([0], algorithms=("eil",), max_expert_samples=500)
     assert (record["algorithm"], record["library"], record["seed"]) == ("eil", "sb3-eil", 0)
-    assert record["curve"] == [[500, 500, 171.7]]
+    assert record["curve"] == [[500, 500, 111.9]]
     assert (record["reached"], record["expert_samples"], record["total_samples"]) == (False, None, None)
 
 
 def test_our_cartpole_reports_the_samples_at_the_first_score_at_the_target():
     (record,) = peer.our_cartpole([0], algorithms=("hg_dagger",), max_iterations=1)
-    assert record["curve"] == [[500, 500, 171.7], [552, 653, 500.0]]
-    assert (record["reached"], record["expert_samples"], record["total_samples"]) == (True, 552, 653)
+    assert record["curve"] == [[500, 500, 111.9], [561, 649, 500.0]]
+    assert (record["reached"], record["expert_samples"], record["total_samples"]) == (True, 561, 649)
 
 
 def test_our_cartpole_scores_the_last_refit_when_the_iterations_run_out():
-    (record,) = peer.our_cartpole([0], algorithms=("eil",), max_iterations=1)
-    assert record["curve"] == [[500, 500, 171.7], [552, 653, 140.6]]
+    # no demonstration: one iteration from the random weights does not reach the target
+    (record,) = peer.our_cartpole([0], algorithms=("eil",), max_iterations=1, algorithm_kwargs={"n_demo_episodes": 0})
+    assert record["curve"] == [[73, 136, 9.8]]
     assert not record["reached"]
 
 

@@ -160,7 +160,7 @@ def test_a_loaded_buffer_never_writes_into_the_saving_models_data_dir(tmp_path):
 
 def test_evaluate_policy_on_the_training_env_scores_the_learner_alone():
     bare = gym.make(RIGHT_TURN)
-    model = EIL(RIGHT_TURN, seed=0)  # untrained: the expert would rescue it
+    model = EIL(RIGHT_TURN, gradient_steps=0, seed=0)  # no refit: the expert would rescue it
     model.learn(n_iterations=1)
 
     def score(env) -> list[float]:

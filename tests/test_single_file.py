@@ -21,11 +21,12 @@ _spec.loader.exec_module(single)
 
 
 def eil_for(args) -> EIL:
-    """``EIL`` with the example's settings. Its other defaults are the example's setup: Adam
-    (fused) warm-started across refits, ``batch_size=256`` (more than the rows, so every
-    gradient step is the exact loss), ``keep_best=True`` on 3 validation episodes."""
+    """``EIL`` with the example's settings: its refit is ``refit="minibatch"``'s, Adam (fused)
+    warm-started across refits, with ``batch_size=256`` (more than the rows, so every gradient
+    step is the exact loss); ``keep_best=True`` on 3 validation episodes is EIL's default."""
     return EIL(
         args.env_id,
+        refit="minibatch",
         alpha_l=args.alpha_l,
         alpha_e=args.alpha_e,
         lam=args.lam,

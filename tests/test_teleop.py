@@ -86,16 +86,14 @@ def test_online_refits_in_a_worker_thread_and_swaps_the_weights_in():
     model = run(online=True, refit="minibatch")  # a fixed number of updates per refit
     assert model.replay_buffer.array("labels")[:6].tolist() == FIRST_EPISODE
     assert model._n_updates == 2 * model.gradient_steps  # both background refits swapped in
-    assert model.gradient_steps == 100  # the model's own settings are back after each learn()
+    assert model.gradient_steps == 1000  # the model's own settings are back after each learn()
 
 
-def test_auto_refits_a_linear_head_by_bounded_lbfgs_and_minibatch_stays_adam():
-    from sb3_eil.cli.teleop import TELEOP_LBFGS_EVALUATIONS
-
+def test_auto_refits_a_linear_head_by_lbfgs_and_minibatch_stays_adam():
     auto = run(max_episodes=1)
-    assert (auto.refit, auto.gradient_steps) == ("lbfgs", TELEOP_LBFGS_EVALUATIONS)
+    assert (auto.refit, auto.refit_method, auto.gradient_steps) == ("auto", "lbfgs", 1000)
     chosen = run(max_episodes=1, refit="minibatch")
-    assert (chosen.refit, chosen.gradient_steps) == ("minibatch", 100)
+    assert (chosen.refit, chosen.refit_method, chosen.gradient_steps) == ("minibatch", "minibatch", 1000)
 
 
 def test_reset_and_quit_keys_end_the_episode_and_keep_it():
@@ -159,7 +157,7 @@ def test_a_deferred_learn_changes_no_weight_and_the_background_refit_does(refit)
     with refits.deferred():
         model.learn(n_iterations=1)
     assert all(th.equal(a, b) for a, b in zip(before, model.policy.parameters(), strict=True))
-    assert (model.gradient_steps, model.refit, model.n_refits) == (100, refit, 1)
+    assert (model.gradient_steps, model.refit, model.n_refits) == (1000, refit, 1)
     refits.start(model.history[-1]["steps"])
     refits.wait()
     assert not refits.running

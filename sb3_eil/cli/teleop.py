@@ -376,9 +376,8 @@ def teleop(
     :param seed: the model's seed
     :param save: save the model there at the end
     :param events: the event source (default ``pygame.event.get``)
-    :param refit: the model's ``refit``; ``"auto"``: full-batch L-BFGS of at most
-        :data:`TELEOP_LBFGS_EVALUATIONS` loss evaluations when the head is linear in its weights
-        (a refit's time is then bounded; each one goes on from the last), else minibatches
+    :param refit: the model's ``refit`` (``"auto"``: L-BFGS for a head linear in its weights, else
+        epochs until the loss stops improving; docs/algorithms.md, "The refit")
     :return: the model
     """
     try:
@@ -390,10 +389,7 @@ def teleop(
     try:
         expert = KeyboardExpert.for_env(env)
         wrapper = InterventionWrapper(end_episode, expert, expert.gate())
-        chosen: dict[str, Any] = {} if refit == "auto" else {"refit": refit}
-        model = ALGOS[algo](wrapper, data_dir=data_dir, n_demo_episodes=demo_episodes, seed=seed, **chosen)
-        if refit == "auto" and model.policy.linear_head:  # bounded: a person never waits (docs/teleop.md)
-            model.refit, model.gradient_steps = "lbfgs", TELEOP_LBFGS_EVALUATIONS
+        model = ALGOS[algo](wrapper, data_dir=data_dir, n_demo_episodes=demo_episodes, seed=seed, refit=refit)
     except ValueError as error:  # an env without a key map, a data folder of another env (DataDirError)
         env.close()
         raise ConfigError(str(error)) from error
@@ -423,12 +419,6 @@ def teleop(
     if save is not None:
         model.save(save)
     return model
-
-
-#: ``refit="auto"`` on a linear head: the most loss evaluations of an L-BFGS refit between episodes.
-#: An unbounded one (up to ``gradient_steps`` = 100) took a median 164 ms and up to 0.8 s at 1e4 rows
-#: when the new episode contradicted the data (benchmarks/bench_teleop.py); 10 keep it near 20-40 ms.
-TELEOP_LBFGS_EVALUATIONS = 10
 
 
 def _fps(env: gym.Env, fps: int | None) -> int:
@@ -484,8 +474,8 @@ def add_parser(commands: Any) -> None:
     parser.add_argument("--save", default=None, help="save the model there at the end (a .zip)")
     parser.add_argument(
         "--refit",
-        choices=("auto", "minibatch", "lbfgs"),
+        choices=("auto", "lbfgs", "epochs", "minibatch", "exact"),
         default="auto",
-        help="how the model refits (auto: full-batch L-BFGS for a linear head, else minibatches)",
+        help="how the model refits (auto: L-BFGS for a linear head, else epochs until the loss stops improving)",
     )
     add_num_threads(parser)

@@ -446,7 +446,8 @@ class InterventionAlgorithm(SB3Base):
         method = self.refit_method
         self.policy.set_training_mode(True)
         n_updates = 0
-        if gradient_steps > 0 or (method == "minibatch" and self.n_epochs is not None):
+        has_rows = any(counts.values())  # without rows every refit would be arbitrary: none changes a weight
+        if has_rows and (gradient_steps > 0 or (method == "minibatch" and self.n_epochs is not None)):
             n_updates = self._refit(method, iteration, counts, gradient_steps, batch_size)
         self.policy.set_training_mode(False)
         self.n_refits += 1
