@@ -264,7 +264,14 @@ def test_two_env_vec_env_with_step_iterations():
 
 def test_online_refits_once_after_every_step_and_scores_once_per_episode(monkeypatch):
     model = EIL(
-        lane_env(), alpha_l=3, online=True, refit="minibatch", gradient_steps=2, validation_set=None, n_demo_episodes=0, seed=0
+        lane_env(),
+        alpha_l=3,
+        online=True,
+        refit="minibatch",
+        gradient_steps=2,
+        validation_set=None,
+        n_demo_episodes=0,
+        seed=0,
     )
     sizes, exact = [], []
     train = model.train
@@ -458,7 +465,14 @@ def test_image_and_dict_observations(as_dict, policy_cls):
 
 def test_epochs_and_reinit():
     model = EIL(
-        lane_env(), alpha_l=3, refit="minibatch", n_epochs=2, batch_size=16, validation_set=None, n_demo_episodes=0, seed=0
+        lane_env(),
+        alpha_l=3,
+        refit="minibatch",
+        n_epochs=2,
+        batch_size=16,
+        validation_set=None,
+        n_demo_episodes=0,
+        seed=0,
     )
     model.learn(n_iterations=1)
     assert model._n_updates == 2 * 3  # two passes over 40 rows in batches of 16

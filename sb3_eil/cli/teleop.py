@@ -33,6 +33,7 @@ from stable_baselines3.common.logger import Logger
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.cli.demo import TABLE_HEADER, IterationPrinter
 from sb3_eil.cli.parsing import add_num_threads, at_least
+from sb3_eil.common.refit import Refit
 from sb3_eil.config import ConfigError
 from sb3_eil.experts.base import masked_argmin
 from sb3_eil.experts.keyboard import KeyboardExpert, pygame  # pygame imported there, its banner hidden
@@ -361,7 +362,7 @@ def teleop(
     seed: int = 0,
     save: str | None = None,
     events: EventSource | None = None,
-    refit: str = "auto",
+    refit: Refit = "auto",
 ) -> InterventionAlgorithm:
     """Run a teleop session: the learner drives, a person takes over; one iteration per episode.
 
