@@ -15,7 +15,7 @@ if TYPE_CHECKING:
     from sb3_eil.eil import EIL
     from sb3_eil.hg_dagger import HGDAgger
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = ["BC", "EIL", "DAgger", "HGDAgger", "__version__"]
 

@@ -12,7 +12,7 @@ import sb3_eil
 from sb3_eil import cli
 from sb3_eil.benchmark import presets, report
 from sb3_eil.benchmark.execution import load_results, record_invocation, run_grid
-from sb3_eil.benchmark.experiments import EXPERIMENTS, FULL_REPORT, grid
+from sb3_eil.benchmark.experiments import BEFORE, EXPERIMENTS, FULL_REPORT, grid
 from sb3_eil.benchmark.runs import (
     EVAL_FIELDS,
     RECORD_FIELDS,
@@ -210,10 +210,19 @@ def test_a_run_records_every_iterate_and_scoring_it_changes_nothing_it_learns():
 # -- the experiments and the report ------------------------------------------------------------------------
 def test_the_experiments_have_the_issues_sizes():
     sizes = {name: len(EXPERIMENTS[name]()) for name in EXPERIMENTS}
-    assert sizes["fig5"] == 4 * 2 * 10 and sizes["table2"] == 4 * 10 and sizes["fig8"] == 4 * 2 * 5
+    # Fig. 5 twice: the converged refit and the refit of before (100 Adam steps)
+    assert sizes["fig5"] == 2 * 4 * 2 * 10 and sizes["table2"] == 4 * 10 and sizes["fig8"] == 4 * 2 * 5
+    assert sum(dict(spec.overrides) == BEFORE for spec in EXPERIMENTS["fig5"]()) == 4 * 2 * 10
     assert {spec.seed for spec in EXPERIMENTS["fig8"]()} == set(range(5))
     assert all(spec.total_timesteps == 200 for spec in EXPERIMENTS["fig6"]())
-    assert len(grid(["quick"], seeds=3)) == 6 and "quick" not in FULL_REPORT
+    # the conditions: the four algorithms where they apply, 10 seeds (5 for the neural cost)
+    assert sizes["no_demo"] == sizes["unseen"] == 4 * 2 * 10 and sizes["estop"] == 3 * 2 * 10
+    assert sizes["neural"] == (4 + 3 + 2) * 2 * 5
+    assert {spec.preset for spec in EXPERIMENTS["neural"]()} == {"neural", "neural+no_demo"}
+    # quick: 2 seeds of EIL and HG-DAgger in the paper preset, one EIL run of each new condition
+    quick = grid(["quick"], seeds=3)
+    assert len(quick) == 6 + 4 and "quick" not in FULL_REPORT
+    assert {spec.preset for spec in quick} == {"paper", "estop", "neural", "no_demo", "unseen"}
     with pytest.raises(ValueError, match="unknown experiment"):
         grid(["fig7"])
 
@@ -312,19 +321,21 @@ def test_quick_runs_its_grid_and_report_and_a_second_call_reruns_nothing(tmp_pat
     results = tmp_path / "results"
     argv = ["benchmark", "--quick", "--results", str(results), "--workers", "2", "--no-progress"]
     cli.main(argv)
-    assert "4 runs done, 0 found done" in capsys.readouterr().out
+    assert "8 runs done, 0 found done" in capsys.readouterr().out
     text = (results / "report" / "report.md").read_text()
-    for part in ("## Quick: the tiny grid", "![quick](quick.png)", "expert samples to 0 collisions", "## Presets"):
+    for part in ("## Quick: the tiny grid", "![quick_paper](quick_paper.png)", "expert samples to 0 collisions"):
         assert part in text
+    assert "## Presets" in text and "### Preset `estop`" in text and "**estop**: The expert only stops" in text
     assert "`sb3-eil benchmark --quick --results" in text
-    assert (results / "report" / "quick.png").stat().st_size > 0
+    for preset in ("paper", "neural", "estop", "no_demo", "unseen"):
+        assert (results / "report" / f"quick_{preset}.png").stat().st_size > 0
     cli.main(argv)
-    assert "0 runs done, 4 found done" in capsys.readouterr().out
+    assert "0 runs done, 8 found done" in capsys.readouterr().out
     (results / "report" / "report.md").unlink()
     cli.main(["benchmark", "report", str(results)])
     assert (results / "report" / "report.md").read_text().count("## Quick") == 1
     manifest = json.loads((results / "manifest.json").read_text())
-    assert [(i["ran"], i["skipped"]) for i in manifest["invocations"]] == [(4, 0), (0, 4)]
+    assert [(i["ran"], i["skipped"]) for i in manifest["invocations"]] == [(8, 0), (0, 8)]
 
 
 @pytest.mark.slow  # a Ray cluster of 2 worker processes

@@ -84,7 +84,7 @@ def test_the_lazy_names_are_the_modules_objects():
     assert (sb3_eil.experts.DQNExpert, sb3_eil.experts.ExpertFeaturesExtractor) == (DQNExpert, ExpertFeaturesExtractor)
     assert sb3_eil.__all__ == ["BC", "EIL", "DAgger", "HGDAgger", "__version__"]
     assert set(sb3_eil.__all__) <= set(dir(sb3_eil)) and set(sb3_eil.experts.__all__) <= set(dir(sb3_eil.experts))
-    assert sb3_eil.__version__ == "0.1.0"
+    assert sb3_eil.__version__ == "0.2.0"
     with pytest.raises(AttributeError, match="module 'sb3_eil' has no attribute 'Eil'"):
         sb3_eil.Eil  # noqa: B018
 

@@ -1,11 +1,11 @@
-"""The experiments of the report (issue 12, section 3): each a named list of runs.
+"""The experiments of the report: each a named list of runs.
 
 Each experiment is a function ``(seeds) -> list[RunSpec]`` (``seeds``: how many, default the
-experiment's own: 10 on the motion-primitive tasks, 5 on CarRacing and highway); its docstring
-says what it reproduces. Experiments share runs: a run is identified by its key, so the paper
-preset's EIL and HG-DAgger runs of Fig. 5 are also the ablations' baselines, run once. The
-sizes fit the full report (every experiment but ``quick``) in about 90 minutes on 2 cores; see
-docs/benchmarks.md for the measured times.
+experiment's own: 10 on the motion-primitive tasks, 5 for the ablations, the neural cost and on
+CarRacing and highway); its docstring says what it reproduces. Experiments share runs: a run is
+identified by its key, so the paper preset's EIL and HG-DAgger runs of Fig. 5 are also the
+ablations' baselines, run once. The sizes fit the full report (every experiment but ``quick``)
+in about 150 core-minutes; see docs/benchmarks.md for the measured times.
 """
 
 from __future__ import annotations
@@ -23,8 +23,19 @@ CAR_RACING, HIGHWAY = DQN_TASKS
 MOTION_TASKS = (HALLWAY_HARD, RIGHT_TURN)
 ALL_ALGORITHMS = tuple(ALGOS)
 PAIR = ("eil", "hg_dagger")
-#: Seeds on the motion-primitive tasks and on CarRacing / highway (the issue's numbers).
+#: Seeds on the motion-primitive tasks and on CarRacing / highway.
 MOTION_SEEDS, DQN_SEEDS = 10, 5
+#: Seeds of the one-factor grids (ablations, inconsistency, beyond, regularisation) and of the
+#: neural cost, whose runs take 10-30 s: the full report's budget (docs/benchmarks.md).
+FACTOR_SEEDS = 5
+#: The refit of before the converged default: 100 warm-started Adam steps of 256 rows.
+BEFORE: dict[str, Any] = {"refit": "minibatch", "gradient_steps": 100}
+#: Readable names of the override sets a report shows as learners of their own.
+VARIANTS: dict[str, str] = {
+    "gradient_steps=100 refit=minibatch": "100 Adam steps, before",
+    "lam=0.0": "lam=0",
+    "policy=MlpPolicy": "MlpPolicy",
+}
 #: Iterations after the demonstration (the paper's Table 2: 24 iterations of 70 steps).
 ITERATIONS = 24
 #: Learner-alone episodes per evaluation on the motion-primitive tasks.
@@ -36,8 +47,9 @@ FIG6_STEPS = 200
 #: registered limit is 950 after the zoom-in): a 5-seed grid of the four algorithms fits the
 #: time budget, and 250 steps (about 5 s of driving) already contain the first curves.
 CAR_RACING_STEPS = 250
-#: Fig. 8: iterations on CarRacing (episodes of up to 250 steps) and highway (up to 30 steps).
-FIG8_ITERATIONS = {CAR_RACING: 12, HIGHWAY: 24}
+#: Fig. 8: iterations on CarRacing (episodes of up to 250 steps; a run of 12 took 116 s, nearly
+#: all of it the env's rendering) and highway (up to 30 steps).
+FIG8_ITERATIONS = {CAR_RACING: 8, HIGHWAY: 24}
 #: Fig. 8: the learner is scored every this many iterations, on this many episodes.
 FIG8_EVAL_EVERY, FIG8_EVAL_EPISODES = 4, 3
 #: Inconsistency: gate setting -> increasing levels (``NoisyGate``'s miss and false-alarm
@@ -68,14 +80,17 @@ ABLATIONS: dict[str, tuple[str, tuple[str, ...], tuple[tuple[str, Overrides], ..
     ),
     "margin": ("1", PAIR, (("0.1", {"margin": 0.1}), ("10", {"margin": 10.0}))),
     "label_failures": ("on", ("eil",), (("off", {"label_failures": False}),)),
+    # the converged refit finds the minimiser whatever it starts from (reinit), and fully online it
+    # would be one solve per env step: the refits of before carry those two
     "refit": (
-        "warm start (FTL, 100 gradient steps)",
+        "converged (the default: L-BFGS to its tolerance)",
         PAIR,
         (
-            ("FTL from the initial weights (reinit=True)", {"reinit": True}),
-            ("online gradient descent (aggregate=False)", {"aggregate": False}),
-            # 100 gradient steps after each of ~1,600 steps would take minutes a run
-            ("fully online (online=True, gradient_steps=10)", {"online": True, "gradient_steps": 10}),
+            ("the exact LP (refit='exact')", {"refit": "exact"}),
+            ("100 Adam steps, warm start (before)", BEFORE),
+            ("100 Adam steps from the initial weights (reinit=True, before)", {**BEFORE, "reinit": True}),
+            ("online gradient descent (aggregate=False, 100 Adam steps, before)", {**BEFORE, "aggregate": False}),
+            ("the newest iteration only, converged (aggregate=False)", {"aggregate": False}),
         ),
     ),
     # the default threshold is B_E = 0 (threshold_for): half a unit to each side of it
@@ -100,10 +115,12 @@ def _seeds(seeds: int | None, default: int) -> range:
     return range(n)
 
 
-def paper_run(algorithm: str, task: str, seed: int, overrides: Overrides | None = None, **spec: Any) -> RunSpec:
-    """A run in the paper preset for ``ITERATIONS`` iterations, scored alone after every refit."""
+def paper_run(
+    algorithm: str, task: str, seed: int, overrides: Overrides | None = None, preset: str = "paper", **spec: Any
+) -> RunSpec:
+    """A run in ``preset`` (the paper's) for ``ITERATIONS`` iterations, scored alone after every refit."""
     options = {"n_iterations": ITERATIONS, "eval_every": 1, "eval_episodes": EVAL_EPISODES, **spec}
-    return RunSpec(algorithm, task, "paper", seed, overrides=tuple((overrides or {}).items()), **options)
+    return RunSpec(algorithm, task, preset, seed, overrides=tuple((overrides or {}).items()), **options)
 
 
 def final_run(algorithm: str, task: str, seed: int, overrides: Overrides | None = None) -> RunSpec:
@@ -113,8 +130,15 @@ def final_run(algorithm: str, task: str, seed: int, overrides: Overrides | None 
 
 def fig5(seeds: int | None = None) -> list[RunSpec]:
     """Fig. 5: validation suboptimality against expert and total samples, the four algorithms on
-    HallwayHard and RightTurn in the paper preset, 24 iterations, scored alone after every refit."""
-    return [paper_run(a, t, s) for t in MOTION_TASKS for a in ALL_ALGORITHMS for s in _seeds(seeds, MOTION_SEEDS)]
+    HallwayHard and RightTurn in the paper preset, 24 iterations, scored alone after every refit;
+    each also with the refit of before (100 Adam steps), to show what the converged refit changed."""
+    return [
+        paper_run(a, t, s, overrides)
+        for t in MOTION_TASKS
+        for overrides in ({}, BEFORE)
+        for a in ALL_ALGORITHMS
+        for s in _seeds(seeds, MOTION_SEEDS)
+    ]
 
 
 def table2(seeds: int | None = None) -> list[RunSpec]:
@@ -139,25 +163,20 @@ def fig6(seeds: int | None = None) -> list[RunSpec]:
     ]
 
 
+def fig8_run(algorithm: str, task: str, seed: int, overrides: Overrides | None = None) -> RunSpec:
+    """A Fig. 8 run (CarRacing's episodes cut at ``CAR_RACING_STEPS``), with ``overrides``."""
+    cut = {"env.max_episode_steps": CAR_RACING_STEPS} if task == CAR_RACING else {}
+    pairs = tuple({**cut, **(overrides or {})}.items())
+    return RunSpec(algorithm, task, "paper", seed, FIG8_ITERATIONS[task], pairs, FIG8_EVAL_EVERY, FIG8_EVAL_EPISODES)
+
+
 def fig8(seeds: int | None = None) -> list[RunSpec]:
     """Fig. 8: CarRacingSteer with its shipped DQN expert and the 27-parameter linear learner on
     the expert's hidden features (episodes of ``CAR_RACING_STEPS`` steps), and highway
     (``HighwayKinematics``) with its DQN expert and the same learner on its 256 features; the
     four algorithms, 5 seeds, the learner scored every 4th iteration on 3 episodes."""
     return [
-        RunSpec(
-            a,
-            task,
-            "paper",
-            s,
-            FIG8_ITERATIONS[task],
-            (("env.max_episode_steps", CAR_RACING_STEPS),) if task == CAR_RACING else (),
-            FIG8_EVAL_EVERY,
-            FIG8_EVAL_EPISODES,
-        )
-        for task in (CAR_RACING, HIGHWAY)
-        for a in ALL_ALGORITHMS
-        for s in _seeds(seeds, DQN_SEEDS)
+        fig8_run(a, task, s) for task in (CAR_RACING, HIGHWAY) for a in ALL_ALGORITHMS for s in _seeds(seeds, DQN_SEEDS)
     ]
 
 
@@ -165,13 +184,13 @@ def inconsistency(seeds: int | None = None) -> list[RunSpec]:
     """Observation 4: an inconsistent expert on RightTurn: ``NoisyGate`` (missed takeovers,
     false alarms, a threshold jittered per episode) and ``DelayedGate`` at increasing levels,
     EIL and HG-DAgger, one factor at a time; level 0, the consistent expert, is Fig. 5's run."""
-    consistent = [paper_run(a, RIGHT_TURN, s) for a in PAIR for s in _seeds(seeds, MOTION_SEEDS)]
+    consistent = [paper_run(a, RIGHT_TURN, s) for a in PAIR for s in _seeds(seeds, FACTOR_SEEDS)]
     return consistent + [
         final_run(a, RIGHT_TURN, s, {key: level})
         for key, levels in INCONSISTENCY.items()
         for level in levels
         for a in PAIR
-        for s in _seeds(seeds, MOTION_SEEDS)
+        for s in _seeds(seeds, FACTOR_SEEDS)
     ]
 
 
@@ -194,14 +213,14 @@ def ablation_runs(seeds: int | None = None) -> dict[str, list[tuple[str, RunSpec
             (baseline, paper_run(a, t, s))
             for t in MOTION_TASKS
             for a in algorithms
-            for s in _seeds(seeds, MOTION_SEEDS)
+            for s in _seeds(seeds, FACTOR_SEEDS)
         ]
         rows += [
             (label, final_run(a, t, s, overrides))
             for label, overrides in settings
             for t in MOTION_TASKS
             for a in algorithms
-            for s in _seeds(seeds, MOTION_SEEDS)
+            for s in _seeds(seeds, FACTOR_SEEDS)
         ]
         grid[factor] = rows
     return grid
@@ -218,12 +237,12 @@ def ablations(seeds: int | None = None) -> list[RunSpec]:
 def beyond_runs(seeds: int | None = None) -> list[tuple[str, RunSpec]]:
     """``(label, run)`` of :func:`beyond`, the paper-preset EIL and HG-DAgger runs first."""
     names = {"eil": "EIL (paper preset)", "hg_dagger": "HG-DAgger (paper preset)"}
-    rows = [(names[a], paper_run(a, t, s)) for a in PAIR for t in MOTION_TASKS for s in _seeds(seeds, MOTION_SEEDS)]
+    rows = [(names[a], paper_run(a, t, s)) for a in PAIR for t in MOTION_TASKS for s in _seeds(seeds, FACTOR_SEEDS)]
     rows += [
         (f"EIL, {label}", final_run("eil", t, s, overrides))
         for label, overrides in BEYOND
         for t in MOTION_TASKS
-        for s in _seeds(seeds, MOTION_SEEDS)
+        for s in _seeds(seeds, FACTOR_SEEDS)
     ]
     return rows
 
@@ -235,11 +254,97 @@ def beyond(seeds: int | None = None) -> list[RunSpec]:
     return [spec for _, spec in beyond_runs(seeds)]
 
 
+def neural_grid(seeds: int | None = None) -> list[RunSpec]:
+    """A non-linear cost (``neural`` preset: an MLP over each action's features) on HallwayHard
+    and RightTurn: the four algorithms with the demonstration; EIL, HG-DAgger and DAgger without
+    it (``neural+no_demo``; BC's runs are expert episodes either way); and EIL and HG-DAgger
+    with ``MlpPolicy`` on the flattened features. 24 iterations, scored alone after every refit."""
+    n = _seeds(seeds, FACTOR_SEEDS)
+    runs = [paper_run(a, t, s, preset="neural") for t in MOTION_TASKS for a in ALL_ALGORITHMS for s in n]
+    runs += [paper_run(a, t, s, preset="neural+no_demo") for t in MOTION_TASKS for a in (*PAIR, "dagger") for s in n]
+    return runs + [
+        paper_run(a, t, s, {"policy": "MlpPolicy"}, preset="neural") for t in MOTION_TASKS for a in PAIR for s in n
+    ]
+
+
+def estop_grid(seeds: int | None = None) -> list[RunSpec]:
+    """The expert only stops (``estop`` preset, Corollary 1): EIL with the default ``lam``, EIL with
+    ``lam=0`` (the stops alone) and HG-DAgger (the demonstration alone) on HallwayHard and
+    RightTurn, 24 iterations, scored alone after every refit."""
+    variants: tuple[tuple[str, Overrides], ...] = (("eil", {}), ("eil", {"lam": 0.0}), ("hg_dagger", {}))
+    return [
+        paper_run(a, t, s, overrides, preset="estop")
+        for t in MOTION_TASKS
+        for a, overrides in variants
+        for s in _seeds(seeds, MOTION_SEEDS)
+    ]
+
+
+def no_demo_grid(seeds: int | None = None) -> list[RunSpec]:
+    """The expert only corrects (``no_demo`` preset): random initial weights and no demonstration,
+    the four algorithms on HallwayHard and RightTurn, 24 iterations, scored alone after every refit."""
+    return [
+        paper_run(a, t, s, preset="no_demo")
+        for t in MOTION_TASKS
+        for a in ALL_ALGORITHMS
+        for s in _seeds(seeds, MOTION_SEEDS)
+    ]
+
+
+def unseen_grid(seeds: int | None = None) -> list[RunSpec]:
+    """Generalisation (``unseen`` preset): trained as in the paper preset, scored alone on wider
+    starts and, on HallwayHard, an obstacle moved each episode; the four algorithms, 24
+    iterations, scored after every refit."""
+    return [
+        paper_run(a, t, s, preset="unseen")
+        for t in MOTION_TASKS
+        for a in ALL_ALGORITHMS
+        for s in _seeds(seeds, MOTION_SEEDS)
+    ]
+
+
+#: The L2 weights of the regularisation grid (0 is the paper preset's runs).
+L2_SWEEP = (1e-4, 1e-2)
+
+
+def regularisation_runs(seeds: int | None = None) -> list[tuple[str, RunSpec]]:
+    """``(label, run)`` of :func:`regularisation`, the paper preset's (``l2=0``) first."""
+    rows: list[tuple[str, RunSpec]] = []
+    for l2 in (0.0, *L2_SWEEP):
+        overrides = {"l2": l2} if l2 else {}
+        label = f"l2={l2:g}"
+        for t in (*MOTION_TASKS, COUNTER_EXAMPLE):
+            for a in PAIR:
+                for s in _seeds(seeds, FACTOR_SEEDS):
+                    if t == COUNTER_EXAMPLE:
+                        rows.append((label, paper_run(a, t, s, overrides, n_iterations=APPENDIX_B_ITERATIONS)))
+                    else:
+                        rows.append((label, paper_run(a, t, s) if not l2 else final_run(a, t, s, overrides)))
+        rows += [
+            (label, fig8_run("eil", t, s, overrides))
+            for t in (CAR_RACING, HIGHWAY)
+            for s in _seeds(None if seeds is None else min(seeds, 2), 2)
+        ]
+    return rows
+
+
+def regularisation(seeds: int | None = None) -> list[RunSpec]:
+    """What an L2 penalty does under the converged refit: ``l2`` 0 (the paper preset), 1e-4 and
+    1e-2 for EIL and HG-DAgger on HallwayHard, RightTurn and the counter-example, and for EIL on
+    CarRacing and highway (Fig. 8's runs, 2 seeds)."""
+    return [spec for _, spec in regularisation_runs(seeds)]
+
+
 def quick(seeds: int | None = None) -> list[RunSpec]:
     """A tiny grid that exercises every code path of a run and of the report: EIL and HG-DAgger on
-    RightTurn in the paper preset, 2 seeds, 3 iterations, scored alone on 3 episodes."""
-    return [
+    RightTurn in the paper preset, 2 seeds, 3 iterations, scored alone on 3 episodes; and one EIL
+    run of 2 iterations in each of the neural, estop, no_demo and unseen presets."""
+    runs = [
         RunSpec(a, RIGHT_TURN, "paper", s, 3, eval_every=1, eval_episodes=3) for a in PAIR for s in _seeds(seeds, 2)
+    ]
+    return runs + [
+        RunSpec("eil", RIGHT_TURN, preset, 0, 2, eval_every=1, eval_episodes=2)
+        for preset in ("neural", "estop", "no_demo", "unseen")
     ]
 
 
@@ -253,6 +358,11 @@ EXPERIMENTS: dict[str, Callable[[int | None], list[RunSpec]]] = {
     "appendix_b": appendix_b,
     "ablations": ablations,
     "beyond": beyond,
+    "neural": neural_grid,
+    "estop": estop_grid,
+    "no_demo": no_demo_grid,
+    "unseen": unseen_grid,
+    "regularisation": regularisation,
     "quick": quick,
 }
 FULL_REPORT = tuple(name for name in EXPERIMENTS if name != "quick")

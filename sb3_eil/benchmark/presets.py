@@ -1,7 +1,10 @@
 """The conditions a benchmark run learns in: named presets, documented data, and the B_E scale.
 
 A preset maps ``(task, algorithm)`` to *settings*, a plain JSON-able dict that says everything a
-run builds (:func:`resolve` adds a run's overrides; :mod:`sb3_eil.benchmark.runs` builds it):
+run builds (:func:`resolve` adds a run's overrides; :mod:`sb3_eil.benchmark.runs` builds it).
+Presets compose: ``"neural+no_demo"`` is the paper preset changed by ``neural`` and then by
+``no_demo``. A name made of conditions only starts from ``paper``; ``default+...`` starts from the
+library's defaults. The settings:
 
 - ``policy``: the policy alias, or ``None`` for the algorithm's default for the env;
 - ``algorithm``: the algorithm's keyword arguments (``features_extractor_class`` inside
@@ -15,7 +18,10 @@ run builds (:func:`resolve` adds a run's overrides; :mod:`sb3_eil.benchmark.runs
   a reaction ``delay`` (``DelayedGate``), ``min_steps`` of a takeover (``MinTakeoverGate``), and
   ``NoisyGate``'s ``p_miss``, ``p_false`` and ``jitter_b_e`` (the threshold's per-episode
   jitter, a standard deviation on the B_E scale);
-- ``env``: ``gym.make`` keyword arguments (e.g. ``max_episode_steps``).
+- ``env``: ``gym.make`` keyword arguments (e.g. ``max_episode_steps``);
+- ``eval_env``: ``gym.make`` keyword arguments of the env the learner is scored alone on, merged
+  into ``env`` (training, ``D_T`` and the demonstration keep ``env``);
+- ``wrapper``: ``InterventionWrapper`` keyword arguments (``on_takeover``).
 
 Every preset is a function below; its docstring says what it reproduces (the report prints it).
 """
@@ -65,14 +71,16 @@ def _base() -> Settings:
         "demonstrator": None,
         "gate": dict(GATE_DEFAULTS),
         "env": {},
+        "eval_env": {},
+        "wrapper": {},
     }
 
 
 def default(task: str, algorithm: str) -> Settings:
     """The library's defaults: the task's default expert and threshold gate, the algorithm's
-    defaults (random initial weights from the seed, one expert demonstration, warm-started
-    refits of 100 gradient steps, ``keep_best``), the env as registered. The reference point
-    every other preset departs from.
+    defaults (random initial weights from the seed, one expert demonstration, the converged
+    refit, ``keep_best``), the env as registered. The reference point every other preset
+    departs from.
     """
     return _base()
 
@@ -97,12 +105,7 @@ def paper(task: str, algorithm: str) -> Settings:
         settings["algorithm"] = {"initial_parameters": [float(w) for w in BAD_THETA], "n_demo_episodes": 1}
     elif task in DQN_TASKS:
         settings["policy"] = "LinearPolicy"
-        settings["algorithm"] = {
-            "policy_kwargs": {
-                "features_extractor_class": "sb3_eil.experts.features:ExpertFeaturesExtractor",
-                "features_extractor_kwargs": {"expert": task},
-            }
-        }
+        settings["algorithm"] = {"policy_kwargs": _expert_features(task)}
     elif task == COUNTER_EXAMPLE:
         alphas = {"alpha_l": 1, "alpha_e": 1} if algorithm == "eil" else {}
         settings["algorithm"] = {"initial_parameters": list(TRAP), "n_demo_episodes": 0, **alphas}
@@ -112,9 +115,16 @@ def paper(task: str, algorithm: str) -> Settings:
     return settings
 
 
-def human_like(task: str, algorithm: str) -> Settings:
-    """The regime of the paper's Table 2 (a human expert on the real car): the paper preset, but
-    the acting expert is ``HumanLikeExpert`` around the task's default expert (its judgement, the
+def _expert_features(task: str) -> dict[str, Any]:
+    """Policy keywords of a head on the DQN expert's hidden features (section 5.3's learner)."""
+    return {
+        "features_extractor_class": "sb3_eil.experts.features:ExpertFeaturesExtractor",
+        "features_extractor_kwargs": {"expert": task},
+    }
+
+
+def human_like(settings: Settings, task: str, algorithm: str) -> Settings:
+    """The regime of the paper's Table 2 (a human expert on the real car): the acting expert is ``HumanLikeExpert`` around the task's default expert (its judgement, the
     default expert's cost; once in control, full lock toward the path where the walls allow: a
     human's jerky recovery), its
     takeovers come ``HUMAN_DELAY`` steps late (``DelayedGate``, a reaction time) and last at
@@ -125,49 +135,145 @@ def human_like(task: str, algorithm: str) -> Settings:
     """
     if task not in DRIVING_ENVS:
         raise ValueError(f"the human_like preset needs a driving task ({', '.join(DRIVING_ENVS)}), got {task!r}")
-    settings = paper(task, algorithm)
     settings["expert"] = "human_like"
     settings["demonstrator"] = "default"
     settings["gate"].update(delay=HUMAN_DELAY, min_steps=HUMAN_MIN_STEPS)
     return settings
 
 
-#: preset name -> ``(task, algorithm) -> settings``.
-PRESETS: dict[str, Callable[[str, str], Settings]] = {"default": default, "paper": paper, "human_like": human_like}
+def neural(settings: Settings, task: str, algorithm: str) -> Settings:
+    """A non-linear cost. Where the cost is linear in its weights, the expert's labels at the
+    takeover states fix it everywhere; an MLP can fit them there and differ elsewhere, which is
+    where the theory expects implicit feedback to count. On the driving tasks one MLP ([32, 32],
+    no biases) over each action's features ``f(s, a)``, shared by all actions
+    (``ActionFeaturePolicy`` with ``net_arch``), initialised from the seed (the paper's bad
+    weights are a linear cost's); on CarRacing and highway an MLP ([32]) on the DQN expert's
+    hidden features (``MlpPolicy`` with ``ExpertFeaturesExtractor``). The default refit then
+    fits by epochs until the loss stops improving.
+    """
+    algorithm_kwargs = settings["algorithm"]
+    if task in DRIVING_ENVS:
+        settings["policy"] = "ActionFeaturePolicy"
+        algorithm_kwargs.pop("initial_parameters", None)
+        algorithm_kwargs["policy_kwargs"] = {**algorithm_kwargs.get("policy_kwargs", {}), "net_arch": [32, 32]}
+    elif task in DQN_TASKS:
+        settings["policy"] = "MlpPolicy"
+        algorithm_kwargs["policy_kwargs"] = {**_expert_features(task), "net_arch": [32]}
+    else:
+        raise ValueError(f"the neural condition has no network for {task!r}: a driving task or {', '.join(DQN_TASKS)}")
+    return settings
+
+
+def estop(settings: Settings, task: str, algorithm: str) -> Settings:
+    """The expert only stops (Corollary 1; the e-stop of intervention learning on real robots):
+    a takeover ends the episode at once, with no corrective action (``InterventionWrapper``'s
+    ``on_takeover="stop"``). A stop is one expert sample, the one bit the expert gave; the step
+    it rejected is the episode's last learner step, and the last ``alpha_l`` of them are BAD. The demonstration stays: it
+    is the only expert action any learner sees, so HG-DAgger, which keeps expert actions only,
+    learns from it alone. EIL and HG-DAgger only: DAgger's and BC's labels are expert actions,
+    which a stop does not give.
+    """
+    if algorithm not in ("eil", "hg_dagger"):
+        raise ValueError(f"the estop condition gives no expert action to label with: {algorithm!r} needs one")
+    settings["wrapper"]["on_takeover"] = "stop"
+    return settings
+
+
+def no_demo(settings: Settings, task: str, algorithm: str) -> Settings:
+    """The expert only corrects: random initial weights from the seed and no demonstration
+    (``initial_parameters`` removed, ``n_demo_episodes=0``). What each learner takes from
+    interventions alone, and, against the same runs with the demonstration, what it costs. (From
+    the paper's very bad weights the gate fires at the first step and the expert drives the
+    whole episode: a demonstration in all but name.)
+    """
+    settings["algorithm"].pop("initial_parameters", None)
+    settings["algorithm"]["n_demo_episodes"] = 0
+    return settings
+
+
+#: ``unseen``: the evaluation env's start offsets (m, rad) and, where a task has obstacles, their shift (m)
+UNSEEN_START = {"sb3_eil/RightTurn-v0": (0.45, 0.3), "sb3_eil/HallwayHard-v0": (0.8, 0.3)}
+UNSEEN_OBSTACLE_SHIFT = (2.0, 0.3)
+
+
+def unseen(settings: Settings, task: str, algorithm: str) -> Settings:
+    """Generalisation: the learner is scored alone on states its training never drew from. The
+    evaluation env starts up to 0.45 m (RightTurn; HallwayHard 0.8 m) sideways and 0.3 rad in
+    heading off the path (training: 0.2 m and 0.1 rad), and on HallwayHard its obstacle moves each
+    episode by up to 2 m along the corridor and 0.3 m across (``obstacle_shift``). Training, the
+    demonstration and ``D_T`` stay the paper preset's (``eval_env``). Driving tasks with a
+    start distribution here: RightTurn and HallwayHard.
+    """
+    if task not in UNSEEN_START:
+        raise ValueError(f"the unseen condition has a wider start for {', '.join(UNSEEN_START)}, not {task!r}")
+    lateral, heading = UNSEEN_START[task]
+    config: dict[str, Any] = {"start_lateral_noise": lateral, "start_heading_noise": heading}
+    if task == "sb3_eil/HallwayHard-v0":
+        config["obstacle_shift"] = list(UNSEEN_OBSTACLE_SHIFT)
+    settings["eval_env"] = merged(settings["eval_env"], {"config": config})
+    return settings
+
+
+#: the presets a run starts from: ``(task, algorithm) -> settings``
+BASES: dict[str, Callable[[str, str], Settings]] = {"default": default, "paper": paper}
+#: the conditions that change a base's settings: ``(settings, task, algorithm) -> settings``
+CONDITIONS: dict[str, Callable[[Settings, str, str], Settings]] = {
+    "human_like": human_like,
+    "neural": neural,
+    "estop": estop,
+    "no_demo": no_demo,
+    "unseen": unseen,
+}
+#: every single name a preset is made of
+PRESETS: tuple[str, ...] = (*BASES, *CONDITIONS)
+
+
+def parts(preset: str) -> list[str]:
+    """The base and conditions of ``preset`` (``"neural+no_demo"`` -> paper, neural, no_demo)."""
+    names = preset.split("+") if isinstance(preset, str) else [preset]
+    unknown = [name for name in names if name not in PRESETS]
+    if unknown or any(name in BASES for name in names[1:]) or len(set(names)) < len(names):
+        raise ValueError(
+            f"unknown preset {preset!r}: a base ({', '.join(BASES)}) or a condition ({', '.join(CONDITIONS)}), "
+            "then conditions joined by '+', each once (e.g. 'neural+no_demo')"
+        )
+    return names if names[0] in BASES else ["paper", *names]
 
 
 def describe(name: str) -> str:
-    """The documentation of preset ``name`` (its docstring, one paragraph)."""
-    return " ".join((inspect.getdoc(PRESETS[name]) or "").split())
+    """The documentation of a base or condition ``name`` (its docstring, one paragraph)."""
+    function = BASES.get(name) or CONDITIONS[name]
+    return " ".join((inspect.getdoc(function) or "").split())
 
 
 def resolve(task: str, algorithm: str, preset: str, overrides: tuple[tuple[str, Any], ...] = ()) -> Settings:
     """The settings of a run: the preset's for ``(task, algorithm)``, then the overrides.
 
-    An override's key is a section (``policy``, ``expert``, ``demonstrator``), a ``gate.`` or
-    ``env.`` key, or else an algorithm keyword argument; a dict value is merged into a dict
-    setting (``policy_kwargs={"features_extractor_kwargs": {"columns": [0, 1, 2, 3]}}`` keeps the
-    preset's other policy keywords). Initial weights over the driving tasks' 5 features are
+    An override's key is a section (``policy``, ``expert``, ``demonstrator``), a ``gate.``,
+    ``env.``, ``eval_env.`` or ``wrapper.`` key, or else an algorithm keyword argument; a dict
+    value is merged into a dict setting (``policy_kwargs={"features_extractor_kwargs":
+    {"columns": [0, 1, 2, 3]}}`` keeps the preset's other policy keywords). Initial weights over the driving tasks' 5 features are
     restricted to the feature columns the learner sees.
 
     :param task: the env id
     :param algorithm: a key of :data:`~sb3_eil.algorithms.ALGOS`
-    :param preset: a key of :data:`PRESETS`
+    :param preset: a base or condition of :data:`PRESETS`, or several joined by ``+`` (:func:`parts`)
     :param overrides: ``(key, value)`` pairs
     """
-    if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}: one of {', '.join(PRESETS)}")
-    settings = PRESETS[preset](task, algorithm)
+    base, *conditions = parts(preset)
+    settings = BASES[base](task, algorithm)
+    for condition in conditions:
+        settings = CONDITIONS[condition](settings, task, algorithm)
     for key, value in overrides:
         section, _, name = key.partition(".")
-        if name and section in ("gate", "env"):
+        if name and section in ("gate", "env", "eval_env", "wrapper"):
             if section == "gate" and name not in GATE_DEFAULTS:
                 raise ValueError(f"unknown gate setting {name!r}: one of {', '.join(GATE_DEFAULTS)}")
-            settings[section][name] = _merged(settings[section].get(name), value)
+            settings[section][name] = merged(settings[section].get(name), value)
         elif key in ("policy", "expert", "demonstrator"):
             settings[key] = value
         else:
-            settings["algorithm"][key] = _merged(settings["algorithm"].get(key), value)
+            settings["algorithm"][key] = merged(settings["algorithm"].get(key), value)
     algorithm_kwargs = settings["algorithm"]
     columns = algorithm_kwargs.get("policy_kwargs", {}).get("features_extractor_kwargs", {}).get("columns")
     initial = algorithm_kwargs.get("initial_parameters")
@@ -176,12 +282,13 @@ def resolve(task: str, algorithm: str, preset: str, overrides: tuple[tuple[str, 
     return settings
 
 
-def _merged(old: Any, new: Any) -> Any:
+def merged(old: Any, new: Any) -> Any:
+    """``new`` over ``old``: dicts merged key by key (recursively), anything else replaced (a copy)."""
     if isinstance(old, dict) and isinstance(new, dict):
-        merged = copy.deepcopy(old)
+        result = copy.deepcopy(old)
         for key, value in new.items():
-            merged[key] = _merged(merged.get(key), value)
-        return merged
+            result[key] = merged(result.get(key), value)
+        return result
     return copy.deepcopy(new)
 
 

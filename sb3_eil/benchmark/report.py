@@ -15,6 +15,7 @@ such a seed is "n.r." too; the count of seeds that got there follows in parenthe
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -30,7 +31,7 @@ from matplotlib.figure import Figure
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.benchmark import experiments as ex
 from sb3_eil.benchmark.execution import load_results, unique, write_csv
-from sb3_eil.benchmark.presets import PRESETS, describe
+from sb3_eil.benchmark.presets import PRESETS, describe, parts
 from sb3_eil.benchmark.runs import RunSpec
 
 Result = dict[str, Any]
@@ -152,6 +153,15 @@ def name_of(algorithm: str) -> str:
     return ALGOS[algorithm].__name__
 
 
+def learner(spec: RunSpec) -> str:
+    """The learner a run's curves and rows are shown as: the class name, and its overrides where
+    it has any (named by :data:`~sb3_eil.benchmark.experiments.VARIANTS`): ``EIL (lam=0)``."""
+    if not spec.overrides:
+        return name_of(spec.algorithm)
+    given = " ".join(f"{k}={v}" for k, v in spec.overrides)
+    return f"{name_of(spec.algorithm)} ({ex.VARIANTS.get(given, given)})"
+
+
 def short(task: str) -> str:
     return task.split("/")[-1].removesuffix("-v0")
 
@@ -194,9 +204,9 @@ def curves_png(
     axes = figure.subplots(len(panels), 2, squeeze=False)
     for row, (title, by_algorithm) in zip(axes, panels, strict=True):
         for ax, x in zip(row, ("expert_samples", "total_samples"), strict=True):
-            for algorithm, results in by_algorithm.items():
+            for name, results in by_algorithm.items():
                 xs, ys, lows, highs = median_curve(results, x, y)
-                (line,) = ax.plot(xs, ys, marker=".", label=name_of(algorithm))
+                (line,) = ax.plot(xs, ys, marker=".", label=name)
                 ax.fill_between(xs, lows, highs, color=line.get_color(), alpha=0.15)
             ax.set_xlabel(x.replace("_", " "))
             ax.set_ylabel(y_label or y.replace("_", " "))
@@ -231,25 +241,24 @@ class Context:
     targets: dict[str, float]
 
 
-def by_task_and_algorithm(found: Found) -> dict[str, dict[str, list[Result]]]:
-    """The results by task, then by algorithm (both in first-seen order)."""
-    tasks = dict.fromkeys(spec.task for spec, _ in found)
-    return {
-        task: {a: rs for (a,), rs in groups([(s, r) for s, r in found if s.task == task], "algorithm").items()}
-        for task in tasks
-    }
+def by_task_and_learner(found: Found) -> dict[str, dict[str, list[Result]]]:
+    """The results by task, then by :func:`learner` (both in first-seen order)."""
+    grouped: dict[str, dict[str, list[Result]]] = defaultdict(lambda: defaultdict(list))
+    for spec, result in found:
+        grouped[spec.task][learner(spec)].append(result)
+    return {task: dict(by_learner) for task, by_learner in grouped.items()}
 
 
 def section_curves(found: Found, context: Context) -> list[str]:
     """Fig. 5's analysis of any algorithms x tasks grid: the curves, the headline and the areas."""
     lines = []
-    by_task = by_task_and_algorithm(found)
+    by_task = by_task_and_learner(found)
     panels = [(short(task), by_algorithm) for task, by_algorithm in by_task.items()]
     lines += [curves_png(panels, context.out / f"{context.stem}.png"), ""]
     for task, by_algorithm in by_task.items():
         lines.append(f"**{short(task)}**")
         lines.append("")
-        hg = by_algorithm.get("hg_dagger")
+        hg = by_algorithm.get(name_of("hg_dagger"))
         if hg:
             target = summarize([final(r, "suboptimality") for r in hg]).median
             lines.append(
@@ -259,25 +268,25 @@ def section_curves(found: Found, context: Context) -> list[str]:
             lines.append("")
             rows = []
             medians = {}
-            for algorithm, results in by_algorithm.items():
+            for name, results in by_algorithm.items():
                 expert = summarize([first_reach(r, target, "expert_samples") for r in results], censored=True)
                 total = summarize([first_reach(r, target, "total_samples") for r in results], censored=True)
-                medians[algorithm] = expert.median
-                rows.append([name_of(algorithm), expert.format(4, count=True), total.format(4, count=True)])
+                medians[name] = expert.median
+                rows.append([name, expert.format(4, count=True), total.format(4, count=True)])
             lines += table(["algorithm", "expert samples to the target", "total samples to the target"], rows)
-            eil = medians.get("eil")
+            eil = medians.get(name_of("eil"))
             ratios = [
-                f"EIL / {name_of(a)}: {eil / m:.2f}"
-                for a, m in medians.items()
-                if a != "eil" and eil is not None and m and math.isfinite(m) and math.isfinite(eil)
+                f"EIL / {name}: {eil / m:.2f}"
+                for name, m in medians.items()
+                if name != name_of("eil") and eil is not None and m and math.isfinite(m) and math.isfinite(eil)
             ]
             if ratios:
                 lines += ["Ratios of the medians (expert samples to the target): " + "; ".join(ratios) + ".", ""]
         for x in ("expert_samples", "total_samples"):
             x_max = min(float(r["final"][x]) for rs in by_algorithm.values() for r in rs)
             rows = [
-                [name_of(a), summarize([normalised_area(r, x, x_max) for r in rs]).format(4)]
-                for a, rs in by_algorithm.items()
+                [name, summarize([normalised_area(r, x, x_max) for r in rs]).format(4)]
+                for name, rs in by_algorithm.items()
             ]
             lines.append(
                 f"Area under the suboptimality curve against {x.replace('_', ' ')}, over the first {x_max:.0f} "
@@ -287,14 +296,14 @@ def section_curves(found: Found, context: Context) -> list[str]:
             lines += table(["algorithm", "normalised area"], rows)
         rows = [
             [
-                name_of(a),
+                name,
                 summarize([final(r, "suboptimality") for r in rs]).format(4),
                 summarize([final(r, "expert_samples") for r in rs]).format(4),
                 summarize([final(r, "total_samples") for r in rs]).format(4),
                 summarize([final(r, "collisions") for r in rs]).format(3),
                 summarize([final(r, "successes") for r in rs]).format(3),
             ]
-            for a, rs in by_algorithm.items()
+            for name, rs in by_algorithm.items()
         ]
         episodes = found[0][0].eval_episodes
         lines.append(f"The returned policy (the best iterate on D_T), alone on {episodes} fixed seeds:")
@@ -306,24 +315,8 @@ def section_curves(found: Found, context: Context) -> list[str]:
 
 
 def section_table2(found: Found, context: Context) -> list[str]:
-    """Table 2's analysis: samples to a zero-collision policy, jerkiness and proximity at the end."""
-    rows = []
-    for (algorithm,), results in groups(found, "algorithm").items():
-        rows.append(
-            [
-                name_of(algorithm),
-                summarize([first_zero_collisions(r, "expert_samples") for r in results], censored=True).format(
-                    4, count=True
-                ),
-                summarize([first_zero_collisions(r, "total_samples") for r in results], censored=True).format(
-                    4, count=True
-                ),
-                summarize([final(r, "jerkiness") for r in results]).format(3),
-                summarize([final(r, "proximity") for r in results]).format(3),
-                summarize([final(r, "collisions") for r in results]).format(3),
-                summarize([final(r, "suboptimality") for r in results]).format(3),
-            ]
-        )
+    """Table 2's analysis, per task: samples to a zero-collision policy, jerkiness and proximity
+    at the end, final collisions and suboptimality."""
     spec = found[0][0]
     lines = [
         f"Samples until an iterate's learner alone has no collision on {spec.eval_episodes} fixed seeds (scored "
@@ -332,18 +325,40 @@ def section_table2(found: Found, context: Context) -> list[str]:
         "nearest obstacle, m), means over its episodes.",
         "",
     ]
-    return lines + table(
-        [
-            "algorithm",
-            "expert samples to 0 collisions",
-            "total samples to 0 collisions",
-            "jerkiness",
-            "obstacle proximity (m)",
-            "final collisions",
-            "final suboptimality",
-        ],
-        rows,
-    )
+    for task, by_learner in by_task_and_learner(found).items():
+        rows = [
+            [
+                name,
+                summarize([first_zero_collisions(r, "expert_samples") for r in rs], censored=True).format(
+                    4, count=True
+                ),
+                summarize([first_zero_collisions(r, "total_samples") for r in rs], censored=True).format(4, count=True),
+                summarize([final(r, "jerkiness") for r in rs]).format(3),
+                summarize([final(r, "proximity") for r in rs]).format(3),
+                summarize([final(r, "collisions") for r in rs]).format(3),
+                summarize([final(r, "suboptimality") for r in rs]).format(3),
+            ]
+            for name, rs in by_learner.items()
+        ]
+        header = ["algorithm", "expert samples to 0 collisions", "total samples to 0 collisions", "jerkiness"]
+        header += ["obstacle proximity (m)", "final collisions", "final suboptimality"]
+        lines += [f"**{short(task)}**", "", *table(header, rows)]
+    return lines
+
+
+def section_conditions(found: Found, context: Context) -> list[str]:
+    """Per preset of the runs: what it models (its conditions' documentation), then Fig. 5's and
+    Table 2's analyses of its runs (curves, samples to the target and to zero collisions, final
+    collisions)."""
+    lines: list[str] = []
+    for (preset,), _ in groups(found, "preset").items():
+        runs = [(spec, result) for spec, result in found if spec.preset == preset]
+        stem = f"{context.stem}_{preset.replace('+', '_')}"
+        lines += [f"### Preset `{preset}`", ""]
+        lines += [f"- **{name}**: {describe(name)}" for name in parts(preset)[1:]] + [""]
+        lines += section_curves(runs, dataclasses.replace(context, stem=stem))
+        lines += section_table2(runs, context)
+    return lines
 
 
 #: Fig. 6's figures of the returned policy, one panel each.
@@ -404,7 +419,7 @@ def section_fig6(found: Found, context: Context) -> list[str]:
 def section_fig8(found: Found, context: Context) -> list[str]:
     """Fig. 8's analysis: the curves on CarRacing and highway, and the learner's return."""
     lines = section_curves(found, context)
-    panels = [(short(task), by_algorithm) for task, by_algorithm in by_task_and_algorithm(found).items()]
+    panels = [(short(task), by_algorithm) for task, by_algorithm in by_task_and_learner(found).items()]
     every = found[0][0].eval_every
     lines += [
         f"The learner alone, its mean return on the evaluation episodes of every {every}th iterate:",
@@ -538,8 +553,19 @@ def section_appendix_b(found: Found, context: Context) -> list[str]:
 
 
 def section_quick(found: Found, context: Context) -> list[str]:
-    """The quick grid: Fig. 5's and Table 2's analyses of its runs."""
-    return section_curves(found, context) + section_table2(found, context)
+    """The quick grid: per preset, Fig. 5's and Table 2's analyses of its runs."""
+    return section_conditions(found, context)
+
+
+def section_regularisation(found: Found, context: Context) -> list[str]:
+    """The L2 penalty under the converged refit: per weight, task and algorithm, the final
+    suboptimality, the expert samples to the target and the final collisions."""
+    return [
+        "The L2 weight against the paper preset's `l2=0` (target: HG-DAgger's median final suboptimality "
+        "in the paper preset, where there is one):",
+        "",
+        *section_grid_table(labelled(ex.regularisation_runs(context.seeds), context.results), context.targets),
+    ]
 
 
 def section_ablations(found: Found, context: Context) -> list[str]:
@@ -576,6 +602,11 @@ SECTIONS: dict[str, tuple[str, Callable[[Found, Context], list[str]]]] = {
     "appendix_b": ("Appendix B: the counter-example", section_appendix_b),
     "ablations": ("Why EIL and HG-DAgger tie: ablations", section_ablations),
     "beyond": ("Beyond the paper", section_beyond),
+    "neural": ("Conditions: a non-linear cost", section_conditions),
+    "estop": ("Conditions: the expert only stops", section_conditions),
+    "no_demo": ("Conditions: the expert only corrects", section_conditions),
+    "unseen": ("Conditions: unseen starts and obstacles", section_conditions),
+    "regularisation": ("The L2 penalty under the converged refit", section_regularisation),
     "quick": ("Quick: the tiny grid", section_quick),
 }
 
@@ -609,7 +640,7 @@ def header(manifest: dict[str, Any], results: dict[str, Result]) -> list[str]:
         lines += ["Versions: " + ", ".join(f"{k} {v}" for k, v in versions.items()) + ".", ""]
     core = sum(r["wall_time"] for r in results.values())
     lines += [f"{len(results)} runs in the results folder, {core / 60:.1f} core-minutes in all.", ""]
-    lines += ["## Presets", ""]
+    lines += ["## Presets", "", "Bases and the conditions that compose with them (`neural+no_demo`):", ""]
     lines += [f"- **{name}**: {describe(name)}" for name in PRESETS]
     return [*lines, ""]
 

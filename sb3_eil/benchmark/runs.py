@@ -30,7 +30,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 import sb3_eil
 from sb3_eil.algorithms import ALGOS
-from sb3_eil.benchmark.presets import PRESETS, Settings, b_e_scale, resolve, threshold_for
+from sb3_eil.benchmark.presets import Settings, b_e_scale, merged, parts, resolve, threshold_for
 from sb3_eil.common.base import InterventionAlgorithm
 from sb3_eil.common.evaluation import Episode, model_policy, run_episodes
 from sb3_eil.common.seeds import EVALUATION_SEED
@@ -77,7 +77,8 @@ class RunSpec:
 
     :param algorithm: a key of :data:`~sb3_eil.algorithms.ALGOS`
     :param task: the env id
-    :param preset: a key of :data:`~sb3_eil.benchmark.presets.PRESETS`
+    :param preset: a preset of :mod:`~sb3_eil.benchmark.presets`: a base or condition, or several
+        joined by ``+`` (``"neural+no_demo"``)
     :param seed: the model's seed (its training envs get ``seed + i``)
     :param n_iterations: iterations after the demonstration (``None`` with ``total_timesteps``)
     :param overrides: ``(key, value)`` pairs on top of the preset (see
@@ -102,8 +103,7 @@ class RunSpec:
     def __post_init__(self) -> None:
         if self.algorithm not in ALGOS:
             raise ValueError(f"unknown algorithm {self.algorithm!r}: one of {', '.join(ALGOS)}")
-        if self.preset not in PRESETS:
-            raise ValueError(f"unknown preset {self.preset!r}: one of {', '.join(PRESETS)}")
+        parts(self.preset)  # a known base and conditions
         if (self.n_iterations is None) == (self.total_timesteps is None):
             raise ValueError("give a run exactly one budget: n_iterations or total_timesteps")
         if self.eval_every < 0 or self.eval_episodes < 1:
@@ -196,11 +196,15 @@ def build_gate(task: str, expert: Expert, gate: Mapping[str, Any], seed: int) ->
     return built
 
 
-def build_env(spec: RunSpec, settings: Settings) -> InterventionWrapper:
-    """The task wrapped with its acting expert and gate (monitor mode, the wrapper's default)."""
+def build_env(spec: RunSpec, settings: Settings, evaluation: bool = False) -> InterventionWrapper:
+    """The task wrapped with its acting expert and gate (monitor mode, the wrapper's default); for
+    ``evaluation``, the env the learner is scored alone on (``eval_env`` merged into ``env``)."""
     expert = acting_expert(spec.task, settings["expert"])
     gate = build_gate(spec.task, expert, settings["gate"], spec.seed)
-    return InterventionWrapper(make_env(spec.task, **settings["env"]), expert, gate, expert_obs=expert_view(spec.task))
+    env_kwargs = merged(settings["env"], settings["eval_env"]) if evaluation else settings["env"]
+    return InterventionWrapper(
+        make_env(spec.task, **env_kwargs), expert, gate, expert_obs=expert_view(spec.task), **settings["wrapper"]
+    )
 
 
 def build_model(spec: RunSpec, settings: Settings, env: gym.Env) -> InterventionAlgorithm:
@@ -391,7 +395,7 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     """
     started = time.perf_counter()
     settings = spec.settings()
-    env, eval_env = build_env(spec, settings), build_env(spec, settings)
+    env, eval_env = build_env(spec, settings), build_env(spec, settings, evaluation=True)
     try:
         model = build_model(spec, settings, env)
         recorder = IterationRecorder(lambda: evaluate_learner(model, eval_env, spec.eval_episodes), spec.eval_every)

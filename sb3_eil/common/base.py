@@ -401,7 +401,8 @@ class InterventionAlgorithm(SB3Base):
             truncated = info.get("TimeLimit.truncated", False)
             # an env that cannot tell a failure from a time limit (from_info) says False
             env_says = self._training_env.get_attr("label_failures", [i])[0]
-            failed = (
+            # an e-stop (on_takeover="stop") is a takeover: the steps before it are BAD, whatever label_failures says
+            failed = info.get("stopped", False) or (
                 self.label_failures and env_says is not False and not truncated and not info.get("is_success", False)
             )
             closed = replay_buffer.close_episode(i, failed, self._row_iteration)

@@ -130,19 +130,11 @@ class PrimitiveDrivingEnv(gym.Env):
             wheelbase=cfg["wheelbase"],
             dt=cfg["dt"],
         )
-        self.map = DrivingMap(
-            cfg,
-            resolution=cfg["resolution"],
-            path_extension=cfg["horizon"] * cfg["speed"] * cfg["dt"] + 0.5,
-        )
-        clearance = self.map.clearance.ravel() - cfg["car_radius"]
-        self._clearance = self.map.clearance.ravel()
-        self._path_distance = self.map.path_distance.ravel()
-        fields = np.zeros((clearance.size, len(FEATURE_NAMES)), dtype=np.float32)
-        fields[:, 0] = clearance < 0
-        fields[:, 2] = np.clip(1.0 - clearance / cfg["proximity_range"], 0.0, 1.0)
-        fields[:, 3] = np.minimum(self._path_distance / cfg["path_range"], 1.0)
-        self._fields = fields
+        shift = np.asarray(cfg["obstacle_shift"], dtype=np.float64)
+        if shift.shape != (2,) or not np.all(np.isfinite(shift)) or np.any(shift < 0):
+            raise ValueError(f"config['obstacle_shift']={cfg['obstacle_shift']!r}: give [dx, dy] >= 0 in metres")
+        self._obstacle_shift = shift
+        self._build_map(cfg["obstacles"])
         self._constant = np.zeros((self.library.n_primitives, len(FEATURE_NAMES)), dtype=np.float32)
         self._constant[:, 1] = np.minimum(self.library.curvature(), 1.0)
         self._constant[:, 4] = 1.0
@@ -168,6 +160,24 @@ class PrimitiveDrivingEnv(gym.Env):
         self._clock: Any = None
         self._background: Any = None
 
+    def _build_map(self, obstacles: Any) -> None:
+        """Rasterise the map with ``obstacles`` and read the features' distance fields off it."""
+        cfg = self.config
+        self.map = DrivingMap(
+            {**cfg, "obstacles": obstacles},
+            resolution=cfg["resolution"],
+            path_extension=cfg["horizon"] * cfg["speed"] * cfg["dt"] + 0.5,
+        )
+        clearance = self.map.clearance.ravel() - cfg["car_radius"]
+        self._clearance = self.map.clearance.ravel()
+        self._path_distance = self.map.path_distance.ravel()
+        fields = np.zeros((clearance.size, len(FEATURE_NAMES)), dtype=np.float32)
+        fields[:, 0] = clearance < 0
+        fields[:, 2] = np.clip(1.0 - clearance / cfg["proximity_range"], 0.0, 1.0)
+        fields[:, 3] = np.minimum(self._path_distance / cfg["path_range"], 1.0)
+        self._fields = fields
+        self._background = None  # drawn again from the new map
+
     @classmethod
     def default_config(cls) -> dict[str, Any]:
         """The configuration keys and their defaults (scenario subclasses set the geometry).
@@ -181,6 +191,9 @@ class PrimitiveDrivingEnv(gym.Env):
         - ``proximity_range``: clearance (m) at which the proximity feature reaches 0, 1.0
         - ``path_range``: path distance (m) at which the path feature saturates at 1, 1.0
         - ``start_lateral_noise`` (0.2 m), ``start_heading_noise`` (0.1 rad): uniform start offsets
+        - ``obstacle_shift``: ``[dx, dy]`` (m), each episode's obstacles moved by a uniform draw in
+          ``[-dx, dx] x [-dy, dy]`` from the reset's random stream (one draw moves them all); ``[0, 0]``
+          (the default) keeps the scenario's layout
         - ``collision_penalty``: subtracted from the reward on a collision, 1.0
         - ``resolution``: cell size of the distance fields, 0.05 m
         - ``free``, ``obstacles``, ``path``, ``closed_path``: the geometry
@@ -201,6 +214,7 @@ class PrimitiveDrivingEnv(gym.Env):
             "path_range": 1.0,
             "start_lateral_noise": 0.2,
             "start_heading_noise": 0.1,
+            "obstacle_shift": [0.0, 0.0],
             "collision_penalty": 1.0,
             "resolution": 0.05,
             **HALLWAY,
@@ -239,6 +253,11 @@ class PrimitiveDrivingEnv(gym.Env):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         cfg = self.config
+        if np.any(self._obstacle_shift > 0) and len(cfg["obstacles"]):
+            offset = self.np_random.uniform(-self._obstacle_shift, self._obstacle_shift)
+            self._build_map(
+                (np.asarray(cfg["obstacles"], dtype=np.float64).reshape(-1, 4) + np.tile(offset, 2)).tolist()
+            )
         start, nxt = self.map.waypoints[0], self.map.waypoints[1]
         heading = math.atan2(nxt[1] - start[1], nxt[0] - start[0])
         lateral = self.np_random.uniform(-cfg["start_lateral_noise"], cfg["start_lateral_noise"])

@@ -25,6 +25,8 @@ from sb3_eil.wrappers.checks import (
 from sb3_eil.wrappers.gates import Gate, ThresholdGate
 
 MODES = ("gated", "label", "expert", "monitor")
+#: what a takeover does: the expert corrects (drives), or stops the episode (an e-stop)
+ON_TAKEOVER = ("correct", "stop")
 #: what a continuous expert's env offers (the motion-primitive driving envs do), besides ``info["pose"]``
 CONTINUOUS_ENV = ("override_steering", "nearest_primitive", "hold_distances", "primitive_paths")
 
@@ -85,6 +87,9 @@ class InterventionWrapper(gym.Wrapper):
     :param beta: label mode's probability of executing the expert's action
     :param project_every: a continuous expert's longest segment (steps) before it is projected;
         default (and at most) the primitives' horizon
+    :param on_takeover: what a takeover in gated mode does: ``"correct"`` (the expert drives, the
+        default) or ``"stop"`` (an e-stop: the episode ends at once, the learner's rejected action
+        unexecuted, with no corrective action; see :meth:`step`)
     """
 
     #: whether an episode that terminates without success may be labelled a failure (the
@@ -101,8 +106,14 @@ class InterventionWrapper(gym.Wrapper):
         expert_obs: Callable[[gym.Env], Any] | None = None,
         beta: float = 0.0,
         project_every: int | None = None,
+        on_takeover: str = "correct",
     ) -> None:
         super().__init__(env)
+        if on_takeover not in ON_TAKEOVER:
+            raise ValueError(f"on_takeover={on_takeover!r} is unknown: use one of {', '.join(map(repr, ON_TAKEOVER))}")
+        if on_takeover == "stop" and isinstance(expert, ContinuousExpert):
+            raise ValueError("on_takeover='stop' gives no corrective control: a continuous expert has nothing to do")
+        self.on_takeover = on_takeover
         check_discrete(env.action_space, "InterventionWrapper")
         if not isinstance(expert, Expert):
             raise TypeError(
@@ -236,6 +247,8 @@ class InterventionWrapper(gym.Wrapper):
         was_in_control = self._in_control
         if self._mode in ("gated", "monitor") and self.gate is not None:
             self._in_control = check_gate(self.gate(was_in_control, cost), step, self.gate)
+        if self._in_control and self._mode == "gated" and self.on_takeover == "stop":
+            return self._stop(learner_action, expert_action, cost, mask)
         intervened = {
             "gated": self._in_control,
             "monitor": False,
@@ -277,6 +290,32 @@ class InterventionWrapper(gym.Wrapper):
             relabel=relabel,
         )
         return obs, reward, terminated, truncated, info
+
+    def _stop(
+        self, learner_action: Any, expert_action: Any, cost: float | None, mask: np.ndarray | None
+    ) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        """An e-stop: nothing is executed and the episode ends (terminated, not a success), with
+        ``info["stopped"]``. The step is the learner's (its proposal, the one the expert
+        rejected; ``intervened`` is false: no expert action ran), and it counts as one expert
+        sample, the one bit of feedback the expert gave. The algorithms label the episode as
+        ending in a failure: its last ``alpha_l`` learner steps, this one included, are BAD."""
+        self._in_control = False
+        info: dict[str, Any] = {"stopped": True, "is_success": False}
+        self._record(
+            info,
+            intervened=False,
+            expert_sample=True,
+            takeover=True,
+            would=True,
+            would_takeover=False,
+            learner_action=learner_action,
+            expert_action=expert_action,
+            executed=learner_action,
+            teleop_action=learner_action,
+            cost=cost,
+            mask=mask,
+        )
+        return self._obs, 0.0, True, False, info
 
     def _record(
         self,
