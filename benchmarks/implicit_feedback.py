@@ -9,11 +9,13 @@ of the expert's own cost ``Q_E = theta_E . f(s, a)``: how separable the labels a
 function class at all, and the share of BAD rows whose action the expert's own cost rates good
 enough (``Q_E <= B_E``, the gate's threshold): a threshold expert lets a step pass only when it
 is, so every BAD step before a takeover is one. It also prints
-how often the two final policies choose the same primitive on EIL's visited states, and the
+how often the two final policies choose the same primitive on EIL's visited states, the
 direction of each one's feature weights (bias excluded; the greedy action ignores the bias)
-against the expert's ``theta_E``.
+against the expert's ``theta_E`` (linear costs only), and the takeovers each had after the
+demonstration: a learner that is never taken over gets no BAD row to learn from. ``--preset``
+runs another preset (``neural``); AUCs are "-" where EIL has no BAD row.
 
-    python benchmarks/implicit_feedback.py --seeds 5
+    python benchmarks/implicit_feedback.py --seeds 5 [--preset paper]
 """
 
 from __future__ import annotations
@@ -32,8 +34,8 @@ from sb3_eil.envs.driving import default_expert
 TASKS = ("sb3_eil/RightTurn-v0", "sb3_eil/HallwayHard-v0")
 
 
-def train(algorithm: str, task: str, seed: int, iterations: int) -> InterventionAlgorithm:
-    spec = RunSpec(algorithm, task, "paper", seed, iterations)
+def train(algorithm: str, task: str, seed: int, iterations: int, preset: str) -> InterventionAlgorithm:
+    spec = RunSpec(algorithm, task, preset, seed, iterations)
     settings = spec.settings()
     model = build_model(spec, settings, build_env(spec, settings))
     model.learn(n_iterations=iterations)
@@ -53,46 +55,55 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--iterations", type=int, default=24)
+    parser.add_argument("--preset", default="paper")
     args = parser.parse_args()
     th.set_num_threads(1)
     theta = np.asarray(default_expert().theta, dtype=np.float64)
     theta_e = direction(theta[:-1])
     print(
         "task seed | EIL rows GOOD BAD | AUC(BAD > GOOD): EIL HG-DAgger expert | BAD rows Q_E <= B_E | same action | "
-        "cos(theta, theta_E): EIL HG"
+        "cos(theta, theta_E): EIL HG | takeovers after the demonstration: EIL HG"
     )
     summary: dict[str, list[tuple[float, ...]]] = {task: [] for task in TASKS}
     for task in TASKS:
         for seed in range(args.seeds):
-            eil = train("eil", task, seed, args.iterations)
-            hg = train("hg_dagger", task, seed, args.iterations)
+            eil = train("eil", task, seed, args.iterations, args.preset)
+            hg = train("hg_dagger", task, seed, args.iterations, args.preset)
             buffer = eil.replay_buffer
             obs, labels, actions = buffer.array("observations"), buffer.array("labels"), buffer.array("actions")
             learner = (labels & INTERVENTION) == 0
             good, bad = learner & ((labels & GOOD) > 0), learner & ((labels & BAD) > 0)
+            pairs = bad.sum() * good.sum()
             row = []
             for model in (eil, hg):
                 q = costs(model, obs)[np.arange(len(actions)), actions]
-                row.append(mannwhitneyu(q[bad], q[good]).statistic / (bad.sum() * good.sum()))
+                row.append(mannwhitneyu(q[bad], q[good]).statistic / pairs if pairs else np.nan)
             q_e = obs[np.arange(len(actions)), actions] @ theta
-            row.append(mannwhitneyu(q_e[bad], q_e[good]).statistic / (bad.sum() * good.sum()))
-            row.append(float(np.mean(q_e[bad] <= eil.get_env().get_attr("gate")[0].threshold)))
+            row.append(mannwhitneyu(q_e[bad], q_e[good]).statistic / pairs if pairs else np.nan)
+            threshold = eil.get_env().get_attr("gate")[0].threshold
+            row.append(float(np.mean(q_e[bad] <= threshold)) if bad.any() else np.nan)
             same = float(np.mean(costs(eil, obs).argmin(1) == costs(hg, obs).argmin(1)))
             cos = [
                 float(direction(next(m.policy.q_net.parameters()).detach().numpy().ravel()[:-1]) @ theta_e)
+                if m.policy.linear_head
+                else np.nan
                 for m in (eil, hg)
             ]
-            summary[task].append((*row, same, *cos))
+            takeovers = [sum(h["takeovers"] for h in m.history if not h["demonstration"]) for m in (eil, hg)]
+            summary[task].append((*row, same, *cos, *takeovers))
+            shown = " ".join("-" if np.isnan(v) else f"{v:.3f}" for v in row[:3])
             print(
-                f"{task.split('/')[-1]} {seed} | {good.sum()} {bad.sum()} | {row[0]:.3f} {row[1]:.3f} {row[2]:.3f} | {row[3]:.3f} | "
-                f"{same:.3f} | {cos[0]:.3f} {cos[1]:.3f}",
+                f"{task.split('/')[-1]} {seed} | {good.sum()} {bad.sum()} | {shown} | "
+                f"{'-' if np.isnan(row[3]) else f'{row[3]:.3f}'} | {same:.3f} | {cos[0]:.3f} {cos[1]:.3f} | "
+                f"{takeovers[0]} {takeovers[1]}",
                 flush=True,
             )
     for task, values in summary.items():
-        med = np.median(np.asarray(values), axis=0)
+        med = np.nanmedian(np.asarray(values, dtype=np.float64), axis=0)
         print(
             f"{task}: median AUC EIL {med[0]:.3f}, HG-DAgger {med[1]:.3f}, expert {med[2]:.3f}; BAD rows with "
-            f"Q_E <= B_E {med[3]:.3f}; same action {med[4]:.3f}; cos to theta_E EIL {med[5]:.3f}, HG-DAgger {med[6]:.3f}"
+            f"Q_E <= B_E {med[3]:.3f}; same action {med[4]:.3f}; cos to theta_E EIL {med[5]:.3f}, HG-DAgger "
+            f"{med[6]:.3f}; takeovers after the demonstration EIL {med[7]:.1f}, HG-DAgger {med[8]:.1f} (nan: no value)"
         )
 
 

@@ -48,7 +48,8 @@ from sb3_eil.wrappers import intervention_wrapper  # noqa: F401
 def _sample_shared(trial: Any) -> dict[str, Any]:
     return {
         "learning_rate": trial.suggest_float("learning_rate", 1e-3, 0.1, log=True),
-        "gradient_steps": trial.suggest_categorical("gradient_steps", [25, 50, 100, 200]),
+        # the refit runs until the loss stalls: how soon is the knob (an early stop on a loose one)
+        "refit_tolerance": trial.suggest_categorical("refit_tolerance", [1e-2, 1e-3, 1e-5, 1e-9]),
         "batch_size": trial.suggest_categorical("batch_size", [64, 128, 256, 512]),
         "l2": trial.suggest_categorical("l2", [0.0, 1e-4, 1e-3]),
     }

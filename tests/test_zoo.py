@@ -87,7 +87,7 @@ def test_two_trial_optimization_shared_through_a_journal_file(tmp_path):
     assert len(study.trials) == 2 and len(trials) == 2
     for trial in trials:
         assert -1.0 <= trial.value <= 0.0  # minus the would-be takeover rate
-        assert {"alpha_l", "lam", "learning_rate", "gradient_steps"} <= set(trial.params)
+        assert {"alpha_l", "lam", "learning_rate", "refit_tolerance"} <= set(trial.params)
 
 
 def test_objective_is_only_for_training_our_algorithms():

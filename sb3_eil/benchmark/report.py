@@ -141,6 +141,11 @@ def first_zero_collisions(result: Result, x: str = "expert_samples") -> float | 
     return next((float(r[x]) for r in result["records"] if r["collisions"] == 0), None)
 
 
+def takeovers_after_demonstration(result: Result) -> float:
+    """The takeovers of every iteration after the demonstration, summed."""
+    return float(sum(r["takeovers"] or 0 for r in result["records"] if r["iteration"] >= 1 and not r["demonstration"]))
+
+
 def final(result: Result, name: str) -> float | None:
     """A figure of the returned policy (``result["final"]``)."""
     value = result["final"].get(name)
@@ -302,15 +307,18 @@ def section_curves(found: Found, context: Context) -> list[str]:
                 summarize([final(r, "total_samples") for r in rs]).format(4),
                 summarize([final(r, "collisions") for r in rs]).format(3),
                 summarize([final(r, "successes") for r in rs]).format(3),
+                summarize([takeovers_after_demonstration(r) for r in rs]).format(3),
             ]
             for name, rs in by_algorithm.items()
         ]
         episodes = found[0][0].eval_episodes
-        lines.append(f"The returned policy (the best iterate on D_T), alone on {episodes} fixed seeds:")
-        lines.append("")
-        lines += table(
-            ["algorithm", "final suboptimality", "expert samples", "total samples", "collisions", "successes"], rows
+        lines.append(
+            f"The returned policy (the best iterate on D_T), alone on {episodes} fixed seeds, and the takeovers "
+            "of all iterations after the demonstration:"
         )
+        lines.append("")
+        header = ["algorithm", "final suboptimality", "expert samples", "total samples", "collisions", "successes"]
+        lines += table([*header, "takeovers after the demonstration"], rows)
     return lines
 
 

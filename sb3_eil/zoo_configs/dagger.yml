@@ -39,7 +39,6 @@ sb3_eil/Hallway-v0: &driving
   p: 0.5
   learning_rate: 0.01
   batch_size: 256
-  gradient_steps: 100
   n_demo_episodes: 1
 
 sb3_eil/RightTurn-v0:
@@ -60,7 +59,6 @@ sb3_eil/CounterExample-v0:
         threshold: 9.0
   p: 0.5
   learning_rate: 0.01
-  gradient_steps: 100
 
 # -- CarRacing (section 5.3): three steering actions on the 8x8 grass mask, the DQN expert of
 # `sb3-eil train-expert`. Its gate is the expert's calibrated default_threshold (a quantile of
@@ -76,7 +74,6 @@ sb3_eil/CarRacingSteer-v0:
   p: 0.5
   learning_rate: 0.01
   batch_size: 256
-  gradient_steps: 100
 
 # -- highway-env: highway-fast-v0 with Kinematics observations and meta-actions (our preset adds
 # action masks). The DQN expert of `sb3-eil train-expert`, gate at its default_threshold.
@@ -91,7 +88,6 @@ sb3_eil/HighwayKinematics-v0: &highway
   p: 0.5
   learning_rate: 0.001
   batch_size: 256
-  gradient_steps: 100
 
 # highway-fast-v0 as registered by highway-env (same observation and actions, no action masks).
 highway-fast-v0:
@@ -109,4 +105,4 @@ sb3_eil/HighwayPixels-v0:
   p: 0.5
   learning_rate: 0.001
   batch_size: 64
-  gradient_steps: 50
+  gradient_steps: 50  # the most minibatch steps of a refit: CNN steps on frames are slow

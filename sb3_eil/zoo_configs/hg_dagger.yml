@@ -37,7 +37,6 @@ sb3_eil/Hallway-v0: &driving
   margin: 1.0
   learning_rate: 0.01
   batch_size: 256
-  gradient_steps: 100
   n_demo_episodes: 1
 
 sb3_eil/RightTurn-v0:
@@ -57,7 +56,6 @@ sb3_eil/CounterExample-v0:
         expert: sb3_eil.envs.counter_example:counter_example_expert
         threshold: 9.0
   learning_rate: 0.01
-  gradient_steps: 100
 
 # -- CarRacing (section 5.3): three steering actions on the 8x8 grass mask, the DQN expert of
 # `sb3-eil train-expert`. Its gate is the expert's calibrated default_threshold (a quantile of
@@ -72,7 +70,6 @@ sb3_eil/CarRacingSteer-v0:
         expert_kwargs: {env_id: sb3_eil/CarRacingSteer-v0}
   learning_rate: 0.01
   batch_size: 256
-  gradient_steps: 100
 
 # -- highway-env: highway-fast-v0 with Kinematics observations and meta-actions (our preset adds
 # action masks). The DQN expert of `sb3-eil train-expert`, gate at its default_threshold.
@@ -86,7 +83,6 @@ sb3_eil/HighwayKinematics-v0: &highway
         expert_kwargs: {env_id: sb3_eil/HighwayKinematics-v0}
   learning_rate: 0.001
   batch_size: 256
-  gradient_steps: 100
 
 # highway-fast-v0 as registered by highway-env (same observation and actions, no action masks).
 highway-fast-v0:
@@ -103,4 +99,4 @@ sb3_eil/HighwayPixels-v0:
         expert_obs: sb3_eil.envs.highway:kinematics_observation
   learning_rate: 0.001
   batch_size: 64
-  gradient_steps: 50
+  gradient_steps: 50  # the most minibatch steps of a refit: CNN steps on frames are slow
