@@ -30,12 +30,6 @@ MOTION_SEEDS, DQN_SEEDS = 10, 5
 FACTOR_SEEDS = 5
 #: The refit of before the converged default: 100 warm-started Adam steps of 256 rows.
 BEFORE: dict[str, Any] = {"refit": "minibatch", "gradient_steps": 100}
-#: Readable names of the override sets a report shows as learners of their own.
-VARIANTS: dict[str, str] = {
-    "gradient_steps=100 refit=minibatch": "100 Adam steps, before",
-    "lam=0.0": "lam=0",
-    "policy=MlpPolicy": "MlpPolicy",
-}
 #: Iterations after the demonstration (the paper's Table 2: 24 iterations of 70 steps).
 ITERATIONS = 24
 #: Learner-alone episodes per evaluation on the motion-primitive tasks.
@@ -47,6 +41,13 @@ FIG6_STEPS = 200
 #: registered limit is 950 after the zoom-in): a 5-seed grid of the four algorithms fits the
 #: time budget, and 250 steps (about 5 s of driving) already contain the first curves.
 CAR_RACING_STEPS = 250
+#: Readable names of the override sets a report shows as learners of their own.
+VARIANTS: dict[str, str] = {
+    "gradient_steps=100 refit=minibatch": "100 Adam steps, before",
+    "lam=0.0": "lam=0",
+    "policy=MlpPolicy": "MlpPolicy",
+    f"env.max_episode_steps={CAR_RACING_STEPS}": "",  # Fig. 8's CarRacing runs, all of them
+}
 #: Fig. 8: iterations on CarRacing (episodes of up to 250 steps; a run of 12 took 116 s, nearly
 #: all of it the env's rendering) and highway (up to 30 steps).
 FIG8_ITERATIONS = {CAR_RACING: 8, HIGHWAY: 24}

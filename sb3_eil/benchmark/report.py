@@ -160,11 +160,11 @@ def name_of(algorithm: str) -> str:
 
 def learner(spec: RunSpec) -> str:
     """The learner a run's curves and rows are shown as: the class name, and its overrides where
-    it has any (named by :data:`~sb3_eil.benchmark.experiments.VARIANTS`): ``EIL (lam=0)``."""
-    if not spec.overrides:
-        return name_of(spec.algorithm)
+    it has any (named by :data:`~sb3_eil.benchmark.experiments.VARIANTS`, where an empty name
+    is a setting of the whole experiment): ``EIL (lam=0)``."""
     given = " ".join(f"{k}={v}" for k, v in spec.overrides)
-    return f"{name_of(spec.algorithm)} ({ex.VARIANTS.get(given, given)})"
+    label = ex.VARIANTS.get(given, given)
+    return f"{name_of(spec.algorithm)} ({label})" if label else name_of(spec.algorithm)
 
 
 def short(task: str) -> str:

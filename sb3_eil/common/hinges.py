@@ -22,7 +22,7 @@ import numpy as np
 import torch as th
 from scipy import sparse
 from stable_baselines3.common.type_aliases import PyTorchObs
-from torch.func import functional_call, jacfwd
+from torch.func import functional_call
 
 from sb3_eil.common.buffers import InterventionBuffer, InterventionSamples
 from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
@@ -115,20 +115,26 @@ class RowHinges(NamedTuple):
 
 def linear_map(policy: QPolicy, observations: PyTorchObs) -> tuple[np.ndarray, np.ndarray]:
     """``G, q0`` with ``Q(s, a) = G[s, a] . theta + q0[s, a]`` for a head linear in its trainable
-    parameters ``theta`` (in ``parameters_to_vector`` order): shapes ``(n, A, P)`` and ``(n, A)``."""
-    named = [(name, p) for name, p in policy.named_parameters() if p.requires_grad]
-    sizes = [p.numel() for _, p in named]
+    parameters ``theta`` (in ``parameters_to_vector`` order): shapes ``(n, A, P)`` and ``(n, A)``.
 
-    def q_of(vector: th.Tensor) -> th.Tensor:
-        pieces = th.split(vector, sizes)
-        params = {name: piece.view_as(p) for (name, p), piece in zip(named, pieces, strict=True)}
-        return functional_call(policy, params, (observations,))
-
-    zero = th.zeros(sum(sizes), dtype=th.float32, device=policy.device)
+    The features are computed once; the head is then evaluated at ``theta = 0`` and at each
+    basis vector (a loop of plain forward passes: forward-mode autodiff keeps global state,
+    which two threads refitting at once, as Optuna's ``n_jobs`` does, would share).
+    """
     with th.no_grad():
-        q0 = q_of(zero)
-    jacobian = jacfwd(q_of)(zero)
-    return jacobian.detach().double().cpu().numpy(), q0.double().cpu().numpy()
+        features = policy.extract_features(observations, policy.features_extractor)
+        named = [(name, p) for name, p in policy.q_net.named_parameters() if p.requires_grad]
+        zeros = {name: th.zeros_like(p) for name, p in named}
+        q0 = functional_call(policy.q_net, zeros, (features,))
+        columns = []
+        for name, p in named:
+            for k in range(p.numel()):
+                basis = th.zeros(p.numel(), dtype=p.dtype, device=p.device)
+                basis[k] = 1.0
+                q = functional_call(policy.q_net, {**zeros, name: basis.view_as(p)}, (features,))
+                columns.append(q - q0)
+    jacobian = th.stack(columns, dim=-1) if columns else q0.new_zeros((*q0.shape, 0))
+    return jacobian.double().cpu().numpy(), q0.double().cpu().numpy()
 
 
 def row_hinges(policy: QPolicy, part: InterventionSamples) -> RowHinges:
