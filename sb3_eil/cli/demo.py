@@ -186,8 +186,9 @@ def compare_on_counter_example(iterations: int, seed: int, eval_episodes: int) -
         env.close()
     print(
         "  (HG-DAgger imitates the expert's recovery and keeps driving into the state where it takes over;\n"
-        "  EIL's implicit feedback labels the step into it BAD. On the driving tasks the two tie: see\n"
-        "  docs/benchmarks.md, 'Why EIL and HG-DAgger tie')"
+        "  EIL's implicit feedback labels the step into it BAD. On the driving tasks the demonstration\n"
+        "  already gives both a collision-free learner, and EIL is then taken over a little less: see\n"
+        "  docs/benchmarks.md, 'Why EIL and HG-DAgger (nearly) tie')"
     )
     return takeovers
 
