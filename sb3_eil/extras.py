@@ -3,12 +3,17 @@
 The core (the algorithms, ``sb3-eil demo | train | enjoy``) needs none of them. The ``zoo`` extra
 (rl_zoo3, which brings Optuna and the Hugging Face integration ``huggingface_sb3``) serves
 ``python -m sb3_eil.zoo`` and ``sb3-eil train-expert``; rl_zoo3 is imported only inside those.
+Both hand files to rl_zoo3, which evaluates strings in them: they run the files the package
+ships as they are, and any other only with ``--trust-config`` (:func:`is_shipped_config`).
 """
 
 from __future__ import annotations
 
 import importlib
+import os
 import sys
+from pathlib import Path
+from typing import NoReturn
 
 #: How to install the zoo extra.
 ZOO_INSTALL = "pip install 'sb3-eil[zoo]'"
@@ -27,3 +32,39 @@ def require_zoo(prog: str) -> None:
         except ImportError as error:
             sys.stderr.write(f"{prog}: error: {error}: this command runs rl_zoo3, the zoo extra: {ZOO_INSTALL}\n")
             raise SystemExit(2) from None
+
+
+#: The flag that lets rl_zoo3 read a config file that is not one the package ships.
+TRUST_CONFIG = "--trust-config"
+
+
+def is_shipped_config(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is one of the hyperparameter files shipped in ``sb3_eil/zoo_configs``.
+
+    :param path: a file name as given on a command line
+    """
+    from sb3_eil.config import CONFIG_DIR
+
+    resolved = Path(path).resolve()
+    return resolved.is_file() and resolved.parent == CONFIG_DIR.resolve()
+
+
+def refuse_untrusted_config(prog: str, what: str) -> NoReturn:
+    """Exit with status 2: rl_zoo3 would evaluate strings of a file that the package does not ship.
+
+    :param prog: the command, as its messages start
+    :param what: the file and what rl_zoo3 does with it, e.g. ``"x.yml: rl_zoo3 evaluates ..."``
+    """
+    sys.stderr.write(
+        f"{prog}: error: {what}, so a file can run code; only the files shipped in sb3_eil/zoo_configs run "
+        f"without a flag: pass {TRUST_CONFIG} if you made this file or trust who did "
+        "(sb3-eil train reads hyperparameter files safely)\n"
+    )
+    raise SystemExit(2)
+
+
+#: What rl_zoo3 does with a hyperparameter file, for :func:`refuse_untrusted_config`.
+ZOO_EVALUATES = (
+    "rl_zoo3 evaluates the strings of a hyperparameter file (policy_kwargs, replay_buffer_kwargs, "
+    "monitor_kwargs, normalize, ...) as Python and runs a .py one"
+)

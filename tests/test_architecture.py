@@ -16,7 +16,14 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "sb3_eil"
 LAYERS = {"foundation": 0, "core": 1, "algorithms": 2, "faces": 3}
 ALGORITHMS = ("sb3_eil.eil", "sb3_eil.hg_dagger", "sb3_eil.dagger", "sb3_eil.bc", "sb3_eil.algorithms")
-FOUNDATION = ("sb3_eil.envs", "sb3_eil.experts", "sb3_eil.wrappers", "sb3_eil.names", "sb3_eil.lazy")
+FOUNDATION = (
+    "sb3_eil.envs",
+    "sb3_eil.experts",
+    "sb3_eil.wrappers",
+    "sb3_eil.names",
+    "sb3_eil.lazy",
+    "sb3_eil.safe_load",
+)
 
 
 def module_name(path: Path) -> str:

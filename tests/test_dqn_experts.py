@@ -12,8 +12,10 @@ from stable_baselines3 import DQN
 
 import sb3_eil  # noqa: F401  (registers the envs and experts)
 from sb3_eil import EIL
+from sb3_eil.cli.train_expert import load_hyperparams
 from sb3_eil.cli.train_expert import main as train_expert
 from sb3_eil.common.evaluation import collect_validation_set, run_episodes
+from sb3_eil.config import ConfigError
 from sb3_eil.envs.highway import kinematics_observation
 from sb3_eil.experts import DQNExpert, known_experts, make_expert, register_expert, registry
 from sb3_eil.experts.shipped import SHIPPED, ZOO_DIR, shipped_metadata, shipped_path
@@ -115,14 +117,55 @@ def test_dqn_expert_loads_any_sb3_dqn(tmp_path):
     assert expert.act(obs) == int(model.predict(obs, deterministic=True)[0]) and expert.default_threshold == 1.5
 
 
-def test_train_expert_writes_a_loadable_expert_and_its_metadata(tmp_path):
+def evaluated_conf(tmp_path):
+    """A conf whose policy_kwargs string, evaluated by rl_zoo3, writes a marker file."""
+    marker = tmp_path / "marker"
     conf = tmp_path / "experts.yml"
+    write = f"__import__('pathlib').Path({str(marker)!r}).write_text('ran')"
     conf.write_text(
         "CartPole-v1:\n  n_timesteps: 200\n  policy: MlpPolicy\n  learning_starts: 50\n"
-        '  policy_kwargs: "dict(net_arch=[8], activation_fn=nn.Tanh)"\n'
+        f'  policy_kwargs: "{write} and dict(net_arch=[8], activation_fn=nn.Tanh)"\n'
     )
+    return conf, marker
+
+
+def test_train_expert_refuses_a_conf_it_does_not_ship_unless_trusted(tmp_path, capsys):
+    conf, marker = evaluated_conf(tmp_path)
+    with pytest.raises(SystemExit) as exit_info:
+        train_expert(["--env", "CartPole-v1", "--conf", str(conf), "--output-dir", str(tmp_path / "out")])
+    assert exit_info.value.code == 2 and not marker.exists() and not (tmp_path / "out").exists()
+    err = capsys.readouterr().err
+    assert "rl_zoo3 evaluates the strings of a hyperparameter file" in err and "--trust-config" in err
+
+
+def test_train_expert_reads_its_conf_with_the_safe_reader(tmp_path):
+    conf = tmp_path / "bomb.yml"
+    levels = "".join(f"l{i}: &l{i} [{', '.join([f'*l{i - 1}'] * 10)}]\n" for i in range(1, 6))
+    conf.write_text("l0: &l0 [a]\n" + levels + "CartPole-v1:\n  n_timesteps: 100\n  policy_kwargs: {net_arch: *l5}\n")
+    with pytest.raises(ConfigError, match="alias"):
+        load_hyperparams(conf, "CartPole-v1")
+    conf.write_text("CartPole-v1:\n  n_timesteps: !!python/object/apply:os.system [true]\n")
+    with pytest.raises(ConfigError):
+        load_hyperparams(conf, "CartPole-v1")
+
+
+def test_train_expert_writes_a_loadable_expert_and_its_metadata(tmp_path):
+    conf, marker = evaluated_conf(tmp_path)
     out = tmp_path / "out"
-    train_expert(["--env", "CartPole-v1", "--conf", str(conf), "--output-dir", str(out), "--eval-episodes", "2"])
+    train_expert(
+        [
+            "--env",
+            "CartPole-v1",
+            "--conf",
+            str(conf),
+            "--trust-config",
+            "--output-dir",
+            str(out),
+            "--eval-episodes",
+            "2",
+        ]
+    )
+    assert marker.read_text() == "ran"  # --trust-config: rl_zoo3 evaluated the file's string
     metadata = json.loads((out / "CartPole-v1.json").read_text())
     assert set(metadata) >= METADATA_KEYS and metadata["timesteps"] == 200
     assert metadata["eval"]["expert"]["seeds"] == metadata["eval"]["random"]["seeds"] == [1000, 1001]

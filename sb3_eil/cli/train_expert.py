@@ -40,14 +40,12 @@ from unittest import mock
 import gymnasium as gym
 import numpy as np
 import torch as th
-import yaml
-from stable_baselines3 import DQN
 
 from sb3_eil.cli.experiment import env_name
 from sb3_eil.common.evaluation import run_episodes
 from sb3_eil.common.seeds import EVALUATION_SEED
-from sb3_eil.config import CONFIG_DIR
-from sb3_eil.experts.dqn import DQNExpert
+from sb3_eil.config import CONFIG_DIR, ConfigError, load_yaml
+from sb3_eil.experts.dqn import DQNExpert, load_dqn
 from sb3_eil.experts.training import (
     env_config,
     gate_threshold,
@@ -56,20 +54,24 @@ from sb3_eil.experts.training import (
     return_summary,
     save_compact,
 )
-from sb3_eil.extras import require_zoo
+from sb3_eil.extras import TRUST_CONFIG, ZOO_EVALUATES, is_shipped_config, refuse_untrusted_config, require_zoo
+from sb3_eil.safe_load import UnsafePickleError
 
 #: The rl-zoo hyperparameter file of the shipped experts.
 DEFAULT_CONF = CONFIG_DIR / "dqn_experts.yml"
 
 
 def load_hyperparams(conf: str | os.PathLike, env_id: str) -> dict[str, Any]:
-    """The rl-zoo hyperparameters of ``env_id`` in the YAML file ``conf`` (safe-loaded).
+    """The rl-zoo hyperparameters of ``env_id`` in the YAML file ``conf``, read with the safe reader
+    of ``sb3-eil train`` (:func:`sb3_eil.config.load_yaml`: no Python tags, no alias bombs).
 
     :param conf: an rl-zoo hyperparameter YAML file
     :param env_id: the entry to read
+    :raises ConfigError: when the file cannot be read or is not a mapping of entries
     """
-    with open(conf) as file:
-        entries = yaml.safe_load(file) or {}
+    entries = load_yaml(conf) or {}
+    if not isinstance(entries, dict):
+        raise ConfigError(f"{conf}: expected a mapping of env ids to hyperparameters, got {type(entries).__name__}")
     if env_id not in entries:
         raise KeyError(f"{conf} has no hyperparameters for {env_id!r}; it has: {', '.join(sorted(entries)) or 'none'}")
     return dict(entries[env_id])
@@ -131,6 +133,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--quantile", type=float, default=0.95, help="of the expert's own cost, for the threshold")
     parser.add_argument("--verbose", type=int, default=1)
+    parser.add_argument(
+        TRUST_CONFIG,
+        action="store_true",
+        help="let rl_zoo3 read a --conf that sb3_eil does not ship (it evaluates strings in it)",
+    )
+    parser.add_argument(
+        "--trust",
+        action="store_true",
+        help="load the trained zip with plain pickle, if it holds objects beyond what SB3 saves (they can run code)",
+    )
     return parser
 
 
@@ -149,6 +161,10 @@ def main(argv: list[str] | None = None) -> None:
         hyperparams = load_hyperparams(args.conf, args.env)
     except KeyError as error:
         parser.error(error.args[0])
+    except ConfigError as error:
+        parser.error(str(error))
+    if not args.trust_config and not is_shipped_config(args.conf):
+        refuse_untrusted_config(parser.prog, f"{args.conf}: {ZOO_EVALUATES}")
     require_zoo(parser.prog)
     th.set_num_threads(1)
     os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")  # highway-env: "dummy" renders black frames
@@ -164,13 +180,16 @@ def main(argv: list[str] | None = None) -> None:
         start = time.perf_counter()
         trained = train_with_zoo(args.env, args.conf, timesteps, args.seed, log_folder, args.verbose)
         wall_time = time.perf_counter() - start
-        model = DQN.load(trained, buffer_size=1, device="cpu")
+        try:
+            model = load_dqn(trained, trust=args.trust)
+        except UnsafePickleError as error:
+            parser.exit(2, f"{parser.prog}: error: {error}\n")
 
     args.output_dir.mkdir(parents=True, exist_ok=True)
     name = env_name(args.env)
     zip_path = args.output_dir / f"{name}.zip"
     save_compact(model, zip_path)
-    expert = DQNExpert.load(zip_path)
+    expert = DQNExpert.load(zip_path, trust=args.trust)
 
     env = gym.make(args.env)
     seeds = [args.eval_seed + i for i in range(args.eval_episodes)]

@@ -7,7 +7,7 @@ takeovers provide the off-policy states.
 
 from __future__ import annotations
 
-from typing import Any, cast
+from typing import Any, TypeVar, cast
 
 import numpy as np
 import torch as th
@@ -21,7 +21,12 @@ from stable_baselines3.common.torch_layers import (
     create_mlp,
 )
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from stable_baselines3.common.utils import get_device
 from torch import nn
+
+import sb3_eil.safe_load as safe_load  # the module is the pickle_module th.load takes
+
+SelfQPolicy = TypeVar("SelfQPolicy", bound="QPolicy")
 
 
 def greedy(q_values: th.Tensor, action_masks: th.Tensor | None = None) -> th.Tensor:
@@ -136,6 +141,26 @@ class QPolicy(BasePolicy):
             "the sb3_eil class that saved it, e.g. `from sb3_eil import EIL; EIL.load(path)` "
             "(or HGDAgger, DAgger, BC)"
         )
+
+    @classmethod
+    def load(cls: type[SelfQPolicy], path: str, device: th.device | str = "auto", trust: bool = False) -> SelfQPolicy:
+        """SB3's ``BasePolicy.load``: a policy saved by ``policy.save(path)``.
+
+        The saved constructor arguments (a pickle) are read through the allow-list of
+        :mod:`sb3_eil.safe_load`, refusing anything else unless ``trust``.
+
+        :param path: the file ``policy.save`` wrote
+        :param device: torch device
+        :param trust: unpickle with plain pickle (only for files you made or trust)
+        """
+        device = get_device(device)
+        with safe_load.unpickling(path, trust):
+            module = None if safe_load.trusted() else safe_load
+            saved = th.load(path, map_location=device, weights_only=False, pickle_module=module)
+            model = cls(**saved["data"])
+        model.load_state_dict(saved["state_dict"])
+        model.to(device)
+        return model
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         # everything the constructor was given, so that ``Policy.load(path)`` rebuilds the same

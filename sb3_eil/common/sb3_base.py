@@ -37,6 +37,7 @@ from sb3_eil.common.data_dir import DataDir, describe_space
 from sb3_eil.common.env_util import intervention_env, rebuild_spec
 from sb3_eil.common.files import atomic_pickle, atomic_write
 from sb3_eil.common.policies import ActionFeaturePolicy, CnnPolicy, LinearPolicy, MlpPolicy, MultiInputPolicy, QPolicy
+from sb3_eil.safe_load import unpickling
 
 SelfSB3Base = TypeVar("SelfSB3Base", bound="SB3Base")
 
@@ -302,7 +303,7 @@ class SB3Base(OffPolicyAlgorithm):
     ) -> None:
         """SB3's ``save``, atomically: a crash (even SIGKILL) leaves the old zip or the new one.
 
-        Model zips hold pickled objects: load them only from sources you trust.
+        The zip holds pickled objects; ``load`` reads them through an allow-list (:mod:`sb3_eil.safe_load`).
 
         :param path: the file (``.zip`` added when it has no suffix, as SB3 does) or a binary file object
         :param exclude: attributes to leave out besides the default ones
@@ -325,35 +326,48 @@ class SB3Base(OffPolicyAlgorithm):
         custom_objects: dict[str, Any] | None = None,
         print_system_info: bool = False,
         force_reset: bool = True,
+        trust: bool = False,
         **kwargs: Any,
     ) -> SelfSB3Base:
         """SB3's ``load``, refusing a zip saved by another class (naming it and the ``load`` to use).
 
-        :param path: the model's zip (a pickle: load only from sources you trust)
+        The zip's pickled objects are read through an allow-list of what Stable-Baselines3 and
+        sb3_eil save (:mod:`sb3_eil.safe_load`): a zip holding anything else, which could run
+        code, is refused with :class:`~sb3_eil.safe_load.UnsafePickleError` unless ``trust``.
+
+        :param path: the model's zip
         :param env: the env to learn on, as the constructor accepts it (None: predict only)
         :param device: torch device
         :param custom_objects: objects to use instead of the saved ones (SB3's)
         :param print_system_info: print the saving and the current system's info
         :param force_reset: reset the env before the next ``learn``
+        :param trust: unpickle as SB3 does, with plain pickle (only for files you made or trust)
         :param kwargs: attributes to change after loading
         """
         check_saved_class(path, cls)
-        # SB3's load is typed without env ids: it hands env to our _wrap_env, which makes one of it
-        return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)  # type: ignore[arg-type]
+        with unpickling(path, trust):
+            # SB3's load is typed without env ids: it hands env to our _wrap_env, which makes one of it
+            return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)  # type: ignore[arg-type]
 
     def save_replay_buffer(self, path: str | os.PathLike) -> None:  # type: ignore[override]
         """Save the aggregated, labelled data (only the filled rows), atomically."""
         atomic_pickle(self.replay_buffer, path)
 
-    def load_replay_buffer(self, path: str | Path, truncate_last_traj: bool = True) -> None:  # type: ignore[override]
+    def load_replay_buffer(  # type: ignore[override]
+        self, path: str | Path, truncate_last_traj: bool = True, trust: bool = False
+    ) -> None:
         """Load aggregated data saved by ``save_replay_buffer``. It never writes into the saving
         model's ``data_dir``; with a ``data_dir`` of this model's, new episodes go there.
 
+        The pickle is read through the allow-list of :mod:`sb3_eil.safe_load` unless ``trust``.
+
         :param path: the ``.pkl`` file
         :param truncate_last_traj: unused (episodes are stored closed)
+        :param trust: unpickle with plain pickle (only for files you made or trust)
         """
         data = self.replay_buffer.data
-        super().load_replay_buffer(path, truncate_last_traj)
+        with unpickling(path, trust):
+            super().load_replay_buffer(path, truncate_last_traj)
         loaded = self.replay_buffer
         for name, space, ours in (
             ("observation", loaded.observation_space, self.observation_space),

@@ -11,8 +11,27 @@ from gymnasium import spaces
 from stable_baselines3 import DQN
 
 from sb3_eil.experts.base import Expert, masked_argmin
+from sb3_eil.experts.shipped import is_shipped
+from sb3_eil.safe_load import unpickling
 
 CostKind = Literal["value", "advantage"]
+
+
+def load_dqn(path: str | Path, trust: bool = False, **kwargs: Any) -> DQN:
+    """``DQN.load`` on the CPU with ``buffer_size=1`` (no replay buffer is allocated), its pickled
+    objects read through the allow-list of :mod:`sb3_eil.safe_load`.
+
+    A shipped expert (:func:`~sb3_eil.experts.shipped.is_shipped`) loads as SB3 loads it; any
+    other zip holding objects beyond what SB3 saves is refused unless ``trust``.
+
+    :param path: an SB3 DQN zip (``.zip`` may be left out, as SB3 allows)
+    :param trust: unpickle with plain pickle (only for files you made or trust)
+    :param kwargs: ``DQN.load``'s other arguments (``device`` defaults to ``"cpu"``)
+    """
+    kwargs.setdefault("device", "cpu")
+    file = Path(path) if Path(path).is_file() else Path(f"{path}.zip")  # as SB3 adds the suffix
+    with unpickling(file, trust or is_shipped(file)):
+        return DQN.load(path, buffer_size=1, **kwargs)
 
 
 class DQNExpert(Expert):
@@ -38,11 +57,23 @@ class DQNExpert(Expert):
 
     @classmethod
     def load(
-        cls, path: str | Path, cost: CostKind = "value", default_threshold: float | None = None, **kwargs: Any
+        cls,
+        path: str | Path,
+        cost: CostKind = "value",
+        default_threshold: float | None = None,
+        trust: bool = False,
+        **kwargs: Any,
     ) -> DQNExpert:
-        """Load any SB3 DQN zip; ``buffer_size=1`` so no replay buffer is allocated."""
-        model = DQN.load(path, buffer_size=1, device=kwargs.pop("device", "cpu"), **kwargs)
-        return cls(model, cost=cost, default_threshold=default_threshold)
+        """Load an SB3 DQN zip (:func:`load_dqn`: no replay buffer, objects through the allow-list).
+
+        :param path: the zip
+        :param cost: ``"value"`` or ``"advantage"``
+        :param default_threshold: default takeover threshold on the cost
+        :param trust: unpickle with plain pickle (only for zips you made or trust; a shipped
+            expert needs no flag)
+        :param kwargs: ``DQN.load``'s other arguments (``device`` defaults to ``"cpu"``)
+        """
+        return cls(load_dqn(path, trust, **kwargs), cost=cost, default_threshold=default_threshold)
 
     def q_values(self, obs: Any) -> np.ndarray:
         """``Q(s, .)`` for one observation, shape ``(n_actions,)``."""

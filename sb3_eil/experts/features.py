@@ -21,6 +21,7 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
+from sb3_eil.experts.dqn import load_dqn
 from sb3_eil.experts.shipped import SHIPPED, shipped_path
 
 
@@ -32,7 +33,7 @@ def _load_dqn(expert: str | os.PathLike | DQN) -> DQN:
         raise FileNotFoundError(
             f"expert={expert!r} is neither a shipped expert ({', '.join(sorted(SHIPPED))}) nor an SB3 DQN zip"
         )
-    return DQN.load(path, buffer_size=1, device="cpu")
+    return load_dqn(path)  # a model loaded with trust=True trusts the expert it names too
 
 
 class ExpertFeaturesExtractor(BaseFeaturesExtractor):

@@ -76,6 +76,12 @@ def intervention_wrapper(
 
 def _expert(expert: Any, kwargs: dict[str, Any] | None, env: gym.Env) -> Expert:
     kwargs = kwargs or {}
+    if "trust" in kwargs:
+        # a file that names a zip cannot vouch for the zip
+        raise ValueError(
+            "expert_kwargs cannot set trust: a config cannot vouch for the zip it names; pass --trust to "
+            "sb3-eil, or build the env inside sb3_eil.safe_load.trusting() in Python"
+        )
     if expert is None:
         if kwargs:
             raise ValueError("expert_kwargs are given without an expert: name the expert's factory in 'expert'")
