@@ -23,7 +23,9 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import os
 import re
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -118,13 +120,25 @@ def import_object(name: str, dotted: bool = False) -> Any:
     try:
         target: Any = importlib.import_module(module_name)
     except ImportError as error:
-        raise ConfigError(f"{name!r}: cannot import module {module_name!r} ({error})") from error
+        raise ConfigError(
+            f"{name!r}: cannot import module {module_name!r} ({error}){_off_path(module_name)}"
+        ) from error
     for part in attribute.split("."):
         try:
             target = getattr(target, part)
         except AttributeError as error:
             raise ConfigError(f"{name!r}: {module_name!r} has no attribute {attribute!r}") from error
     return target
+
+
+def _off_path(module: str) -> str:
+    """A hint when the module lies in the working folder, which the ``sb3-eil`` command leaves off ``sys.path``."""
+    top = module.partition(".")[0]
+    here = os.path.realpath(os.getcwd())
+    on_path = any(os.path.realpath(entry or os.curdir) == here for entry in sys.path)
+    if on_path or not (os.path.isfile(f"{top}.py") or os.path.isdir(top)):
+        return ""
+    return f"; {top!r} is in the working folder, which sb3-eil leaves off sys.path: PYTHONPATH=. imports from it"
 
 
 def _same(a: Any, b: Any) -> bool:

@@ -397,3 +397,12 @@ def test_demo_compares_eil_and_hg_dagger_on_the_counter_example(capsys):
 def test_demo_no_compare_skips_the_comparison(capsys):
     cli.main(["demo", "--env", COUNTER, "--iterations", "1", "--eval-episodes", "1", "--no-compare"])
     assert "EIL against HG-DAgger" not in capsys.readouterr().out
+
+
+def test_the_parsers_offer_the_tables_choices():
+    from sb3_eil.benchmark import experiments
+    from sb3_eil.cli import parsers
+
+    assert tuple(sorted(ALGOS)) == parsers.ALGORITHMS
+    assert tuple(experiments.EXPERIMENTS) == parsers.EXPERIMENTS and parsers.PEERS == experiments.PEERS
+    assert cli.build_parser().parse_args(["demo"]).iterations is None  # demo runs default_iterations

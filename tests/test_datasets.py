@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sb3_eil import EIL, HGDAgger
-from sb3_eil.cli import export
+from sb3_eil.cli import export, parsers
 from sb3_eil.common.buffers import InterventionBuffer, Labeler
 from sb3_eil.common.data_dir import ROW_DTYPES, DataDir
 from sb3_eil.common.datasets import Demonstration, demonstrations_of, export_minari
@@ -240,7 +240,7 @@ def test_format_1_chunks_load_and_export_with_a_warning_and_the_first_writer_mov
 def test_the_export_command(tmp_path, capsys):
     recorded_buffer(tmp_path / "data")
     parser = argparse.ArgumentParser()
-    export.add_parser(parser.add_subparsers(dest="command"))
+    parsers.add_export(parser.add_subparsers(dest="command"))
     export.run(parser.parse_args(["export", "--format", "minari", str(tmp_path / "data"), "--dataset-id", "cli-v0"]))
     assert "wrote the Minari dataset 'cli-v0': 3 episodes, 10 steps" in capsys.readouterr().out
     assert minari.load_dataset("cli-v0").total_steps == 10

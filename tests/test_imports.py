@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -129,3 +130,38 @@ def test_only_the_envs_package_registers_and_nothing_registers_an_expert_on_impo
         if _module_level_calls(path) & {"register", "register_expert"}
     }
     assert registering == {"envs/__init__.py"}
+
+
+@pytest.mark.slow  # a fresh interpreter
+@pytest.mark.parametrize(
+    "argv",
+    [["--help"], ["train", "--help"], ["enjoy", "--help"], ["train"], ["nothing"], ["demo", "--iterations", "0"]],
+)
+def test_the_command_line_parses_and_refuses_without_torch_sb3_or_pygame(argv):
+    code = (
+        "from sb3_eil import cli\ntry:\n    cli.main(" + repr(argv) + ")\nexcept SystemExit as exit:\n"
+        "    result = [exit.code, sorted({'torch', 'stable_baselines3', 'pygame'} & set(sys.modules))]"
+    )
+    out = loaded_after(f"import sys\n{code}")
+    assert out == {"loaded": [], "result": [0 if "--help" in argv else 2, []]}
+
+
+def run_in(folder: Path, command: list[str], pythonpath: str) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "PYTHONPATH": pythonpath}
+    return subprocess.run(command, cwd=folder, env=env, capture_output=True, text=True, timeout=120, check=False)
+
+
+@pytest.mark.slow  # fresh interpreters
+def test_the_command_imports_no_module_from_the_working_folder_unless_asked(tmp_path):
+    marker = tmp_path / "marker"
+    (tmp_path / "mymod.py").write_text(f"open({str(marker)!r}, 'w').write('imported')\nclass Thing: pass\n")
+    (tmp_path / "conf.yml").write_text("sb3_eil/Hallway-v0:\n  callback:\n    - mymod:Thing\n")
+    train = ["train", "--env", "sb3_eil/Hallway-v0", "-conf", "conf.yml", "--verbose", "0", "--no-progress"]
+    here = str(PACKAGE.parent)  # sb3_eil's own folder, as an installed package would be on the path
+    for command in ([sys.executable, "-m", "sb3_eil", *train], [sys.executable, "-m", "sb3_eil.cli", *train]):
+        result = run_in(tmp_path, command, here)
+        assert result.returncode == 2 and not marker.exists()
+        assert "cannot import module 'mymod'" in result.stderr and "PYTHONPATH=. imports from it" in result.stderr
+    result = run_in(tmp_path, [sys.executable, "-m", "sb3_eil", *train], os.pathsep.join([here, "."]))
+    assert result.returncode == 2 and marker.read_text() == "imported"  # asked for: imported, then its kind refused
+    assert "callback 'mymod:Thing' is the class mymod.Thing, not an SB3 callback" in result.stderr

@@ -13,17 +13,19 @@ import shutil
 import zipfile
 from pathlib import Path
 
+import gymnasium as gym
 import pytest
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import DQN
 
-from sb3_eil import BC, EIL
+from sb3_eil import BC, EIL, cli
 from sb3_eil.common.policies import LinearPolicy, MlpPolicy
 from sb3_eil.experts import DQNExpert
 from sb3_eil.experts.dqn import load_dqn
 from sb3_eil.experts.shipped import SHA256, SHIPPED, ZOO_DIR, is_shipped, shipped_path
 from sb3_eil.safe_load import UnsafePickleError, is_allowed, loads, sha256, trusting
+from sb3_eil.wrappers import intervention_wrapper
 
 COUNTER_EXAMPLE = "sb3_eil/CounterExample-v0"
 
@@ -201,3 +203,44 @@ def test_outside_sb3_eil_loads_sb3_loads_as_its_own(tmp_path):
     assert DQN.load(saved).learning_rate(1.0) == 1e-3
     with pytest.raises(UnsafePickleError, match="cloudpickle"):
         DQNExpert.load(saved)
+
+
+# -- the command line: --trust ------------------------------------------------------------------------
+def test_enjoy_refuses_a_crafted_model_unless_trust(saved_bc, tmp_path, capsys):
+    marker = tmp_path / "marker"
+    crafted = with_payload(saved_bc / "bc.zip", marker, tmp_path / "crafted.zip")
+    argv = ["enjoy", "--algo", "bc", "--env", COUNTER_EXAMPLE, "--model", str(crafted), "--n-episodes", "1"]
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(argv)
+    assert exit_info.value.code == 2 and not marker.exists()
+    (line,) = capsys.readouterr().err.splitlines()
+    assert f"cannot load {crafted} with BC.load" in line and "--trust" in line
+    cli.main([*argv, "--trust"])
+    assert marker.exists() and "BC alone on" in capsys.readouterr().out
+
+
+def test_train_refuses_a_crafted_expert_zip_named_by_its_config_unless_trust(tmp_path, capsys):
+    env = gym.make("sb3_eil/Hallway-v0")
+    DQN("MlpPolicy", env, policy_kwargs={"net_arch": [4]}, buffer_size=100).save(tmp_path / "dqn")
+    marker = tmp_path / "marker"
+    crafted = with_payload(tmp_path / "dqn.zip", marker, tmp_path / "crafted.zip")
+    conf = tmp_path / "conf.yml"
+    conf.write_text(
+        "sb3_eil/Hallway-v0:\n  n_timesteps: 20\n  env_wrapper:\n    - sb3_eil.wrappers.intervention_wrapper:\n"
+        f"        expert: {crafted}\n        threshold: 0.0\n"
+    )
+    logs = tmp_path / "logs"
+    argv = ["train", "--env", "sb3_eil/Hallway-v0", "-conf", str(conf), "-f", str(logs), "--eval-freq", "-1"]
+    argv += ["--no-progress", "--verbose", "0"]
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(argv)
+    assert exit_info.value.code == 2 and not marker.exists() and not logs.exists()
+    (line,) = capsys.readouterr().err.splitlines()
+    assert "cannot build the env" in line and "builtins.exec" in line and "--trust" in line
+    cli.main([*argv, "--trust"])
+    assert marker.exists() and (logs / "eil" / "sb3_eil-Hallway-v0_1" / "sb3_eil-Hallway-v0.zip").is_file()
+
+
+def test_a_config_cannot_vouch_for_the_zip_it_names(saved_dqn):
+    with pytest.raises(ValueError, match="cannot set trust"):
+        intervention_wrapper(gym.make("CartPole-v1"), expert=str(saved_dqn), expert_kwargs={"trust": True})

@@ -25,44 +25,67 @@
 ``demo``, ``train``, ``enjoy`` and ``teleop`` run torch on one thread unless ``--num-threads`` says
 otherwise: the policies are small, and with a thread per core a busy second core slows a run
 several times. Usage errors and bad configs end with a one-line message and exit status 2.
+``--trust`` (``train``, ``enjoy``, ``train-expert``) loads zips whose pickles hold objects beyond
+what SB3 and sb3_eil save (:mod:`sb3_eil.safe_load`).
 
-Each subcommand is a parser builder in :data:`PARSERS` (its module's ``add_parser``) and a
-function in :data:`COMMANDS`; more plug in the same way.
+As a program (``sb3-eil``, ``python -m sb3_eil``), the command leaves the working folder off
+``sys.path`` (:func:`drop_working_folder`): a config naming ``mymod:attr`` imports no ``mymod.py``
+that happens to lie where the command runs. ``PYTHONPATH=.`` puts it back.
+
+Each subcommand is a parser builder in :data:`PARSERS` (:mod:`sb3_eil.cli.parsers`: argparse
+alone, so ``--help`` and usage errors import no torch) and a function in :data:`COMMANDS`,
+imported when it runs; more plug in the same way.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import importlib
+import os
+import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
-import torch as th
-
 import sb3_eil
-from sb3_eil.cli import benchmark, demo, enjoy, export, teleop, train, train_expert
-from sb3_eil.cli.experiment import INTERRUPTED
+from sb3_eil.cli import parsers
 from sb3_eil.cli.parsing import Parser
-from sb3_eil.config import ConfigError
 
 #: The subcommands' parser builders, in the order of the help.
 PARSERS: tuple[Callable[[Any], None], ...] = (
-    demo.add_parser,
-    train.add_parser,
-    enjoy.add_parser,
-    train_expert.add_parser,
-    benchmark.add_parser,
-    teleop.add_parser,
-    export.add_parser,
+    parsers.add_demo,
+    parsers.add_train,
+    parsers.add_enjoy,
+    parsers.add_train_expert,
+    parsers.add_benchmark,
+    parsers.add_teleop,
+    parsers.add_export,
 )
+
+
+def command(name: str) -> Callable[[argparse.Namespace], Any]:
+    """The function ``module:attr`` as a command, its module imported when the command runs.
+
+    :param name: e.g. ``"sb3_eil.cli.train:train"``
+    """
+    module, _, attribute = name.partition(":")
+
+    def run(args: argparse.Namespace) -> Any:
+        return getattr(importlib.import_module(module), attribute)(args)
+
+    run.__qualname__ = run.__name__ = attribute
+    return run
+
+
 #: subcommand -> what runs it (``train-expert`` forwards its raw arguments instead)
 COMMANDS: dict[str, Callable[[argparse.Namespace], Any]] = {
-    "demo": demo.run,
-    "train": train.train,
-    "enjoy": enjoy.enjoy,
-    "eval": enjoy.enjoy,
-    "benchmark": benchmark.run,
-    "export": export.run,
-    "teleop": teleop.run,
+    "demo": command("sb3_eil.cli.demo:run"),
+    "train": command("sb3_eil.cli.train:train"),
+    "enjoy": command("sb3_eil.cli.enjoy:enjoy"),
+    "eval": command("sb3_eil.cli.enjoy:enjoy"),
+    "benchmark": command("sb3_eil.cli.benchmark:run"),
+    "export": command("sb3_eil.cli.export:run"),
+    "teleop": command("sb3_eil.cli.teleop:run"),
 }
 
 
@@ -76,23 +99,53 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def drop_working_folder() -> None:
+    """Take the working folder off ``sys.path``, where ``python -m`` puts it.
+
+    It stays when the user asks for it (``PYTHONPATH`` names it, e.g. ``PYTHONPATH=.``) and when
+    sb3_eil itself was imported from it (a source checkout run in place, whose worker processes
+    import sb3_eil from there too).
+    """
+    here = os.path.realpath(os.getcwd())
+
+    def is_here(entry: str) -> bool:
+        return os.path.realpath(entry or os.curdir) == here
+
+    asked = any(is_here(entry) for entry in os.environ.get("PYTHONPATH", "").split(os.pathsep) if entry)
+    package_root = os.path.dirname(os.path.dirname(os.path.realpath(sb3_eil.__file__)))
+    if not asked and package_root != here:
+        sys.path[:] = [entry for entry in sys.path if not is_here(entry)]
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """``sb3-eil COMMAND ...``.
 
-    :param argv: the arguments (default: ``sys.argv[1:]``)
+    :param argv: the arguments (default: ``sys.argv[1:]``, and the command runs as a program:
+        :func:`drop_working_folder`)
     """
+    if argv is None:
+        drop_working_folder()
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
     if args.command == "train-expert":
+        from sb3_eil.cli import train_expert
+
         train_expert.main(extra)
         return
     if extra:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    import torch as th
+
+    from sb3_eil.cli.experiment import INTERRUPTED
+    from sb3_eil.config import ConfigError
+    from sb3_eil.safe_load import UnsafePickleError, trusting
+
     if args.num_threads > 0:
         th.set_num_threads(args.num_threads)
     try:
-        COMMANDS[args.command](args)
-    except ConfigError as error:
+        with trusting() if getattr(args, "trust", False) else contextlib.nullcontext():
+            COMMANDS[args.command](args)
+    except (ConfigError, UnsafePickleError) as error:
         parser.exit(2, f"sb3-eil {args.command}: error: {error}\n")
     except KeyboardInterrupt:  # outside train's learning, where it saves the model first
         parser.exit(INTERRUPTED, f"\nsb3-eil {args.command}: interrupted\n")

@@ -11,14 +11,10 @@ from __future__ import annotations
 import argparse
 import shlex
 from pathlib import Path
-from typing import Any
 
-from sb3_eil.benchmark.experiments import EXPERIMENTS, FULL_REPORT, PEERS
-from sb3_eil.cli.parsing import add_num_threads, at_least
+from sb3_eil.benchmark.experiments import FULL_REPORT
+from sb3_eil.cli.parsers import DEFAULT_RESULTS
 from sb3_eil.config import ConfigError
-
-#: ``--results`` when none is given.
-DEFAULT_RESULTS = "benchmark_results"
 
 
 def experiments_of(args: argparse.Namespace) -> list[str]:
@@ -51,7 +47,7 @@ def command_of(args: argparse.Namespace) -> str:
 
 
 def run(args: argparse.Namespace) -> None:
-    """``sb3-eil benchmark`` with its parsed arguments (:func:`add_parser`).
+    """``sb3-eil benchmark`` with its parsed arguments (:func:`sb3_eil.cli.parsers.add_benchmark`).
 
     :raises ConfigError: for arguments that do not fit together, or a results folder without runs
     :raises SystemExit: (status 1) when runs failed, naming them, with the first one's traceback
@@ -91,47 +87,3 @@ def run(args: argparse.Namespace) -> None:
             f"sb3-eil benchmark: {len(outcome.failed)} run(s) failed (rerun to retry only those): "
             f"{', '.join(outcome.failed)}\nthe first, {label}:\n{trace}"
         )
-
-
-def add_parser(commands: Any) -> None:
-    """Add ``benchmark`` and its flags to the subcommands of ``sb3-eil``.
-
-    :param commands: the ``sb3-eil`` parser's subparsers
-    """
-    parser = commands.add_parser(
-        "benchmark",
-        help="run the paper's experiments (resumable) and write a report with plots",
-        description="Run the paper's experiments as a grid of runs (finished runs are kept and never rerun), "
-        "then write report.md with its plots; 'benchmark report RESULTS' only rewrites the report.",
-    )
-    parser.add_argument(
-        "action", nargs="?", choices=("run", "report"), default="run", help="run the grid (default) or only report"
-    )
-    parser.add_argument("folder", nargs="?", default=None, help="report: the results folder (default: --results)")
-    parser.add_argument(
-        "--experiments",
-        nargs="+",
-        choices=[*EXPERIMENTS, "all"],
-        default=None,
-        metavar="NAME",
-        help=f"experiments to run: {', '.join(EXPERIMENTS)}, or all (default: all but quick)",
-    )
-    parser.add_argument("--quick", action="store_true", help="the quick grid and its report (under 2 minutes)")
-    parser.add_argument("--results", default=DEFAULT_RESULTS, help=f"results folder (default: {DEFAULT_RESULTS})")
-    parser.add_argument("--report", default=None, help="report folder (default: RESULTS/report)")
-    parser.add_argument("--workers", type=at_least(1), default=None, help="worker processes (default: CPU count)")
-    parser.add_argument(
-        "--ray", metavar="ADDRESS", default=None, help="run on this Ray cluster (pip install 'sb3-eil[ray]')"
-    )
-    parser.add_argument(
-        "--seeds", type=at_least(1), default=None, help="seeds per experiment (default: 10; 5 on CarRacing/highway)"
-    )
-    parser.add_argument(
-        "--peer",
-        action="append",
-        choices=PEERS,
-        default=[],
-        help="a peer library to compare with on CartPole (opt-in: builds its own venv once, ~1.7 GB)",
-    )
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    add_num_threads(parser)

@@ -13,13 +13,11 @@ import gymnasium as gym
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_eil.algorithms import ALGOS
-from sb3_eil.cli.parsing import add_num_threads, at_least
 from sb3_eil.common.env_util import intervention_env
 from sb3_eil.common.evaluation import evaluate_interventions
 from sb3_eil.common.policies import ActionFeaturePolicy
 from sb3_eil.common.seeds import EVALUATION_SEED
 from sb3_eil.config import ConfigError
-from sb3_eil.eil import EIL
 from sb3_eil.envs.driving import FEATURE_NAMES, PrimitiveDrivingEnv
 from sb3_eil.experts import LinearExpert, known_experts
 
@@ -193,34 +191,8 @@ def compare_on_counter_example(iterations: int, seed: int, eval_episodes: int) -
 
 
 def run(args: argparse.Namespace) -> None:
-    """``sb3-eil demo`` with its parsed arguments (:func:`add_parser`)."""
-    demo(args.algo, args.env, args.iterations, args.seed, args.eval_episodes)
+    """``sb3-eil demo`` with its parsed arguments (:func:`sb3_eil.cli.parsers.add_demo`)."""
+    iterations = args.iterations if args.iterations is not None else ALGOS[args.algo].default_iterations
+    demo(args.algo, args.env, iterations, args.seed, args.eval_episodes)
     if args.compare:
         compare_on_counter_example(COMPARE_ITERATIONS, args.seed, args.eval_episodes)
-
-
-def add_parser(commands: Any) -> None:
-    """Add ``demo`` and its flags to the subcommands of ``sb3-eil``.
-
-    :param commands: the ``sb3-eil`` parser's subparsers
-    """
-    parser = commands.add_parser(
-        "demo",
-        help="learn on a built-in task with its simulated expert and print the result",
-        description="Learn on a built-in task with its simulated expert, printing each iteration as it finishes, "
-        "then run the learner alone.",
-    )
-    parser.add_argument("--algo", choices=sorted(ALGOS), default="eil")
-    parser.add_argument("--env", default="sb3_eil/RightTurn-v0", help="an env id with a default expert")
-    parser.add_argument(
-        "--iterations", type=at_least(1), default=EIL.default_iterations, help="after the demonstration"
-    )
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--eval-episodes", type=at_least(1), default=5, help="episodes of the learner alone at the end")
-    parser.add_argument(
-        "--compare",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="then EIL against HG-DAgger on the paper's Appendix B counter-example (a few seconds)",
-    )
-    add_num_threads(parser)

@@ -18,7 +18,6 @@ import numpy as np
 
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.cli.experiment import BEST_MODEL, checkpoints, ensure_registered, env_name, make_env_fn, run_dir
-from sb3_eil.cli.parsing import add_num_threads, at_least
 from sb3_eil.cli.train import ENTRY_DEFAULTS
 from sb3_eil.common.evaluation import evaluate_interventions
 from sb3_eil.config import ConfigError, prepare, read_yaml
@@ -77,7 +76,7 @@ def run_alone(model: Any, env: gym.Env, seed: int, n_timesteps: int, n_episodes:
 def enjoy(args: argparse.Namespace) -> None:
     """Run a trained learner alone (monitor mode) and print its return, would-be takeovers and failures.
 
-    :param args: ``sb3-eil enjoy``'s parsed arguments (:func:`add_parser`)
+    :param args: ``sb3-eil enjoy``'s parsed arguments (:func:`sb3_eil.cli.parsers.add_enjoy`)
     :raises ConfigError: for a run, model or config record that cannot be used
     """
     algorithm = ALGOS[args.algo]
@@ -114,39 +113,3 @@ def enjoy(args: argparse.Namespace) -> None:
         f"mean return {result['mean_reward']:.3f}, {result['takeovers']:.0f} would-be takeovers "
         f"({result['takeover_rate']:.1%} of steps the expert would have driven), {result['failures']:.0f} failures"
     )
-
-
-def add_parser(commands: Any) -> None:
-    """Add ``enjoy`` (alias ``eval``) and its flags (rl_zoo3's names) to the subcommands of ``sb3-eil``.
-
-    :param commands: the ``sb3-eil`` parser's subparsers
-    """
-    parser = commands.add_parser(
-        "enjoy", aliases=["eval"], help="run a trained learner alone and count the takeovers it would get"
-    )
-    parser.add_argument("--algo", choices=sorted(ALGOS), default="eil")
-    parser.add_argument("--env", required=True)
-    parser.add_argument("-f", "--folder", default="logs", help="the log folder of `sb3-eil train`")
-    parser.add_argument("--exp-id", type=int, default=0, help="run number (default: the latest)")
-    which = parser.add_mutually_exclusive_group()
-    which.add_argument("--model", default=None, help="a model zip instead of a run folder")
-    which.add_argument("--load-best", action="store_true", help="the run's best_model.zip (its best evaluation)")
-    which.add_argument("--load-checkpoint", type=int, metavar="STEPS", help="the run's rl_model_<STEPS>_steps.zip")
-    which.add_argument("--load-last-checkpoint", action="store_true", help="the run's latest checkpoint")
-    parser.add_argument(
-        "-n",
-        "--n-timesteps",
-        type=at_least(1),
-        default=1000,
-        help="run whole episodes until this many steps are done (default: 1000, as rl_zoo3)",
-    )
-    parser.add_argument("--n-episodes", type=at_least(1), default=None, help="run this many episodes instead")
-    parser.add_argument("--seed", type=int, default=0, help="episode k is reset with seed + k")
-    parser.add_argument(
-        "--no-render",
-        action="store_true",
-        help="accepted as in rl_zoo3 (this command never renders; python -m sb3_eil.zoo enjoy does)",
-    )
-    parser.add_argument("--gym-packages", nargs="+", default=[])
-    parser.add_argument("--device", default="auto")
-    add_num_threads(parser)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import importlib
+import pickle
 import re
 import shutil
 import signal
@@ -184,7 +185,7 @@ class Experiment:
                 device=self.device,
                 **self.config.hyperparameters,
             )
-        except (KeyError, TypeError, ValueError, OSError, gym.error.Error) as error:
+        except (KeyError, TypeError, ValueError, OSError, gym.error.Error, pickle.UnpicklingError) as error:
             if env is not None:
                 env.close()
             shutil.rmtree(folder, ignore_errors=True)  # new, and only the monitor file in it: no run took place

@@ -32,7 +32,6 @@ from stable_baselines3.common.logger import Logger
 
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.cli.demo import TABLE_HEADER, IterationPrinter
-from sb3_eil.cli.parsing import add_num_threads, at_least
 from sb3_eil.common.refit import Refit
 from sb3_eil.config import ConfigError
 from sb3_eil.experts.base import masked_argmin
@@ -430,7 +429,7 @@ def _fps(env: gym.Env, fps: int | None) -> int:
 
 
 def run(args: argparse.Namespace) -> None:
-    """``sb3-eil teleop`` with its parsed arguments (:func:`add_parser`)."""
+    """``sb3-eil teleop`` with its parsed arguments (:func:`sb3_eil.cli.parsers.add_teleop`)."""
     teleop(
         args.algo,
         args.env,
@@ -444,39 +443,3 @@ def run(args: argparse.Namespace) -> None:
         save=args.save,
         refit=args.refit,
     )
-
-
-def add_parser(commands: Any) -> None:
-    """Add ``teleop`` and its flags to the subcommands of ``sb3-eil``.
-
-    :param commands: the ``sb3-eil`` parser's subparsers
-    """
-    parser = commands.add_parser(
-        "teleop",
-        help="drive with the learner in a window and take over with the keyboard",
-        description="The learner drives in a pygame window at real time; hold a control key to take over, "
-        "let go to hand back. Each episode is an iteration: labelled, aggregated, refitted.",
-    )
-    parser.add_argument("--algo", choices=sorted(ALGOS), default="eil")
-    parser.add_argument("--env", default="sb3_eil/RightTurn-v0", help="an env id that renders rgb_array frames")
-    parser.add_argument(
-        "--fps", type=at_least(0), default=None, help="env steps per second (default: real time; 0: unpaced)"
-    )
-    parser.add_argument(
-        "--online", action="store_true", help="refit in a worker thread while the next episode runs on the old weights"
-    )
-    parser.add_argument("--data-dir", default=None, help="keep every episode's rows here; resume those already there")
-    parser.add_argument("--max-episodes", type=at_least(1), default=None, help="stop after this many iterations")
-    parser.add_argument("--max-episode-steps", type=at_least(1), default=None, help="a time limit on the episodes")
-    parser.add_argument(
-        "--demo-episodes", type=at_least(0), default=0, help="episodes you drive first (a demonstration)"
-    )
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--save", default=None, help="save the model there at the end (a .zip)")
-    parser.add_argument(
-        "--refit",
-        choices=("auto", "lbfgs", "epochs", "minibatch", "exact"),
-        default="auto",
-        help="how the model refits (auto: L-BFGS for a linear head, else epochs until the loss stops improving)",
-    )
-    add_num_threads(parser)

@@ -17,7 +17,6 @@ from typing import Any
 
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.cli.experiment import Experiment, ensure_registered
-from sb3_eil.cli.parsing import add_num_threads, at_least
 from sb3_eil.config import (
     CONFIG_DIR,
     Origins,
@@ -45,7 +44,7 @@ def read_run_entry(args: argparse.Namespace) -> tuple[dict[str, Any], Origins, s
     """The run's entry as ``sb3-eil train`` uses it: the file's (or the defaults), with the
     command line's overrides; where each value was written; where the entry came from.
 
-    :param args: ``sb3-eil train``'s parsed arguments (:func:`add_parser`)
+    :param args: ``sb3-eil train``'s parsed arguments (:func:`sb3_eil.cli.parsers.add_train`)
     :raises ConfigError: for a file or an override that cannot be read
     """
     if args.conf_file:
@@ -73,7 +72,7 @@ def read_run_entry(args: argparse.Namespace) -> tuple[dict[str, Any], Origins, s
 def experiment(args: argparse.Namespace) -> Experiment:
     """The run ``sb3-eil train ARGS`` describes, checked, its callbacks built; nothing created yet.
 
-    :param args: ``sb3-eil train``'s parsed arguments (:func:`add_parser`)
+    :param args: ``sb3-eil train``'s parsed arguments (:func:`sb3_eil.cli.parsers.add_train`)
     :raises ConfigError: for an env id, entry or override that cannot be used
     """
     ensure_registered(args.env, args.gym_packages)
@@ -106,51 +105,6 @@ def train(args: argparse.Namespace) -> Path:
     created; the run is :meth:`Experiment.run <sb3_eil.cli.experiment.Experiment.run>` (Ctrl-C
     saves the last iterate and exits with status 130).
 
-    :param args: ``sb3-eil train``'s parsed arguments (:func:`add_parser`)
+    :param args: ``sb3-eil train``'s parsed arguments (:func:`sb3_eil.cli.parsers.add_train`)
     """
     return experiment(args).run()
-
-
-def add_parser(commands: Any) -> None:
-    """Add ``train`` and its flags (rl_zoo3's names) to the subcommands of ``sb3-eil``.
-
-    :param commands: the ``sb3-eil`` parser's subparsers
-    """
-    parser = commands.add_parser(
-        "train",
-        help="train from an rl-zoo style hyperparameter file (read safely)",
-        description="Train from the shipped sb3_eil/zoo_configs/<algo>.yml (or -conf FILE); see docs/zoo.md.",
-    )
-    parser.add_argument("--algo", choices=sorted(ALGOS), default="eil", help="algorithm (default: eil)")
-    parser.add_argument("--env", required=True, help="env id, e.g. sb3_eil/RightTurn-v0")
-    parser.add_argument(
-        "-conf", "--conf-file", default=None, help="hyperparameter YAML (default: sb3_eil/zoo_configs/<algo>.yml)"
-    )
-    parser.add_argument("-n", "--n-timesteps", type=int, default=-1, help="override n_timesteps (env steps)")
-    parser.add_argument("--seed", type=int, default=-1, help="random seed (default: a random one, recorded)")
-    parser.add_argument("-tb", "--tensorboard-log", default="", help="TensorBoard folder (default: <run>/tensorboard)")
-    parser.add_argument("-f", "--log-folder", default="logs", help="runs go to <log-folder>/<algo>/<env>_<n>/")
-    parser.add_argument(
-        "-params", "--hyperparams", nargs="+", default=None, metavar="KEY:VALUE", help="override hyperparameters"
-    )
-    parser.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY:VALUE", help="gym.make keyword arguments")
-    parser.add_argument(
-        "--eval-freq",
-        type=int,
-        default=0,
-        help="evaluate the learner alone every N steps, keeping the best as best_model.zip (0: 10 times; -1: never)",
-    )
-    parser.add_argument(
-        "--eval-episodes", type=at_least(1), default=5, help="episodes per evaluation and for the summary"
-    )
-    parser.add_argument(
-        "--save-freq",
-        type=int,
-        default=-1,
-        help="save a checkpoint rl_model_<steps>_steps.zip every N env steps (default -1: none)",
-    )
-    parser.add_argument("--gym-packages", nargs="+", default=[], help="modules to import to register env ids")
-    parser.add_argument("--device", default="auto")
-    add_num_threads(parser)
-    parser.add_argument("--verbose", type=int, default=1, help="0: summary only, 1: iteration logs")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -232,16 +232,3 @@ def main(argv: list[str] | None = None) -> None:
             f"(random {np.mean(random_returns):.1f} +- {np.std(random_returns):.1f}); "
             f"default threshold {threshold['value']:.4f}"
         )
-
-
-def add_parser(commands: Any) -> None:
-    """Add ``train-expert`` to the subcommands of ``sb3-eil``: its arguments are parsed by
-    :func:`build_parser`, so the ``sb3-eil`` parser only names it.
-
-    :param commands: the ``sb3-eil`` parser's subparsers
-    """
-    commands.add_parser(
-        "train-expert",
-        add_help=False,
-        help="train a DQN expert (arguments go to sb3_eil.cli.train_expert; needs the zoo extra)",
-    )
