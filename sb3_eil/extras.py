@@ -49,16 +49,16 @@ def is_shipped_config(path: str | os.PathLike) -> bool:
     return resolved.is_file() and resolved.parent == CONFIG_DIR.resolve()
 
 
-def refuse_untrusted_config(prog: str, what: str) -> NoReturn:
+def refuse_untrusted_config(prog: str, what: str, instead: str) -> NoReturn:
     """Exit with status 2: rl_zoo3 would evaluate strings of a file that the package does not ship.
 
     :param prog: the command, as its messages start
-    :param what: the file and what rl_zoo3 does with it, e.g. ``"x.yml: rl_zoo3 evaluates ..."``
+    :param what: the file and what rl_zoo3 does with it
+    :param instead: the safe command to use instead, for the message
     """
     sys.stderr.write(
-        f"{prog}: error: {what}, so a file can run code; only the files shipped in sb3_eil/zoo_configs run "
-        f"without a flag: pass {TRUST_CONFIG} if you made this file or trust who did "
-        "(sb3-eil train reads hyperparameter files safely)\n"
+        f"{prog}: error: {what}, so a file can run code: pass {TRUST_CONFIG} if you made it or trust who did "
+        f"({instead})\n"
     )
     raise SystemExit(2)
 
@@ -68,3 +68,5 @@ ZOO_EVALUATES = (
     "rl_zoo3 evaluates the strings of a hyperparameter file (policy_kwargs, replay_buffer_kwargs, "
     "monitor_kwargs, normalize, ...) as Python and runs a .py one"
 )
+#: What the message of :func:`refuse_untrusted_config` offers instead of a hyperparameter file.
+SAFE_TRAIN = "sb3-eil train reads hyperparameter files safely"

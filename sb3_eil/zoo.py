@@ -18,11 +18,19 @@ In the YAML, each env's InterventionWrapper comes from
 :func:`sb3_eil.wrappers.intervention_wrapper` as the zoo's ``env_wrapper`` (also importable as
 ``sb3_eil.zoo.intervention_wrapper``, its former name). rl_zoo3 is the ``zoo`` extra
 (``pip install 'sb3-eil[zoo]'``), imported only when :func:`main` runs, which says so when it is
-missing. rl_zoo3 evaluates ``policy_kwargs`` strings, imports and calls ``env_wrapper`` and
-``callback`` names as written, and reads saved ``config.yml`` files with an unsafe loader: use
-this entry with trusted files only (``sb3-eil train`` reads them safely). Only the names handed
-to ``intervention_wrapper`` (``expert``, ``gate``, ``expert_obs``) are checked for their kind
-here too, and refused with a one-line error (exit status 2).
+missing.
+
+rl_zoo3 evaluates strings of the files it reads (``policy_kwargs``, ``replay_buffer_*``,
+``monitor_kwargs``, ``normalize``), runs a ``-conf x.py``, imports and calls ``env_wrapper`` and
+``callback`` names as written, and ``enjoy`` reads the run's saved ``config.yml`` and ``args.yml``
+with PyYAML's ``UnsafeLoader``; no check beforehand can make that safe. So ``train`` runs the
+hyperparameter files shipped in ``sb3_eil/zoo_configs`` as they are (and rl_zoo3's own defaults
+for its algorithms), and refuses any other ``-conf`` unless ``--trust-config`` is given; ``enjoy``
+needs ``--trust-config`` for the run folder it reads. Values typed on the command line
+(``-params``, ``--env-kwargs``) are evaluated too: they are the user's own. ``sb3-eil train`` and
+``sb3-eil enjoy`` read files safely. The names handed to ``intervention_wrapper`` (``expert``,
+``gate``, ``expert_obs``) are checked for their kind here too, and refused with a one-line error
+(exit status 2).
 """
 
 from __future__ import annotations
@@ -38,7 +46,14 @@ from unittest import mock
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.common.callbacks import OBJECTIVES, InterventionEvalCallback
 from sb3_eil.config import CONFIG_DIR, ConfigError
-from sb3_eil.extras import require_zoo
+from sb3_eil.extras import (
+    SAFE_TRAIN,
+    TRUST_CONFIG,
+    ZOO_EVALUATES,
+    is_shipped_config,
+    refuse_untrusted_config,
+    require_zoo,
+)
 
 # The YAML env factory's first home: files and saved config.yml records name it here too.
 from sb3_eil.wrappers import intervention_wrapper  # noqa: F401
@@ -181,6 +196,39 @@ def _has_flag(argv: Sequence[str], *flags: str) -> bool:
     return any(arg in flags or arg.startswith(tuple(f"{flag}=" for flag in flags)) for arg in argv)
 
 
+def _flag_values(argv: Sequence[str], *flags: str) -> list[str]:
+    """The values given to ``flags`` (``-conf FILE`` or ``--conf-file=FILE``), in order."""
+    values = []
+    for i, arg in enumerate(argv):
+        if arg in flags and i + 1 < len(argv):
+            values.append(argv[i + 1])
+        elif arg.startswith(tuple(f"{flag}=" for flag in flags)):
+            values.append(arg.partition("=")[2])
+    return values
+
+
+def check_trusted(prog: str, command: str, rest: Sequence[str]) -> None:
+    """Without ``--trust-config``: refuse a ``-conf`` the package does not ship, and ``enjoy`` (it
+    reads the run folder's records unsafely); exit with status 2, saying why.
+
+    :param prog: the command, as its messages start
+    :param command: ``train`` or ``enjoy``
+    :param rest: the arguments handed to rl_zoo3
+    """
+    if command == "enjoy":
+        refuse_untrusted_config(
+            f"{prog} enjoy",
+            "rl_zoo3's enjoy reads the run folder's config.yml and args.yml with PyYAML's UnsafeLoader and "
+            "evaluates strings in them",
+            "sb3-eil enjoy replays the runs of sb3-eil train safely",
+        )
+    for conf in _flag_values(rest, "-conf", "--conf-file"):
+        if not is_shipped_config(conf):
+            refuse_untrusted_config(
+                f"{prog} {command}", f"{conf} is not a file sb3_eil ships, and {ZOO_EVALUATES}", SAFE_TRAIN
+            )
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """``python -m sb3_eil.zoo train|enjoy [rl_zoo3 flags] [--objective reward|takeover_rate]``.
 
@@ -203,6 +251,12 @@ def main(argv: Sequence[str] | None = None) -> None:
         "or minus the learner's would-be takeover rate",
     )
     parser.add_argument("--algo", default=None, help="eil, hg_dagger, dagger, bc, or one of the zoo's")
+    parser.add_argument(
+        TRUST_CONFIG,
+        action="store_true",
+        help="let rl_zoo3 read a -conf that sb3_eil does not ship, or (enjoy) a run folder's records: it "
+        "evaluates strings in them, which can run code",
+    )
     if not argv or argv[0] in ("-h", "--help"):
         parser.print_help()
         return
@@ -216,6 +270,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         rest += ["--conf-file", str(CONFIG_DIR / f"{args.algo}.yml")]
     if ours and args.command == "enjoy" and not _has_flag(rest, "-f", "--folder"):
         rest += ["--folder", "logs"]
+    if not args.trust_config and not _has_flag(rest, "-h", "--help"):
+        check_trusted(parser.prog, args.command, rest)
 
     require_zoo(parser.prog)
     register_algorithms()

@@ -17,7 +17,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 from sb3_eil import zoo
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.common.callbacks import InterventionEvalCallback
-from sb3_eil.config import valid_keys
+from sb3_eil.config import CONFIG_DIR, valid_keys
 
 HALLWAY = "sb3_eil/Hallway-v0"
 COUNTER = "sb3_eil/CounterExample-v0"
@@ -67,8 +67,35 @@ def test_zoo_train_runs_through_rl_zoo3_and_enjoy_loads_the_model(tmp_path, caps
     )
     assert "trajectory/labels" in events.Tags()["images"]  # the YAML's callbacks
 
-    zoo.main(["enjoy", "--algo", "eil", "--env", HALLWAY, "-f", str(logs), "--no-render", "-n", "70"])
+    enjoy = ["enjoy", "--algo", "eil", "--env", HALLWAY, "-f", str(logs), "--no-render", "-n", "70"]
+    with pytest.raises(SystemExit) as exit_info:
+        zoo.main(enjoy)  # it reads the run's records with an unsafe loader
+    assert exit_info.value.code == 2 and "UnsafeLoader" in capsys.readouterr().err
+    zoo.main([*enjoy, "--trust-config"])
     assert "Mean reward" in capsys.readouterr().out
+
+
+def test_zoo_train_runs_a_conf_sb3_eil_does_not_ship_only_with_trust_config(tmp_path, capsys):
+    marker = tmp_path / "marker"
+    write = f"__import__('pathlib').Path({str(marker)!r}).write_text('ran')"
+    conf = tmp_path / "eil.yml"
+    conf.write_text(
+        f'{HALLWAY}:\n  n_timesteps: 20\n  policy: ActionFeaturePolicy\n  policy_kwargs: "{write} and dict(net_arch=[])"\n'
+        "  env_wrapper: [sb3_eil.wrappers.intervention_wrapper]\n"
+    )
+    argv = ["train", "--algo", "eil", "--env", HALLWAY, "-conf", str(conf), "-f", str(tmp_path / "logs")]
+    argv += ["--eval-freq", "-1", "-params", "gradient_steps:1"]
+    copy = tmp_path / "copy.yml"
+    copy.write_text((CONFIG_DIR / "eil.yml").read_text())
+    for refused in (argv, [*argv[:5], f"--conf-file={copy}", *argv[7:]]):
+        with pytest.raises(SystemExit) as exit_info:
+            zoo.main(refused)
+        assert exit_info.value.code == 2 and not marker.exists() and not (tmp_path / "logs").exists()
+        err = capsys.readouterr().err
+        assert "is not a file sb3_eil ships, and rl_zoo3 evaluates the strings" in err and "--trust-config" in err
+    zoo.main([*argv, "--trust-config"])
+    assert marker.read_text() == "ran"  # rl_zoo3 evaluated the string, as it does
+    assert zoo.is_shipped_config(CONFIG_DIR / "eil.yml") and zoo.is_shipped_config(CONFIG_DIR / "dqn_experts.yml")
 
 
 def test_two_trial_optimization_shared_through_a_journal_file(tmp_path):

@@ -54,7 +54,14 @@ from sb3_eil.experts.training import (
     return_summary,
     save_compact,
 )
-from sb3_eil.extras import TRUST_CONFIG, ZOO_EVALUATES, is_shipped_config, refuse_untrusted_config, require_zoo
+from sb3_eil.extras import (
+    SAFE_TRAIN,
+    TRUST_CONFIG,
+    ZOO_EVALUATES,
+    is_shipped_config,
+    refuse_untrusted_config,
+    require_zoo,
+)
 from sb3_eil.safe_load import UnsafePickleError
 
 #: The rl-zoo hyperparameter file of the shipped experts.
@@ -164,7 +171,9 @@ def main(argv: list[str] | None = None) -> None:
     except ConfigError as error:
         parser.error(str(error))
     if not args.trust_config and not is_shipped_config(args.conf):
-        refuse_untrusted_config(parser.prog, f"{args.conf}: {ZOO_EVALUATES}")
+        refuse_untrusted_config(
+            parser.prog, f"{args.conf} is not a file sb3_eil ships, and {ZOO_EVALUATES}", SAFE_TRAIN
+        )
     require_zoo(parser.prog)
     th.set_num_threads(1)
     os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")  # highway-env: "dummy" renders black frames
