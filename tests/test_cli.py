@@ -406,3 +406,18 @@ def test_the_parsers_offer_the_tables_choices():
     assert tuple(sorted(ALGOS)) == parsers.ALGORITHMS
     assert tuple(experiments.EXPERIMENTS) == parsers.EXPERIMENTS and parsers.PEERS == experiments.PEERS
     assert cli.build_parser().parse_args(["demo"]).iterations is None  # demo runs default_iterations
+
+
+def test_train_prints_a_line_per_iteration_by_default_and_sb3s_table_at_verbose_2(tmp_path, capsys):
+    argv = ["train", "--env", HALLWAY, "-n", "200", "-f", str(tmp_path / "logs"), "--seed", "0", "--no-progress"]
+    cli.main([*argv, "-params", "gradient_steps:10"])
+    out = capsys.readouterr().out.splitlines()
+    start, end = out.index(demo.TABLE_HEADER), next(i for i, line in enumerate(out) if line.startswith("EIL on "))
+    iterations = int(out[end].split(": ")[1].split()[0])
+    assert [row.split()[0] for row in out[start + 1 : end]] == ["demo", *map(str, range(1, iterations + 1))]
+    assert len(out) == start + 1 + (iterations + 1) + 8  # the header, a line per iteration, the summary
+    assert not any(line.startswith(("|", "---", "Eval ")) for line in out)
+    cli.main([*argv, "--verbose", "2", "-params", "gradient_steps:10"])
+    out = capsys.readouterr().out.splitlines()
+    assert demo.TABLE_HEADER not in out and "|    total_samples       | 200      |" in out
+    assert any(line.startswith("Eval num_timesteps=") for line in out)

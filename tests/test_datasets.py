@@ -3,12 +3,14 @@ label; a Minari dataset (or plain arrays) as the demonstration; format-1 folders
 
 import argparse
 import json
+import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
-from sb3_eil import EIL, HGDAgger
+import sb3_eil
+from sb3_eil import EIL, HGDAgger, cli
 from sb3_eil.cli import export, parsers
 from sb3_eil.common.buffers import InterventionBuffer, Labeler
 from sb3_eil.common.data_dir import ROW_DTYPES, DataDir
@@ -269,3 +271,17 @@ def test_a_run_exports_every_step_and_a_model_demonstrates_from_the_dataset(tmp_
     assert model.history[0]["demonstration"] and model.history[0]["expert_samples"] == hg.num_timesteps
     assert model.num_timesteps == 0  # no env step for it
     assert model.replay_buffer.label_counts() == {"good": 0, "bad": 0, "intervention": hg.num_timesteps}
+
+
+def test_the_export_command_prints_one_line_and_no_warning(tmp_path, capsys):
+    recorded_buffer(tmp_path / "data")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        cli.main(["export", str(tmp_path / "data"), "--dataset-id", "quiet-v0"])
+    assert [str(warning.message) for warning in caught] == []
+    out, err = capsys.readouterr()
+    assert len(out.splitlines()) == 1 and err == ""
+    metadata = minari.load_dataset("quiet-v0").storage.metadata
+    assert metadata["code_permalink"] == f"sb3-eil=={sb3_eil.__version__}" and "author" not in metadata
+    cli.main(["export", str(tmp_path / "data"), "--dataset-id", "credited-v0", "--author", "A. Driver"])
+    assert "A. Driver" in str(minari.load_dataset("credited-v0").storage.metadata["author"])

@@ -236,7 +236,7 @@ def our_cartpole(
                 return float(np.mean([episode.total_reward for episode in episodes]))
 
             callback = ScoreEachIteration(mean_return, target, max_expert_samples)
-            model.learn(n_iterations=max_iterations, callback=callback)
+            model.learn(n_iterations=max_iterations, callback=callback, progress_bar=False)
             callback.score()  # the last refit, when the iterations ran out
             records.append(
                 {

@@ -399,7 +399,9 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     try:
         model = build_model(spec, settings, env)
         recorder = IterationRecorder(lambda: evaluate_learner(model, eval_env, spec.eval_episodes), spec.eval_every)
-        model.learn(total_timesteps=spec.total_timesteps, n_iterations=spec.n_iterations, callback=recorder)
+        model.learn(  # the grid shows its own progress
+            total_timesteps=spec.total_timesteps, n_iterations=spec.n_iterations, callback=recorder, progress_bar=False
+        )
         final = {
             "suboptimality": model.validation_suboptimality(),
             "expert_samples": model.expert_samples,

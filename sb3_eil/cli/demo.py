@@ -122,7 +122,7 @@ def demo(algo: str, env_id: str, iterations: int, seed: int, eval_episodes: int)
             f"--env {env_id!r} has no default expert; {hint}demo runs one of: {', '.join(known)} "
             "(other envs: sb3-eil train with a config, or the Python API)"
         )
-    model = ALGOS[algo](env_id, seed=seed)
+    model = ALGOS[algo](env_id, seed=seed, num_threads=None)  # the command has set torch's threads
     print(
         f"{type(model).__name__} on {env_id}: {model.n_demo_episodes} expert demonstration(s), then {iterations} "
         "iterations, each line printed as its iteration ends (refit and validation done)",
@@ -131,7 +131,7 @@ def demo(algo: str, env_id: str, iterations: int, seed: int, eval_episodes: int)
         sep="\n",
         flush=True,
     )
-    model.learn(n_iterations=iterations, callback=IterationPrinter())
+    model.learn(n_iterations=iterations, callback=IterationPrinter(), progress_bar=False)  # a line per iteration
     env = intervention_env(env_id)  # wrapped as the model's own: the default expert, with its view
     result = evaluate_interventions(model, env, eval_episodes, seed=EVALUATION_SEED)
     print(
@@ -172,7 +172,8 @@ def compare_on_counter_example(iterations: int, seed: int, eval_episodes: int) -
         settings = spec.settings()
         env = build_env(spec, settings)
         model = build_model(spec, settings, env)
-        model.learn(n_iterations=iterations)
+        model.num_threads = None  # the command has set torch's threads
+        model.learn(n_iterations=iterations, progress_bar=False)
         name = type(model).__name__
         takeovers[name] = [int(record["takeovers"]) for record in model.history]
         result = evaluate_interventions(model, env, eval_episodes, seed=EVALUATION_SEED)

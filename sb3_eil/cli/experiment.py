@@ -24,10 +24,12 @@ import gymnasium as gym
 import yaml
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.utils import configure_logger
 from stable_baselines3.common.vec_env import VecEnv
 
 import sb3_eil
 from sb3_eil.algorithms import ALGOS
+from sb3_eil.cli.demo import TABLE_HEADER, IterationPrinter
 from sb3_eil.common.base import InterventionAlgorithm
 from sb3_eil.common.callbacks import InterventionEvalCallback
 from sb3_eil.common.evaluation import evaluate_interventions
@@ -123,7 +125,8 @@ class Experiment:
     :param eval_episodes: episodes per evaluation and of the summary
     :param save_freq: a checkpoint every this many env steps (``<= 0``: none)
     :param device: the model's torch device
-    :param verbose: the model's and the callbacks' verbosity
+    :param verbose: the model's verbosity; ``1`` prints a line per iteration (SB3's logger table
+        goes to TensorBoard only), ``2`` SB3's table and the evaluations' and checkpoints' lines too
     :param progress_bar: show SB3's progress bar while learning
     :param command_line: the parsed command line, recorded in ``args.yml``
     """
@@ -168,9 +171,18 @@ class Experiment:
             {**self.command_line, "seed": self.seed, "conf_file": self.where, "version": sb3_eil.__version__},
         )
         model_path = folder / f"{name}.zip"
-        self._learn(model, env, [*self.callbacks, *self._run_callbacks(folder, make_env)], model_path, config_path)
+        callbacks = [*self.callbacks, *self._run_callbacks(folder, make_env), *self._iteration_lines(model)]
+        self._learn(model, env, callbacks, model_path, config_path)
         print(summary(model, make_env(), self.eval_episodes, self.seed + EVALUATION_SEED, model_path, config_path))
         return folder
+
+    @property
+    def hyperparameters(self) -> dict[str, Any]:
+        """The entry's hyperparameters; ``num_threads`` is None unless the entry sets it: the
+        command has set torch's threads from ``--num-threads``."""
+        hyperparameters: dict[str, Any] = {"num_threads": None}
+        hyperparameters.update(self.config.hyperparameters)
+        return hyperparameters
 
     def _setup(self, folder: Path, make_env: Callable[[], gym.Env]) -> tuple[VecEnv, InterventionAlgorithm]:
         """The training envs (their monitor files in ``folder``) and the model."""
@@ -183,7 +195,7 @@ class Experiment:
                 seed=self.seed,
                 verbose=self.verbose,
                 device=self.device,
-                **self.config.hyperparameters,
+                **self.hyperparameters,
             )
         except (KeyError, TypeError, ValueError, OSError, gym.error.Error, pickle.UnpicklingError) as error:
             if env is not None:
@@ -192,14 +204,24 @@ class Experiment:
             raise ConfigError(f"{self.where}: {'cannot build the env: ' if env is None else ''}{error}") from error
         return env, model
 
+    def _iteration_lines(self, model: InterventionAlgorithm) -> list[BaseCallback]:
+        """At ``verbose=1``: a line per iteration (the demo's table) instead of SB3's logger table,
+        which goes to TensorBoard only; SB3's table is printed at ``verbose=2``."""
+        if self.verbose != 1:
+            return []
+        model.set_logger(configure_logger(0, model.tensorboard_log, type(model).__name__))
+        print(TABLE_HEADER, flush=True)
+        return [IterationPrinter()]
+
     def _run_callbacks(self, folder: Path, make_env: Callable[[], gym.Env]) -> list[BaseCallback]:
         """The checkpoints (``save_freq``) and the evaluations of the learner alone (``eval_freq``)."""
         callbacks: list[BaseCallback] = []
         n_envs = self.config.n_envs
+        quiet = max(self.verbose - 1, 0)  # their lines at verbose 2, beside SB3's table
         if self.save_freq > 0:  # as rl_zoo3: every save_freq env steps, all envs together
             callbacks.append(
                 CheckpointCallback(
-                    max(self.save_freq // n_envs, 1), str(folder), name_prefix=CHECKPOINT_PREFIX, verbose=self.verbose
+                    max(self.save_freq // n_envs, 1), str(folder), name_prefix=CHECKPOINT_PREFIX, verbose=quiet
                 )
             )
         eval_freq = self.eval_freq if self.eval_freq != 0 else max((self.config.n_timesteps or 10_000) // 10, 1)
@@ -212,7 +234,7 @@ class Experiment:
                     eval_freq=max(eval_freq // n_envs, 1),
                     log_path=str(folder),
                     best_model_save_path=str(folder),
-                    verbose=self.verbose,
+                    verbose=quiet,
                 )
             )
         return callbacks

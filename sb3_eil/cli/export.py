@@ -5,11 +5,16 @@ as a Minari dataset, written under ``MINARI_DATASETS_PATH`` (default ``~/.minari
 from __future__ import annotations
 
 import argparse
+import warnings
 
 import gymnasium as gym
 
+import sb3_eil
 from sb3_eil.common.data_dir import DataDirError
 from sb3_eil.config import ConfigError
+
+#: Minari's advice when no author is given: the flags say it (``--author``, ``--author-email``).
+AUTHOR_ADVICE = r"`author(_email)?` is set to None\. For longevity purposes"
 
 
 def run(args: argparse.Namespace) -> None:
@@ -21,14 +26,17 @@ def run(args: argparse.Namespace) -> None:
     from sb3_eil.common.datasets import export_minari
 
     try:
-        dataset = export_minari(
-            args.data_dir,
-            args.dataset_id,
-            env=args.env,
-            author=args.author,
-            author_email=args.author_email,
-            description=args.description,
-        )
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=AUTHOR_ADVICE, category=UserWarning)
+            dataset = export_minari(
+                args.data_dir,
+                args.dataset_id,
+                env=args.env,
+                author=args.author,
+                author_email=args.author_email,
+                description=args.description,
+                code_permalink=args.code_permalink or f"sb3-eil=={sb3_eil.__version__}",
+            )
     except (DataDirError, ImportError, gym.error.Error) as error:  # gym's: an unknown --env
         raise ConfigError(str(error)) from None
     except ValueError as error:  # Minari's: an id already taken or malformed

@@ -126,7 +126,13 @@ def add_train(commands: Any) -> None:
     parser.add_argument("--gym-packages", nargs="+", default=[], help="modules to import to register env ids")
     parser.add_argument("--device", default="auto")
     add_num_threads(parser)
-    parser.add_argument("--verbose", type=int, default=1, help="0: summary only, 1: iteration logs")
+    parser.add_argument(
+        "--verbose",
+        type=int,
+        default=1,
+        help="0: the summary only; 1: a line per iteration; 2: SB3's logger table of every iteration and the "
+        "evaluations too",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_trust(parser, "the expert zips the config names")
 
@@ -287,4 +293,7 @@ def add_export(commands: Any) -> None:
     parser.add_argument("--author", default=None, help="recorded in the dataset")
     parser.add_argument("--author-email", default=None, help="recorded in the dataset")
     parser.add_argument("--description", default=None, help="recorded in the dataset")
+    parser.add_argument(
+        "--code-permalink", default=None, help="the code that wrote the data, recorded (default: sb3-eil==<version>)"
+    )
     add_num_threads(parser)

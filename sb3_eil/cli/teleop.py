@@ -389,7 +389,9 @@ def teleop(
     try:
         expert = KeyboardExpert.for_env(env)
         wrapper = InterventionWrapper(end_episode, expert, expert.gate())
-        model = ALGOS[algo](wrapper, data_dir=data_dir, n_demo_episodes=demo_episodes, seed=seed, refit=refit)
+        model = ALGOS[algo](
+            wrapper, data_dir=data_dir, n_demo_episodes=demo_episodes, seed=seed, refit=refit, num_threads=None
+        )  # num_threads: the command has set torch's threads
     except ValueError as error:  # an env without a key map, a data folder of another env (DataDirError)
         env.close()
         raise ConfigError(str(error)) from error

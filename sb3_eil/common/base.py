@@ -16,7 +16,9 @@ the objective, so that comparisons between them are fair::
 from __future__ import annotations
 
 import copy
+import sys
 import time
+import warnings
 from typing import Any, ClassVar, TypeVar, cast
 
 import numpy as np
@@ -57,6 +59,7 @@ from sb3_eil.common.refit import (
 )
 from sb3_eil.common.sb3_base import SB3Base
 from sb3_eil.common.seeds import VALIDATION_SEED
+from sb3_eil.common.threads import NumThreads, check_num_threads, threads_for, use_threads
 from sb3_eil.experts.base import Expert
 
 SelfInterventionAlgorithm = TypeVar("SelfInterventionAlgorithm", bound="InterventionAlgorithm")
@@ -123,11 +126,17 @@ class InterventionAlgorithm(SB3Base):
     :param verbose: 0 silent, 1 iteration summaries, 2 debug
     :param seed: random seed
     :param device: torch device
+    :param num_threads: torch threads while ``learn()`` runs, the caller's count restored after:
+        ``"auto"``, one for a policy of at most 100,000 parameters on the CPU (several times
+        faster than torch's thread per core) and torch's setting otherwise; an integer; or
+        ``None``, torch's setting (:mod:`~sb3_eil.common.threads`)
     :param _init_setup_model: build the networks now (SB3's ``load`` passes ``False``)
     """
 
     #: iterations run by ``learn()`` with no budget (the paper's Table 2)
     default_iterations: ClassVar[int] = 24
+    #: with ``progress_bar=None``, ``learn(total_timesteps)`` shows SB3's progress bar on a terminal from this many
+    progress_steps: ClassVar[int] = 2000
     # the objective's weights; EIL exposes them as hyperparameters
     lam: float = 1.0
     bound: float = 0.0
@@ -167,6 +176,7 @@ class InterventionAlgorithm(SB3Base):
         verbose: int = 0,
         seed: int | None = None,
         device: th.device | str = "auto",
+        num_threads: NumThreads = "auto",
         _init_setup_model: bool = True,
         **unknown: Any,
     ) -> None:
@@ -177,6 +187,7 @@ class InterventionAlgorithm(SB3Base):
         check_choice(ranking_reduction, "ranking_reduction", ("sum", "mean"))
         check_choice(loss_mean, "loss_mean", ("per_set", "pooled"))
         check_refit(refit, gradient_steps, n_epochs, refit_tolerance)
+        check_num_threads(num_threads)
         if isinstance(train_freq, int):
             train_freq = (train_freq, "episode")
         super().__init__(
@@ -224,6 +235,7 @@ class InterventionAlgorithm(SB3Base):
         self.label_failures = label_failures
         self.data_dir = data_dir
         self.skip_corrupt_data = skip_corrupt_data
+        self.num_threads = num_threads
         #: the class that saved a zip (``load`` checks it)
         self.algorithm_name = type(self).__name__
         # progress, saved with the model
@@ -270,13 +282,14 @@ class InterventionAlgorithm(SB3Base):
         log_interval: int = 1,
         tb_log_name: str | None = None,
         reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
+        progress_bar: bool | None = None,
         n_iterations: int | None = None,
     ) -> SelfInterventionAlgorithm:
         """Run Algorithm 1.
 
         The training env runs in this algorithm's mode while ``learn`` runs and is put back in
-        monitor mode when it returns or raises, so evaluating it scores the learner alone.
+        monitor mode when it returns or raises, so evaluating it scores the learner alone. torch
+        runs on ``num_threads`` threads meanwhile (one for a small policy), restored after.
 
         :param total_timesteps: env steps to learn for (all envs together, the demonstration
             included); with neither budget given, ``default_iterations`` (24) iterations are run
@@ -284,7 +297,8 @@ class InterventionAlgorithm(SB3Base):
         :param log_interval: dump the logs every this many iterations
         :param tb_log_name: TensorBoard run name (default: the algorithm's name)
         :param reset_num_timesteps: start the step count (and TensorBoard run) anew
-        :param progress_bar: show SB3's progress bar (tqdm / rich) over env steps
+        :param progress_bar: show SB3's progress bar (tqdm / rich) over env steps; ``None``: on a
+            terminal (stderr), for a ``total_timesteps`` of at least ``progress_steps`` (2000)
         :param n_iterations: iterations to run (after the demonstration)
         :return: the trained model
         """
@@ -293,9 +307,12 @@ class InterventionAlgorithm(SB3Base):
         if total_timesteps is None and n_iterations is None:
             n_iterations = self.default_iterations
         budget = total_timesteps if total_timesteps is not None else self._estimated_steps(n_iterations or 0)
+        if progress_bar is None:  # an iteration budget's steps are only estimated: no bar unless asked
+            progress_bar = total_timesteps is not None and budget >= self.progress_steps and sys.stderr.isatty()
         data = self.replay_buffer.data
         if data is not None:
             data.lock()  # one writer per data_dir, from before the first step to the end of learn()
+        threads_before = use_threads(threads_for(self.num_threads, self.policy, self.device))
         try:
             if reset_num_timesteps or self._last_obs is None or not self.replay_buffer.episodes:
                 # the env is about to be reset: episodes still open are kept, as truncated
@@ -304,11 +321,14 @@ class InterventionAlgorithm(SB3Base):
             total_timesteps, callback = self._setup_learn(
                 budget, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
             )
-            callback.on_training_start(locals(), globals())
+            with warnings.catch_warnings():  # SB3's progress bar is tqdm's rich one, which warns it is new
+                warnings.filterwarnings("ignore", message="rich is experimental/alpha")
+                callback.on_training_start(locals(), globals())
             self._algorithm_1(callback, log_interval, total_timesteps, n_iterations)
         finally:
             self._set_mode("monitor")
             self.close()
+            use_threads(threads_before)
         if self.keep_best and self._best is not None:
             self.policy.load_state_dict(self._best[1])
         callback.on_training_end()

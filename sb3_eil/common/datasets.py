@@ -227,6 +227,7 @@ def export_minari(
     author: str | None = None,
     author_email: str | None = None,
     description: str | None = None,
+    code_permalink: str | None = None,
 ) -> MinariDataset:
     """Write a data folder's episodes as a Minari dataset (see the module docstring for its contents).
 
@@ -237,6 +238,8 @@ def export_minari(
     :param author: recorded in the dataset's metadata
     :param author_email: recorded in the dataset's metadata
     :param description: recorded in the dataset's metadata (default: says where it came from)
+    :param code_permalink: the versioned code that wrote the data, recorded in the dataset's
+        metadata (``sb3-eil export`` gives ``sb3-eil==<version>``)
     :return: the dataset, as ``minari.load_dataset(dataset_id)`` also gives it
     """
     minari = require_minari()
@@ -268,6 +271,7 @@ def export_minari(
         algorithm_name=f"sb3-eil {manifest.get('algorithm')}",
         author=author,
         author_email=author_email,
+        code_permalink=code_permalink,
         observation_space=observation_space,
         action_space=action_space,
         description=description or f"sb3-eil data_dir {path.resolve()}: labelled expert interventions",

@@ -289,6 +289,7 @@ class SB3Base(OffPolicyAlgorithm):
             "closed_episodes",
             "_refit_totals",
             "_hinge_cache",
+            "num_threads",  # of the process, as SB3 leaves out the device: a loaded model has the default
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
