@@ -187,10 +187,15 @@ def is_allowed(module: str, qualname: str, obj: Any) -> bool:
 
 
 def _refusal(source: str, what: str) -> UnsafePickleError:
+    by_value = (
+        " (code pickled by value, such as a lambda learning_rate: SB3's custom_objects can replace it instead)"
+        if what.startswith("cloudpickle.")
+        else ""
+    )
     return UnsafePickleError(
-        f"{source} holds a pickled {what}, which is not among the objects Stable-Baselines3 and sb3_eil save; "
-        "a pickle in a file can run code when it is loaded, so it was not loaded. If you made this file, or "
-        "trust who did, load it with trust=True (on the command line: --trust)"
+        f"{source} holds a pickled {what}{by_value}, outside the allow-list of the objects Stable-Baselines3 and "
+        "sb3_eil save (sb3_eil.safe_load); a pickle in a file can run code when it is loaded, so none of it was "
+        "run. If you made this file, or trust who did, load it with trust=True (on the command line: --trust)"
     )
 
 
