@@ -106,7 +106,10 @@ def drop_working_folder() -> None:
     sb3_eil itself was imported from it (a source checkout run in place, whose worker processes
     import sb3_eil from there too).
     """
-    here = os.path.realpath(os.getcwd())
+    try:
+        here = os.path.realpath(os.getcwd())
+    except OSError:  # the working folder was removed: nothing to import from it
+        return
 
     def is_here(entry: str) -> bool:
         return os.path.realpath(entry or os.curdir) == here
