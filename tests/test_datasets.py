@@ -3,13 +3,15 @@ label; a Minari dataset (or plain arrays) as the demonstration; format-1 folders
 
 import argparse
 import json
+import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
-from sb3_eil import EIL, HGDAgger
-from sb3_eil.cli import export
+import sb3_eil
+from sb3_eil import EIL, HGDAgger, cli
+from sb3_eil.cli import export, parsers
 from sb3_eil.common.buffers import InterventionBuffer, Labeler
 from sb3_eil.common.data_dir import ROW_DTYPES, DataDir
 from sb3_eil.common.datasets import Demonstration, demonstrations_of, export_minari
@@ -240,7 +242,7 @@ def test_format_1_chunks_load_and_export_with_a_warning_and_the_first_writer_mov
 def test_the_export_command(tmp_path, capsys):
     recorded_buffer(tmp_path / "data")
     parser = argparse.ArgumentParser()
-    export.add_parser(parser.add_subparsers(dest="command"))
+    parsers.add_export(parser.add_subparsers(dest="command"))
     export.run(parser.parse_args(["export", "--format", "minari", str(tmp_path / "data"), "--dataset-id", "cli-v0"]))
     assert "wrote the Minari dataset 'cli-v0': 3 episodes, 10 steps" in capsys.readouterr().out
     assert minari.load_dataset("cli-v0").total_steps == 10
@@ -269,3 +271,17 @@ def test_a_run_exports_every_step_and_a_model_demonstrates_from_the_dataset(tmp_
     assert model.history[0]["demonstration"] and model.history[0]["expert_samples"] == hg.num_timesteps
     assert model.num_timesteps == 0  # no env step for it
     assert model.replay_buffer.label_counts() == {"good": 0, "bad": 0, "intervention": hg.num_timesteps}
+
+
+def test_the_export_command_prints_one_line_and_no_warning(tmp_path, capsys):
+    recorded_buffer(tmp_path / "data")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        cli.main(["export", str(tmp_path / "data"), "--dataset-id", "quiet-v0"])
+    assert [str(warning.message) for warning in caught] == []
+    out, err = capsys.readouterr()
+    assert len(out.splitlines()) == 1 and err == ""
+    metadata = minari.load_dataset("quiet-v0").storage.metadata
+    assert metadata["code_permalink"] == f"sb3-eil=={sb3_eil.__version__}" and "author" not in metadata
+    cli.main(["export", str(tmp_path / "data"), "--dataset-id", "credited-v0", "--author", "A. Driver"])
+    assert "A. Driver" in str(minari.load_dataset("credited-v0").storage.metadata["author"])
