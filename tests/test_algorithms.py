@@ -360,9 +360,11 @@ def test_keep_best_restores_the_best_iterate():
 def test_unsettled_open_episode_is_kept_when_learning_restarts():
     model = EIL(lane_env(), alpha_l=3, validation_set=None, n_demo_episodes=0, seed=0)
     model.learn(total_timesteps=10)
-    assert model.replay_buffer.size() == 0  # the episode is still open
+    episode = model.replay_buffer.episodes[0]  # still open: the budget aggregated its settled rows
+    assert len(episode.actions) == 10
+    assert model.replay_buffer.size() == episode.written == model.settled_steps(np.array(episode.intervened)) < 10
     model.learn(total_timesteps=5)  # reset_num_timesteps=True resets the env: keep what was collected
-    assert model.replay_buffer.size() == 10
+    assert model.replay_buffer.size() == 10 + model.replay_buffer.episodes[0].written
 
 
 # -- bad input -------------------------------------------------------------------------------------
@@ -424,26 +426,29 @@ def test_cross_entropy_classification_learns_the_recovery():
     assert th.isfinite(q).all()
 
 
-def test_data_dir_keeps_every_closed_episode_through_a_crash(tmp_path):
-    class Crash(BaseCallback):
+def test_data_dir_keeps_every_episode_through_ctrl_c_the_one_in_progress_too(tmp_path):
+    class CtrlC(BaseCallback):
         def _on_step(self) -> bool:
             if self.num_timesteps == 100:
-                raise KeyboardInterrupt  # the run is killed mid-episode
+                raise KeyboardInterrupt  # Ctrl-C mid-episode
             return True
 
     model = EIL(lane_env(), alpha_l=3, validation_set=None, data_dir=str(tmp_path / "data"), seed=0)
     with pytest.raises(KeyboardInterrupt):
-        model.learn(n_iterations=5, callback=Crash())
-    # the demonstration and one learner episode closed (40 steps each); the open one is lost
+        model.learn(n_iterations=5, callback=CtrlC())
+    # the demonstration and one learner episode closed (40 steps each), the one in progress is
+    # kept as truncated: its 19 steps stored (the 20th was cut before it was)
     files = sorted((tmp_path / "data").glob("chunk_*.npz"))
-    assert [f.name for f in files] == ["chunk_00000000.npz", "chunk_00000001.npz"]
+    assert [f.name for f in files] == ["chunk_00000000.npz", "chunk_00000001.npz", "chunk_00000002.npz"]
+    with np.load(files[-1]) as cut:
+        assert bool(cut["closed"]) and cut["truncated"][-1] and len(cut["labels"]) == 19
     resumed = EIL(lane_env(), alpha_l=3, validation_set=None, data_dir=str(tmp_path / "data"), seed=0)
-    assert resumed.replay_buffer.size() == 80
+    assert resumed.replay_buffer.size() == model.replay_buffer.size() == 99
     for name in model.replay_buffer.fields:
         assert np.array_equal(resumed.replay_buffer.array(name), model.replay_buffer.array(name))
     resumed.learn(n_iterations=1)
     assert not resumed.history[0]["demonstration"]  # fitted on the resumed data instead
-    assert resumed.replay_buffer.size() == 120 and len(list((tmp_path / "data").glob("chunk_*.npz"))) == 3
+    assert resumed.replay_buffer.size() == 139 and len(list((tmp_path / "data").glob("chunk_*.npz"))) == 4
 
 
 @pytest.mark.parametrize(("as_dict", "policy_cls"), [(False, "CnnPolicy"), (True, "MultiInputPolicy")])

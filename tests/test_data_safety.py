@@ -1,19 +1,23 @@
 """Nothing the expert gave is lost: data_dir under kills, concurrent writers, gaps, corrupt files,
 another env's rows; atomic model saves."""
 
+import errno
 import os
 import signal
 import subprocess
 import sys
 import textwrap
+import time
 import zipfile
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_eil import EIL, HGDAgger
+from sb3_eil.common import files
 from sb3_eil.common.data_dir import DataDir, DataDirError
 from sb3_eil.common.files import atomic_write
 
@@ -190,16 +194,36 @@ def test_a_resumed_run_with_aggregate_false_trains_on_its_own_newest_rows(tmp_pa
     assert sum(counts.values()) >= len(new_rows) > 0 and counts != resumed.replay_buffer.label_counts(None)
 
 
-def test_a_killed_writers_temporary_files_are_cleaned_and_chunks_get_the_usual_permissions(tmp_path):
-    stale = tmp_path / ".sb3_eil.abc.tmp"
-    stale.write_bytes(b"half a chunk")
-    model = EIL(RIGHT_TURN, data_dir=str(tmp_path), seed=0)
-    assert stale.exists()  # not while nobody holds the lock
-    model.learn(n_iterations=1)
-    assert not stale.exists()
+def dead_pid() -> int:
+    child = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    return int(child.stdout)
+
+
+def test_only_stale_temporary_files_are_cleaned_and_chunks_get_the_usual_permissions(tmp_path):
+    host = files.host_tag()
+    dead = tmp_path / f".sb3_eil.{dead_pid()}.{host}.abc.tmp"  # a killed writer's
+    alive = tmp_path / f".sb3_eil.{os.getpid()}.{host}.def.tmp"  # a save being written now
+    fresh = tmp_path / ".sb3_eil.ghi.tmp"  # no pid: stale only when old
+    old = tmp_path / ".sb3_eil.jkl.tmp"
+    for path in (dead, alive, fresh, old):
+        path.write_bytes(b"half a file")
+    long_ago = time.time() - files.STALE_AFTER - 60
+    os.utime(old, (long_ago, long_ago))
+    EIL(RIGHT_TURN, data_dir=str(tmp_path), seed=0).learn(n_iterations=1)
+    assert (alive.exists(), fresh.exists(), dead.exists(), old.exists()) == (True, True, False, False)
     umask = os.umask(0)
     os.umask(umask)
     assert {(tmp_path / name).stat().st_mode & 0o777 for name in chunks(tmp_path)} == {0o666 & ~umask}
+
+
+def test_a_save_removes_a_killed_saves_temporary_file_but_not_a_live_one(tmp_path):
+    model = EIL(COUNTER, seed=0)
+    dead = tmp_path / f".sb3_eil.{dead_pid()}.{files.host_tag()}.abc.tmp"
+    alive = tmp_path / f".sb3_eil.{os.getpid()}.{files.host_tag()}.def.tmp"
+    dead.write_bytes(b"a killed save")
+    alive.write_bytes(b"a save in progress")
+    model.save(tmp_path / "model")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([alive.name, "model.zip"])
 
 
 # -- kills at every point ------------------------------------------------------------------------
@@ -320,3 +344,88 @@ def test_loading_with_the_wrong_class_names_the_class_that_saved_it(tmp_path):
     (tmp_path / "text.zip").write_text("not a zip")
     with pytest.raises(ValueError, match="is not a model saved by Stable-Baselines3"):
         EIL.load(tmp_path / "text.zip")
+
+
+# -- two writers one after the other, a lost lock, a full disk, a cut episode ---------------------
+
+
+def episode_ids(folder: Path) -> list[int]:
+    """The id of each closing chunk (one per episode closed in the folder)."""
+    ids = []
+    for path in folder.glob("chunk_*.npz"):
+        with np.load(path) as data:
+            if bool(data["closed"]):
+                ids.append(int(data["episode"]))
+    return ids
+
+
+@pytest.mark.parametrize("first", [0, 1])
+def test_two_models_opened_on_one_data_dir_never_close_the_same_episode_id(first, tmp_path):
+    models = [HGDAgger(RIGHT_TURN, data_dir=str(tmp_path), validation_set=None, seed=seed) for seed in (0, 1)]
+    models[first].learn(n_iterations=1)
+    later = models[1 - first]
+    later.learn(n_iterations=1)  # reads the first model's chunks when it takes the lock
+    ids = episode_ids(tmp_path)
+    closed = sum(len(model.history) for model in models)  # an episode per iteration (the first's demonstration too)
+    assert len(ids) == len(set(ids)) == closed == 3
+    assert later.replay_buffer.size() == HGDAgger(RIGHT_TURN, data_dir=str(tmp_path)).replay_buffer.size()
+
+
+def test_a_writer_whose_lock_file_was_removed_stops_and_writes_its_rows_later(tmp_path):
+    class RemoveLock(BaseCallback):
+        def _on_step(self):
+            if self.num_timesteps == 5:
+                (tmp_path / ".lock").unlink()
+            return True
+
+    model = HGDAgger(RIGHT_TURN, data_dir=str(tmp_path), validation_set=None, seed=0)
+    with pytest.raises(DataDirError, match=r"\.lock was deleted while this process held it: a second writer"):
+        model.learn(n_iterations=1, callback=RemoveLock())
+    assert chunks(tmp_path) == []  # the demonstration's chunk waits in memory
+    other = DataDir(tmp_path, model.observation_space, model.action_space, "HGDAgger")
+    other.lock()  # the second writer, on a new .lock
+    with pytest.raises(DataDirError, match="being written by another process"):
+        model.learn(n_iterations=1, reset_num_timesteps=False)
+    other.unlock()
+    model.learn(n_iterations=1, reset_num_timesteps=False)
+    assert rows_in(tmp_path) == model.num_timesteps  # every step reached the folder
+
+
+def test_rows_that_failed_to_write_on_a_full_disk_are_written_by_the_next_learn(tmp_path, monkeypatch):
+    import sb3_eil.common.data_dir as data_dir_module
+
+    real = data_dir_module.write_new_file
+    full = {"disk": True}
+
+    def write_new_file(*args):
+        if full["disk"]:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(*args)
+
+    model = HGDAgger(RIGHT_TURN, data_dir=str(tmp_path), validation_set=None, seed=0).learn(n_iterations=1)
+    monkeypatch.setattr(data_dir_module, "write_new_file", write_new_file)
+    with pytest.raises(DataDirError, match=r"1 chunk\(s\), \d+ rows, could not be written .*No space left.*next learn"):
+        model.learn(n_iterations=1, reset_num_timesteps=False)
+    with pytest.raises(DataDirError, match="could not be written"):  # still full: refused before any step
+        model.learn(n_iterations=1, reset_num_timesteps=False)
+    full["disk"] = False
+    model.learn(n_iterations=1, reset_num_timesteps=False)
+    assert rows_in(tmp_path) == model.num_timesteps
+    assert HGDAgger(RIGHT_TURN, data_dir=str(tmp_path)).replay_buffer.size() == model.replay_buffer.size()
+
+
+@pytest.mark.parametrize("algorithm", [HGDAgger, EIL])
+def test_a_step_budget_writes_the_settled_rows_of_the_episode_it_cuts(algorithm, tmp_path):
+    model = algorithm(RIGHT_TURN, data_dir=str(tmp_path), n_demo_episodes=0, validation_set=None, seed=0)
+    model.learn(total_timesteps=30)
+    # HG-DAgger's labels are all settled; EIL's last alpha_l = 15 learner steps wait for what follows
+    unsettled = 0 if algorithm is HGDAgger else 15
+    assert model.num_timesteps - unsettled <= rows_in(tmp_path) <= model.num_timesteps == 30
+    model.learn(total_timesteps=30, reset_num_timesteps=False)  # the cut episode goes on: no row twice
+    steps = []
+    for path in tmp_path.glob("chunk_*.npz"):
+        with np.load(path) as data:
+            steps += [(int(data["episode"]), int(step)) for step in data["steps"][~data["rejected"]]]
+    assert len(steps) == len(set(steps))
+    model.end_episodes()  # as sb3-eil train does when the run ends: every step is written
+    assert rows_in(tmp_path) == model.num_timesteps == 60

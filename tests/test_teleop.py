@@ -4,6 +4,7 @@ model refits between episodes (or in a worker thread, --online) and keeps its da
 from __future__ import annotations
 
 import itertools
+import re
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,7 @@ import pytest
 import torch as th
 
 from sb3_eil import cli
+from sb3_eil.cli.demo import TABLE_HEADER
 from sb3_eil.cli.teleop import SESSION_KEYS, teleop
 from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
 from sb3_eil.experts.keyboard import pygame
@@ -42,6 +44,12 @@ def scripted(script: dict[int, list[tuple[str, int]]]):
     return events
 
 
+def table(out: str) -> list[str]:
+    """The iteration table printed after the session's start message: its header, then a row per iteration."""
+    lines = out.splitlines()
+    return lines[lines.index(TABLE_HEADER) :]
+
+
 def run(script=TAKEOVER, **options):
     options = {"fps": 0, "max_episode_steps": 6, "max_episodes": 2, **options}
     return teleop("eil", ENV, events=scripted(script), **options)
@@ -57,7 +65,7 @@ def test_teleop_drives_headless_takes_over_on_keys_and_refits_between_episodes(c
     assert model.n_refits == 2
     assert [h["takeovers"] for h in model.history] == [1, 0]
     assert model.history[0]["expert_samples"] == 3
-    assert capsys.readouterr().out.splitlines()[0].split() == [
+    assert table(capsys.readouterr().out)[0].split() == [
         "iteration",
         "takeovers",
         "expert",
@@ -139,7 +147,7 @@ def test_the_panel_shows_control_iteration_takeovers_cost_and_keys(monkeypatch):
 
 def test_the_command_runs_headless_and_refuses_an_unknown_env(capsys):
     cli.main(["teleop", "--env", ENV, "--fps", "0", "--max-episodes", "1", "--max-episode-steps", "3"])
-    assert capsys.readouterr().out.splitlines()[1].split()[0] == "1"
+    assert table(capsys.readouterr().out)[1].split()[0] == "1"
     with pytest.raises(SystemExit) as exit_info:
         cli.main(["teleop", "--env", "sb3_eil/Nowhere-v0", "--max-episodes", "1"])
     assert exit_info.value.code == 2
@@ -163,3 +171,42 @@ def test_a_deferred_learn_changes_no_weight_and_the_background_refit_does(refit)
     assert not refits.running
     assert not all(th.equal(a, b) for a, b in zip(before, model.policy.parameters(), strict=True))
     assert model._n_updates > 0
+
+
+def test_the_session_prints_the_keys_warns_when_nothing_is_kept_and_counts_what_it_resumes(tmp_path, capsys):
+    run(max_episodes=1)
+    out, err = capsys.readouterr()
+    assert out.splitlines()[:2] == ["keys (motion primitives):", "  left/a: left (shift: full left)"]
+    assert all(f"  {key}" in out.splitlines() for key in SESSION_KEYS)
+    assert "nothing of this session will be kept" in err and "--data-dir DIR" in err and "--save FILE" in err
+    run(data_dir=str(tmp_path))
+    first = capsys.readouterr()
+    assert "resumed" not in first.out and "nothing" not in first.err
+    assert f"every episode's rows are kept in {tmp_path}" in first.out
+    run(data_dir=str(tmp_path), max_episodes=1, script={})
+    assert re.search(
+        rf"resumed 2 episodes \(\d+ rows to train on\) from {re.escape(str(tmp_path))}", capsys.readouterr().out
+    )
+
+
+def interrupted_at(k: int, script=TAKEOVER):
+    """The scripted events, with Ctrl-C at the k-th poll (after the episode's step k - 1, before it is stored)."""
+    events, calls = scripted(script), itertools.count()
+
+    def source() -> list:
+        if next(calls) == k:
+            raise KeyboardInterrupt
+        return events()
+
+    return source
+
+
+def test_ctrl_c_keeps_the_episode_in_progress_and_saves_the_model(tmp_path, capsys):
+    with pytest.raises(KeyboardInterrupt):
+        teleop("eil", ENV, events=interrupted_at(4), fps=0, data_dir=str(tmp_path), save=str(tmp_path / "model.zip"))
+    (chunk,) = tmp_path.glob("chunk_*.npz")
+    with np.load(chunk) as data:  # steps 0-2 stored: learner, learner, you (the takeover of poll 2)
+        assert bool(data["closed"]) and data["truncated"].tolist() == [False, False, True]
+        assert data["labels"].tolist() == [BAD, BAD, INTERVENTION]
+    assert (tmp_path / "model.zip").is_file()
+    assert "interrupted: 0 iterations, the episode in progress kept as truncated" in capsys.readouterr().out

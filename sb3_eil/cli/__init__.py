@@ -25,6 +25,8 @@
 ``demo``, ``train``, ``enjoy`` and ``teleop`` run torch on one thread unless ``--num-threads`` says
 otherwise: the policies are small, and with a thread per core a busy second core slows a run
 several times. Usage errors and bad configs end with a one-line message and exit status 2.
+SIGTERM stops a command as Ctrl-C does (:mod:`sb3_eil.cli.signals`): ``train`` and ``teleop``
+save the model first; the exit status is ``128 +`` the signal's number (130, 143).
 
 Each subcommand is a parser builder in :data:`PARSERS` (its module's ``add_parser``) and a
 function in :data:`COMMANDS`; more plug in the same way.
@@ -40,8 +42,8 @@ import torch as th
 
 import sb3_eil
 from sb3_eil.cli import benchmark, demo, enjoy, export, teleop, train, train_expert
-from sb3_eil.cli.experiment import INTERRUPTED
 from sb3_eil.cli.parsing import Parser
+from sb3_eil.cli.signals import exit_status, stop_signals_as_interrupts, stopped_how
 from sb3_eil.config import ConfigError
 
 #: The subcommands' parser builders, in the order of the help.
@@ -91,8 +93,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     if args.num_threads > 0:
         th.set_num_threads(args.num_threads)
     try:
-        COMMANDS[args.command](args)
+        with stop_signals_as_interrupts():  # SIGTERM stops a command as Ctrl-C does
+            COMMANDS[args.command](args)
     except ConfigError as error:
         parser.exit(2, f"sb3-eil {args.command}: error: {error}\n")
-    except KeyboardInterrupt:  # outside train's learning, where it saves the model first
-        parser.exit(INTERRUPTED, f"\nsb3-eil {args.command}: interrupted\n")
+    except KeyboardInterrupt as error:  # outside train's learning and teleop's session, which save first
+        parser.exit(exit_status(error), f"\nsb3-eil {args.command}: {stopped_how(error)}\n")

@@ -3,7 +3,7 @@
 :class:`Experiment` takes a checked run config (:mod:`sb3_eil.cli.train` builds it from the
 command line and the YAML entry) and runs it: the run folder in rl-zoo's layout
 (``<log-folder>/<algo>/<env>_<n>/``), the envs and the model, the config record, the checkpoint
-and evaluation callbacks, ``learn``, the saved model, Ctrl-C, and the summary. The folder
+and evaluation callbacks, ``learn``, the saved model, Ctrl-C and SIGTERM, and the summary. The folder
 helpers (:func:`run_dir`, :func:`checkpoints`, ...) serve ``sb3-eil enjoy`` too.
 """
 
@@ -27,6 +27,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 import sb3_eil
 from sb3_eil.algorithms import ALGOS
+from sb3_eil.cli.signals import exit_status, ignore_stop_signals, stop_signals_as_interrupts, stopped_how
 from sb3_eil.common.base import InterventionAlgorithm
 from sb3_eil.common.callbacks import InterventionEvalCallback
 from sb3_eil.common.evaluation import evaluate_interventions
@@ -34,7 +35,7 @@ from sb3_eil.common.seeds import EVALUATION_SEED
 from sb3_eil.config import ConfigError, RunConfig, wrapper_chain
 from sb3_eil.wrappers.intervention import has_wrapper_attr
 
-#: The exit status after Ctrl-C (128 + SIGINT, as shells report it).
+#: The exit status after Ctrl-C (128 + SIGINT, as shells report it; SIGTERM gives 128 + SIGTERM).
 INTERRUPTED = 128 + signal.SIGINT
 #: rl_zoo3's names in a run folder: checkpoints ``rl_model_<steps>_steps.zip``, the best evaluated model.
 CHECKPOINT_PREFIX = "rl_model"
@@ -147,9 +148,9 @@ class Experiment:
         """Create the next run folder, learn, save the model, print the summary; return the folder.
 
         A run whose env or model cannot be built removes the folder it had started (a refused
-        run leaves nothing behind). Ctrl-C while learning saves the last iterate as the run's
-        model (the config record is already written), says where, and exits with status
-        :data:`INTERRUPTED`.
+        run leaves nothing behind). Ctrl-C or SIGTERM while learning keeps the episodes in
+        progress, saves the last iterate as the run's model (the config record is already
+        written), says where, and exits with status ``128 +`` the signal's number (130, 143).
 
         :raises ConfigError: when the env or the model cannot be built from the config
         """
@@ -224,25 +225,28 @@ class Experiment:
         model_path: Path,
         config_path: Path,
     ) -> None:
-        """``model.learn`` over the budget, then the model saved (on Ctrl-C too, then exit 130)."""
+        """``model.learn`` over the budget, then the episodes still open written (the run ends
+        here) and the model saved; on Ctrl-C or SIGTERM too, then exit ``128 +`` the signal's number."""
         try:
-            model.learn(
-                total_timesteps=self.config.n_timesteps,
-                callback=callbacks,
-                tb_log_name=type(model).__name__,
-                progress_bar=self.progress_bar,
-            )
-        except KeyboardInterrupt:
-            # as rl_zoo3 on Ctrl-C: keep what was learned; a second Ctrl-C must not cut the save short
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            with stop_signals_as_interrupts():
+                model.learn(
+                    total_timesteps=self.config.n_timesteps,
+                    callback=callbacks,
+                    tb_log_name=type(model).__name__,
+                    progress_bar=self.progress_bar,
+                )
+                model.end_episodes()  # a step budget leaves the cut episode open: nothing waits in memory
+        except KeyboardInterrupt as error:  # learn() kept the episodes it cut
+            # as rl_zoo3 on Ctrl-C: keep what was learned; a second signal must not cut the save short
+            ignore_stop_signals()
             model.save(model_path)
             env.close()
             print(
-                f"\ninterrupted after {model.num_timesteps} env steps: the last iterate is saved in {model_path}, "
+                f"\n{stopped_how(error)} after {model.num_timesteps} env steps: the last iterate is saved in {model_path}, "
                 f"the config record in {config_path} (sb3-eil enjoy loads them)",
                 flush=True,
             )
-            raise SystemExit(INTERRUPTED) from None
+            raise SystemExit(exit_status(error)) from None
         model.save(model_path)
         env.close()
 

@@ -13,12 +13,20 @@ setting). With ``--online`` the refit runs on a copy of the policy in a worker t
 next episode is driven on the previous weights, which are swapped for the new ones when the
 refit ends (:class:`BackgroundRefit`). ``--data-dir`` keeps every closed episode's rows; a later
 run with the same folder resumes them (the new model fits them before the learner drives).
+
+At start the session prints the keys, what it resumed, and where it keeps its data (a warning
+when nothing will be kept: no ``--data-dir`` and no ``--save``). The quit key and the window's
+close button end the episode (kept) and the session. Ctrl-C and SIGTERM stop it at once: the
+episode in progress is kept as truncated, the model saved (``--save``), and the command exits
+with ``128 +`` the signal's number. SIGTERM is Python's to handle, not SDL's (which would turn
+it into a window QUIT event): the handler is set before the window opens.
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import sys
 import threading
 from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
@@ -33,6 +41,7 @@ from stable_baselines3.common.logger import Logger
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.cli.demo import TABLE_HEADER, IterationPrinter
 from sb3_eil.cli.parsing import add_num_threads, at_least
+from sb3_eil.cli.signals import ignore_stop_signals, stop_signals_as_interrupts, stopped_how
 from sb3_eil.common.refit import Refit
 from sb3_eil.config import ConfigError
 from sb3_eil.experts.base import masked_argmin
@@ -394,32 +403,86 @@ def teleop(
     except ValueError as error:  # an env without a key map, a data folder of another env (DataDirError)
         env.close()
         raise ConfigError(str(error)) from error
+    print(start_message(expert, model, data_dir, save), flush=True)
+    if data_dir is None and save is None:
+        print(NOTHING_KEPT, file=sys.stderr, flush=True)
     refits = BackgroundRefit(model) if online else None
-    window = TeleopWindow(f"sb3-eil teleop: {type(model).__name__} on {env_id}", _fps(env, fps))
     title = f"{type(model).__name__} on {env_id}" + (" (online refits)" if online else "")
-    session = TeleopSession(wrapper, expert, end_episode, window, events or pygame.event.get, refits, title)
-    callback = CallbackList([IterationPrinter(), session])
-    print(TABLE_HEADER, flush=True)
     iterations = 0
     try:
-        if refits is not None and model.replay_buffer.size():  # resumed rows: fitted while the learner drives
-            refits.start(model.replay_buffer.size())
-        while not session.quitting and (max_episodes is None or iterations < max_episodes):
-            if refits is None:
-                model.learn(n_iterations=1, reset_num_timesteps=False, callback=callback)
-            else:
-                with refits.deferred():
-                    model.learn(n_iterations=1, reset_num_timesteps=False, callback=callback)
-                refits.start(model.history[-1]["steps"] if model.history else 1)
-            iterations += 1
-        if refits is not None:
-            refits.wait()
-    finally:
-        window.close()
-        wrapper.close()
+        # Python's SIGTERM handler set before the window opens: SDL leaves it alone (it would turn
+        # SIGTERM into a window QUIT event), and SIGTERM stops the session as Ctrl-C does
+        with stop_signals_as_interrupts():
+            window = TeleopWindow(f"sb3-eil teleop: {type(model).__name__} on {env_id}", _fps(env, fps))
+            session = TeleopSession(wrapper, expert, end_episode, window, events or pygame.event.get, refits, title)
+            callback = CallbackList([IterationPrinter(), session])
+            print(TABLE_HEADER, flush=True)
+            try:
+                if refits is not None and model.replay_buffer.size():  # resumed rows: fitted while the learner drives
+                    refits.start(model.replay_buffer.size())
+                while not session.quitting and (max_episodes is None or iterations < max_episodes):
+                    if refits is None:
+                        model.learn(n_iterations=1, reset_num_timesteps=False, callback=callback)
+                    else:
+                        with refits.deferred():
+                            model.learn(n_iterations=1, reset_num_timesteps=False, callback=callback)
+                        refits.start(model.history[-1]["steps"] if model.history else 1)
+                    iterations += 1
+                if refits is not None:
+                    refits.wait()
+            finally:
+                window.close()
+                wrapper.close()
+    except KeyboardInterrupt as error:  # learn() kept the episode in progress (as truncated)
+        ignore_stop_signals()  # a second one must not cut the save short
+        if save is not None:
+            model.save(save)
+        print(f"\n{stopped_how(error)}: {kept_message(model, data_dir, save)}", flush=True)
+        raise
     if save is not None:
         model.save(save)
     return model
+
+
+#: What teleop says at start when neither ``--data-dir`` nor ``--save`` is given.
+NOTHING_KEPT = (
+    "warning: nothing of this session will be kept when it ends: pass --data-dir DIR to keep every "
+    "episode's rows (a later session resumes them), --save FILE to keep the model, or both"
+)
+
+
+def start_message(expert: KeyboardExpert, model: InterventionAlgorithm, data_dir: str | None, save: str | None) -> str:
+    """What teleop prints at start: the keys, what is resumed, and where the session is kept.
+
+    :param expert: the keyboard expert (its key map)
+    :param model: the model, its data folder's rows resumed
+    :param data_dir: the data folder, or None
+    :param save: where the model is saved at the end, or None
+    """
+    lines = [f"keys ({expert.key_map.name}):", *(f"  {text}" for text in (*expert.key_map.legend(), *SESSION_KEYS))]
+    if data_dir is not None:
+        buffer = model.replay_buffer
+        if buffer.episodes_read:
+            lines.append(
+                f"resumed {buffer.episodes_read} episodes ({buffer.size()} rows to train on) from {data_dir}: "
+                "the model fits them before the learner drives"
+            )
+        lines.append(f"every episode's rows are kept in {data_dir}")
+    if save is not None:
+        lines.append(f"the model is saved in {save} at the end")
+    return "\n".join(lines)
+
+
+def kept_message(model: InterventionAlgorithm, data_dir: str | None, save: str | None) -> str:
+    """What an interrupted session says it kept: the episodes (the one in progress too) and the model."""
+    kept = [f"{len(model.history)} iterations, the episode in progress kept as truncated"]
+    if data_dir is not None:
+        kept.append(f"every episode's rows are in {data_dir}")
+    if save is not None:
+        kept.append(f"the model is saved in {save}")
+    if data_dir is None and save is None:
+        kept.append("nothing written (no --data-dir, no --save)")
+    return "; ".join(kept)
 
 
 def _fps(env: gym.Env, fps: int | None) -> int:

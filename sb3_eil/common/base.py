@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import time
+import warnings
 from typing import Any, ClassVar, TypeVar, cast
 
 import numpy as np
@@ -44,7 +45,7 @@ from sb3_eil.common.env_util import policy_and_env
 from sb3_eil.common.evaluation import ValidationSet, validation_set_of
 from sb3_eil.common.exact import ExactSolution, solve
 from sb3_eil.common.hinges import HingeCache, Hinges, Objective
-from sb3_eil.common.labeling import label_all
+from sb3_eil.common.labeling import INTERVENTION, label_all
 from sb3_eil.common.losses import ClassificationLoss, EILLoss, LossMean, RankingReduction, eil_loss
 from sb3_eil.common.policies import QPolicy
 from sb3_eil.common.refit import (
@@ -128,6 +129,9 @@ class InterventionAlgorithm(SB3Base):
 
     #: iterations run by ``learn()`` with no budget (the paper's Table 2)
     default_iterations: ClassVar[int] = 24
+    #: the label bits ``label_steps`` gives and the refit trains on (EIL: all three); rows read
+    #: back (a data_dir, a loaded buffer) keep only these
+    kept_labels: ClassVar[int] = int(INTERVENTION)
     # the objective's weights; EIL exposes them as hyperparameters
     lam: float = 1.0
     bound: float = 0.0
@@ -293,19 +297,23 @@ class InterventionAlgorithm(SB3Base):
         if total_timesteps is None and n_iterations is None:
             n_iterations = self.default_iterations
         budget = total_timesteps if total_timesteps is not None else self._estimated_steps(n_iterations or 0)
-        data = self.replay_buffer.data
-        if data is not None:
-            data.lock()  # one writer per data_dir, from before the first step to the end of learn()
+        # one writer per data_dir, from before the first step to the end of learn(); the chunks
+        # another writer added since are read first, and those a failure left are written
+        self.replay_buffer.begin_writing()
         try:
             if reset_num_timesteps or self._last_obs is None or not self.replay_buffer.episodes:
                 # the env is about to be reset: episodes still open are kept, as truncated
                 labeler = Labeler(self.label_steps, self.settled_steps, self.label_rejected)
                 self.replay_buffer.start_episodes(env.num_envs, labeler, self._row_iteration, self._last_obs)
+                self.replay_buffer.check_written()
             total_timesteps, callback = self._setup_learn(
                 budget, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
             )
             callback.on_training_start(locals(), globals())
             self._algorithm_1(callback, log_interval, total_timesteps, n_iterations)
+        except KeyboardInterrupt:  # Ctrl-C (or a signal the CLI turns into one): keep the episodes cut here
+            self._keep_open_episodes()
+            raise
         finally:
             self._set_mode("monitor")
             self.close()
@@ -313,6 +321,30 @@ class InterventionAlgorithm(SB3Base):
             self.policy.load_state_dict(self._best[1])
         callback.on_training_end()
         return self
+
+    def end_episodes(self) -> None:
+        """Close every open episode as truncated and write all its rows (the data_dir's chunks
+        too): for a run that stops here, so that nothing the expert gave waits in memory. The
+        next ``learn`` resets the env. ``learn`` does it itself on Ctrl-C (``KeyboardInterrupt``).
+
+        :raises DataDirError: when chunks could not be written (they stay queued)
+        """
+        data = self.replay_buffer.data
+        held = data is not None and data.locked
+        try:
+            self.replay_buffer.close_open_episodes(self._row_iteration, self._last_obs)
+            self._last_obs = None  # the episodes are closed: the next learn() resets the env
+            self.replay_buffer.check_written()
+        finally:
+            if not held:
+                self.close()
+
+    def _keep_open_episodes(self) -> None:
+        """:meth:`end_episodes` while a ``KeyboardInterrupt`` propagates: a failure is warned, not raised."""
+        try:
+            self.end_episodes()
+        except Exception as error:  # the interrupt matters more; say what could not be kept
+            warnings.warn(f"the episodes open at the interrupt could not all be written: {error}", stacklevel=3)
 
     def _algorithm_1(
         self, callback: BaseCallback, log_interval: int, total_timesteps: int, n_iterations: int | None
@@ -350,6 +382,7 @@ class InterventionAlgorithm(SB3Base):
         if demonstration and self._demonstrations is not None:  # from data: no env step
             self.replay_buffer.stats = IterationStats()
             collected = self.replay_buffer.add_demonstrations(self._demonstrations, self._row_iteration)
+            self.replay_buffer.check_written()
             self.expert_samples += collected
             self._demonstrations = None  # written (to the data_dir too: a resumed run has it)
         else:
@@ -358,6 +391,12 @@ class InterventionAlgorithm(SB3Base):
             if not rollout.continue_training:
                 return False
             collected = rollout.episode_timesteps
+            if self._step_budget is not None and self.num_timesteps >= self._step_budget:
+                # the budget cut the open episodes: their settled rows are written and fitted now (the
+                # episodes stay open: learn(reset_num_timesteps=False) continues them)
+                for i in range(len(self.replay_buffer.episodes)):
+                    self.replay_buffer.settle(i, self._row_iteration)
+                self.replay_buffer.check_written()
         if demonstration or not self.online:  # online: refitted after every step already
             self.train(self._gradient_steps(collected), self.batch_size)
         suboptimality = self._validate()
@@ -413,6 +452,7 @@ class InterventionAlgorithm(SB3Base):
                 if self.demonstrator is not None:
                     self._training_env.env_method("set_demonstrator", None, indices=[i])
         self._last_obs = new_obs
+        replay_buffer.check_written()  # a chunk that could not be written stops learning here, kept
 
     def _on_step(self) -> None:
         """Online: refit after every env step, on the rows whose labels are settled."""

@@ -16,7 +16,15 @@ primitive once the takeover ends): the settled part of an open episode never rea
 With a ``data_dir``, every step written goes to its chunk (format 2 of
 :mod:`~sb3_eil.common.data_dir`), the rows the algorithm does not train on too, with what a
 dataset needs (episode id, step index, reward, end flags, final observation); the buffer itself
-keeps only the rows to train on.
+keeps only the rows to train on. The buffer writes as the folder's only writer
+(:meth:`InterventionBuffer.begin_writing`): it takes the lock, reads the chunks another writer
+added since, and gives episode ids under the lock. A chunk that cannot be written (a full
+disk, a lost lock) stays queued, and is written before anything else by the next write or
+``begin_writing``; :meth:`InterventionBuffer.check_written` raises while one waits.
+
+Rows read back (a data folder's chunks, a saved buffer) keep only the label bits of
+:attr:`InterventionBuffer.kept_labels`, the algorithm's: HG-DAgger, DAgger and BC train on
+INTERVENTION rows only, so they leave out the GOOD and BAD labels of an EIL run's rows.
 """
 
 from __future__ import annotations
@@ -39,7 +47,9 @@ from sb3_eil.common.data_dir import (
     FINAL,
     ROW_DTYPES,
     STEP_DTYPES,
+    Chunk,
     DataDir,
+    DataDirError,
     field_shape,
     join_observations,
     observation_fields,
@@ -56,6 +66,8 @@ BLOCK_ROWS = 65_536
 #: the last block's capacity grows by this factor (bounds the memory held beyond the rows' bytes)
 GROWTH = 1.125
 _LABEL_BITS = {"good": GOOD, "bad": BAD, "intervention": INTERVENTION}
+#: every label bit
+ALL_LABELS = int(GOOD | BAD | INTERVENTION)
 
 
 def stack_obs(observations: list[Any]) -> np.ndarray | dict[str, np.ndarray]:
@@ -104,6 +116,18 @@ class OpenEpisode:
     #: the episode's id in the data (given when its first rows are written)
     id: int | None = None
     written: int = 0
+
+    def trim(self) -> None:
+        """Cut the per-step lists to the steps recorded whole (a step cut short by Ctrl-C)."""
+        lists = [
+            self.observations, self.actions, self.learner_actions, self.expert_actions, self.intervened,
+            self.infos, self.rewards, self.terminated, self.truncated, self.takeovers, self.pending,
+        ]  # fmt: skip
+        if self.action_masks:
+            lists.append(self.action_masks)
+        n = max(min(len(values) for values in lists), self.written)
+        for values in lists:
+            del values[n:]
 
 
 @dataclass
@@ -206,6 +230,15 @@ class InterventionBuffer(ReplayBuffer):
         self._counts = np.zeros(3, dtype=np.int64)
         #: where each aggregated chunk of rows is also written (``data_dir``), or ``None``
         self.data: DataDir | None = None
+        #: chunks not written yet (their write failed), in order; their trained rows are in memory
+        self.unwritten: list[dict[str, np.ndarray]] = []
+        self._write_error: BaseException | None = None
+        #: the label bits kept from rows read back (the algorithm's): the others are dropped
+        self.kept_labels = ALL_LABELS
+        #: rows read back whose labels lost bits to ``kept_labels``
+        self.relabelled = 0
+        #: the episodes read back closed from the data folder (chunks that close one)
+        self.episodes_read = 0
         self.pos = 0
         #: the id of the next episode written (ids are unique in the buffer and its data_dir)
         self.next_episode = 0
@@ -233,13 +266,29 @@ class InterventionBuffer(ReplayBuffer):
             observations of the episodes closed here
         """
         self._labeler = labeler
-        for i, episode in enumerate(self.episodes):
-            if last_obs is not None and episode.actions:
-                episode.final_observation = obs_at(last_obs, i)
-            if episode.actions and not (episode.terminated[-1] or episode.truncated[-1]):
-                episode.truncated[-1] = True  # cut here: the env is reset before its next step
-            self.close_episode(i, failed=False, iteration=iteration)
+        self.close_open_episodes(iteration, last_obs)
         self.episodes = [OpenEpisode() for _ in range(n_envs)]
+
+    def close_open_episodes(
+        self, iteration: int, last_obs: np.ndarray | dict[str, np.ndarray] | None = None
+    ) -> list[ClosedEpisode]:
+        """Close every open episode that has steps as truncated (the env is reset before its next
+        step), writing all its rows. Returns the episodes closed.
+
+        :param iteration: the iteration number stored with their rows
+        :param last_obs: the VecEnv's current observations: their final observations
+        """
+        closed = []
+        for i, episode in enumerate(self.episodes):
+            episode.trim()
+            if not episode.actions:
+                continue
+            if last_obs is not None:
+                episode.final_observation = obs_at(last_obs, i)
+            if not (episode.terminated[-1] or episode.truncated[-1]):
+                episode.truncated[-1] = True  # cut here: the env is reset before its next step
+            closed.append(self.close_episode(i, failed=False, iteration=iteration))
+        return closed
 
     def add_step(
         self,
@@ -420,7 +469,7 @@ class InterventionBuffer(ReplayBuffer):
             demonstration=episode.demonstration,
             final_observation=episode.final_observation if final else None,
         )
-        self.add_episode(
+        self._add_rows(
             stack_obs([episode.observations[t] for t in steps]) if len(steps) else self._no_observations(),
             executed,
             learner[rows],
@@ -445,6 +494,12 @@ class InterventionBuffer(ReplayBuffer):
         return join_observations({name: self._empty(name) for name in self.obs_fields})
 
     def _new_episode_id(self) -> int:
+        """The next episode id, unique in the buffer and, given under its lock, in the data folder."""
+        if self.data is not None:
+            try:
+                self._hold()
+            except (OSError, DataDirError) as error:  # the chunk's write will fail too, and be kept
+                self._write_error = error
         self.next_episode += 1
         return self.next_episode - 1
 
@@ -476,7 +531,7 @@ class InterventionBuffer(ReplayBuffer):
                 demonstration=True,
                 final_observation=demo.final_observation,
             )
-            self.add_episode(
+            self._add_rows(
                 demo.observations, actions, actions, actions, labels, iteration, demo.action_masks, part=part
             )
             self.stats.expert_samples += n
@@ -513,7 +568,23 @@ class InterventionBuffer(ReplayBuffer):
         :param part: what a dataset needs besides (default: a new closed episode of these rows,
             its steps in order, rewards unknown (NaN), no end flag, the expert driving the
             INTERVENTION rows)
+        :raises DataDirError: when the chunk could not be written (:meth:`check_written`)
         """
+        self._add_rows(observations, actions, learner_actions, expert_actions, labels, iteration, action_masks, part)
+        self.check_written()
+
+    def _add_rows(
+        self,
+        observations: np.ndarray | dict[str, np.ndarray],
+        actions: np.ndarray,
+        learner_actions: np.ndarray,
+        expert_actions: np.ndarray,
+        labels: np.ndarray,
+        iteration: int,
+        action_masks: np.ndarray | None = None,
+        part: EpisodePart | None = None,
+    ) -> None:
+        """:meth:`add_episode`, a failed write kept for :meth:`check_written` (never raised here)."""
         labels = np.asarray(labels, dtype=np.uint8)
         obs = split_observations(observations)
         rows = {name: np.asarray(obs[name], dtype=space.dtype) for name, space in self.obs_fields.items()}
@@ -525,7 +596,57 @@ class InterventionBuffer(ReplayBuffer):
             rows["action_masks"] = np.asarray(action_masks, dtype=bool)
         self._append(self._trained(rows))
         if self.data is not None:
-            self.data.write(rows | self._dataset_fields(part or self._plain_part(labels), observations))
+            self.unwritten.append(rows | self._dataset_fields(part or self._plain_part(labels), observations))
+            self._flush()
+
+    # -- the data folder -----------------------------------------------------------------------------
+    def _hold(self) -> int:
+        """Hold the data folder's lock; on taking it, read the chunks other writers added since."""
+        data = self.data
+        if data is None or data.locked:
+            return 0
+        data.lock()
+        return self._load(data.read_new())
+
+    def _flush(self) -> None:
+        """Write the chunks not written yet, in order; a failure is kept for :meth:`check_written`."""
+        while self.data is not None and self.unwritten:
+            try:
+                self._hold()
+                self.data.write(self.unwritten[0])
+            except (OSError, DataDirError) as error:  # a full disk, a lost lock, another writer
+                self._write_error = error
+                return
+            self.unwritten.pop(0)
+
+    def begin_writing(self) -> int:
+        """Become the data folder's writer (``learn`` calls it first): take its lock, read the
+        chunks another writer added since it was read, and write the chunks a failure left
+        unwritten. Returns the rows read.
+
+        :raises DataDirError: another process writes the folder, or chunks still cannot be written
+        """
+        read = self._hold()
+        self._flush()
+        self.check_written()
+        return read
+
+    def check_written(self) -> None:
+        """Raise when chunks could not be written: they stay queued (their trained rows in memory),
+        written first by the next write or :meth:`begin_writing`.
+
+        :raises DataDirError: naming the folder, the rows waiting and the error
+        """
+        error, self._write_error = self._write_error, None
+        if error is None or not self.unwritten or self.data is None:
+            return
+        rows = sum(len(chunk["labels"]) for chunk in self.unwritten)
+        raise DataDirError(
+            f"{self.data.path}: {len(self.unwritten)} chunk(s), {rows} rows, could not be written ({error}). They are "
+            "kept in memory and written first by the next learn(): fix the cause (free disk space), then call "
+            "learn() again; model.save_replay_buffer(path) keeps the trained rows elsewhere. If this process "
+            "ends first, they are lost"
+        ) from error
 
     def _plain_part(self, labels: np.ndarray) -> EpisodePart:
         n = len(labels)
@@ -613,12 +734,45 @@ class InterventionBuffer(ReplayBuffer):
         :param data: the data folder
         """
         self.data = data
+        return self._load(data.read())
+
+    def _load(self, chunks: list[Chunk]) -> int:
+        """Append the trained rows of chunks read back (their labels cut to ``kept_labels``); returns them."""
         before = self.pos
-        for chunk in data.read():
-            self._append(self._trained(chunk.rows))
+        for chunk in chunks:
+            self._append(self._trained(self.restrict(chunk.rows)))
             if chunk.version >= 2:
                 self.next_episode = max(self.next_episode, int(chunk.rows["episode"]) + 1)
+            self.episodes_read += chunk.version == 1 or bool(chunk.rows["closed"])
         return self.pos - before
+
+    def restrict(self, rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Rows read back with their labels cut to :attr:`kept_labels` (counted in ``relabelled``)."""
+        labels = rows["labels"]
+        kept = labels & np.uint8(self.kept_labels)
+        changed = int(np.count_nonzero(kept != labels))
+        if not changed:
+            return rows
+        self.relabelled += changed
+        return rows | {"labels": kept}
+
+    def keep_labels(self, bits: int) -> int:
+        """Cut the labels of the stored rows to ``bits`` from now on (rows left with none are
+        dropped), as the algorithm that trains on them keeps them. Returns the rows relabelled.
+
+        :param bits: the label bits kept (``GOOD | BAD | INTERVENTION`` keeps all)
+        """
+        self.kept_labels = int(bits)
+        before = self.relabelled
+        rows = {name: self.array(name) for name in self.fields if name in self._blocks}
+        restricted = self.restrict(rows) if rows else {}
+        if self.relabelled == before:
+            return 0
+        self._blocks, self._iteration_rows, self._iteration_counts = {}, {}, {}
+        self._counts = np.zeros(3, dtype=np.int64)
+        self.pos = 0
+        self._append(self._trained(restricted))
+        return self.relabelled - before
 
     def max_iteration(self) -> int:
         """The highest iteration number stored (-1 when empty)."""
@@ -757,12 +911,24 @@ class InterventionBuffer(ReplayBuffer):
         return sum(_row_bytes(self._blocks[name]) * self.pos for name in self.fields if name in self._blocks)
 
     # -- persistence ---------------------------------------------------------------------------------
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # a buffer pickled by an sb3-eil without these attributes gets their defaults
+        defaults: dict[str, Any] = {
+            "unwritten": [],
+            "_write_error": None,
+            "kept_labels": ALL_LABELS,
+            "relabelled": 0,
+            "episodes_read": 0,
+        }
+        self.__dict__.update(defaults | state)
+
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         # only the filled rows are written (views: pickling copies nothing more)
         state["_blocks"] = {name: self._filled_blocks(name) for name in self._blocks}
         # a saved buffer is detached: a model that loads it never writes into this data_dir
         state["data"] = None
+        state["unwritten"], state["_write_error"] = [], None
         state["episodes"] = []
         state["_labeler"] = None
         state["stats"] = IterationStats()

@@ -20,10 +20,18 @@ Guarantees:
   highest there + 1, never the count;
 - one writer at a time: an OS advisory lock (``fcntl.flock``) is taken when writing starts and
   released when ``learn()`` ends (or the process dies: the OS releases it, so a killed run never
-  blocks the next); a second writer is refused with the holder's pid;
-- temporary files of a killed writer are removed by the next writer, once it holds the lock;
+  blocks the next); a second writer is refused with the holder's pid. The lock file stays;
+  before each chunk the writer checks that ``.lock`` is still the file it locked (deleted or
+  replaced, a second writer could lock a new one), and stops with an error if not. ``flock``
+  on a network file system may lock only within one machine: see docs/data.md;
+- the chunks another writer added since the folder was read are read when the lock is taken
+  (:meth:`DataDir.read_new`), so episode ids, given under the lock, stay unique in the folder;
+- temporary files of a killed writer (its pid dead, or old) are removed by the next writer,
+  once it holds the lock (:func:`~sb3_eil.common.files.is_stale`);
 - rows from another env (other spaces than the manifest's) are refused, naming both;
-- a corrupt chunk is an error naming the file and what is wrong, unless ``skip_corrupt``.
+- a corrupt chunk is an error naming the file and what is wrong, unless ``skip_corrupt``;
+- a manifest that does not read is rebuilt from the chunks and the env's spaces by
+  :func:`repair_manifest` (``sb3-eil data repair DIR --env ID``), which its error names.
 """
 
 from __future__ import annotations
@@ -44,7 +52,7 @@ from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec
 from stable_baselines3.common.preprocessing import get_obs_shape
 
-from sb3_eil.common.files import atomic_write, is_temporary, write_new_file
+from sb3_eil.common.files import atomic_write, remove_stale, write_new_file
 
 T = TypeVar("T")
 #: version of the chunk format and manifest
@@ -167,7 +175,11 @@ class DataDir:
         self.env_spec = env_spec
         self.skipped: list[Path] = []
         self._lock_fd: int | None = None
+        #: the lock file's (device, inode) while it is held
+        self._lock_id: tuple[int, int] | None = None
         self._next = 0
+        #: the names of the chunks read or written by this object (:meth:`read_new` reads the others)
+        self._known: set[str] = set()
         #: chunks numbered below this are of format 1 (all of them in a folder still of format 1)
         self.format_1_below: int | None = 0
         self.path.mkdir(parents=True, exist_ok=True)
@@ -209,11 +221,15 @@ class DataDir:
         return manifest
 
     # -- one writer --------------------------------------------------------------------------------
+    @property
+    def lock_path(self) -> Path:
+        return self.path / ".lock"
+
     def lock(self) -> None:
         """Become the folder's only writer (idempotent); then clean a killed writer's temporary files."""
         if self._lock_fd is not None:
             return
-        fd = os.open(self.path / ".lock", os.O_RDWR | os.O_CREAT, 0o666)
+        fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o666)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -226,9 +242,9 @@ class DataDir:
         os.ftruncate(fd, 0)
         os.write(fd, str(os.getpid()).encode())
         self._lock_fd = fd
-        for path in self.path.iterdir():
-            if is_temporary(path):
-                path.unlink(missing_ok=True)
+        status = os.fstat(fd)
+        self._lock_id = (status.st_dev, status.st_ino)
+        remove_stale(self.path)
         self._next = self.next_number()
         if self.format_1_below is None:  # the first writer of format 2: the chunks there are of format 1
             self.format_1_below = self._next
@@ -241,6 +257,25 @@ class DataDir:
             fcntl.flock(self._lock_fd, fcntl.LOCK_UN)
             os.close(self._lock_fd)
             self._lock_fd = None
+            self._lock_id = None
+
+    def check_lock(self) -> None:
+        """The lock is held, on the file that ``.lock`` still is: if it was deleted or replaced, a
+        second writer may hold a new one. Then the lock is let go and a ``DataDirError`` raised."""
+        try:
+            status = os.stat(self.lock_path)
+            now: tuple[int, int] | None = (status.st_dev, status.st_ino)
+        except FileNotFoundError:
+            now = None
+        if self._lock_id is not None and now == self._lock_id:
+            return
+        self.unlock()
+        what = "was deleted" if now is None else "was replaced by another file"
+        raise DataDirError(
+            f"{self.lock_path} {what} while this process held it: a second writer may be writing {self.path} "
+            "now, and the two would lose episodes. Stop the other writer; the next learn() locks the folder "
+            "again (leave .lock in place: it is how writers find each other)"
+        )
 
     @property
     def locked(self) -> bool:
@@ -261,12 +296,17 @@ class DataDir:
         return numbered[-1][0] + 1 if numbered else 0
 
     def write(self, rows: dict[str, np.ndarray]) -> Path:
-        """Write one chunk of rows under a new number (taking the lock first if needed)."""
+        """Write one chunk of rows under a new number (taking the lock first if needed).
+
+        :raises DataDirError: when ``.lock`` is no longer the file this writer locked (:meth:`check_lock`)
+        """
         self.lock()
+        self.check_lock()
         start = self._next
         # numpy's stubs let **rows fill savez's allow_pickle flag; rows holds arrays only
         path = write_new_file(self.path, lambda k: f"chunk_{start + k:08d}.npz", lambda f: np.savez(f, **rows))  # type: ignore[arg-type]
         self._next = chunk_number(path) + 1  # the number write_new_file took
+        self._known.add(path.name)
         return path
 
     def chunk_version(self, path: Path) -> int:
@@ -279,15 +319,25 @@ class DataDir:
         Chunks of format 2 hold every step written, those labelled 0 (not trained on) too: the
         rows to train on are those labelled non-zero.
         """
+        return self._read(self.chunk_paths())
+
+    def read_new(self) -> list[Chunk]:
+        """The chunks this object has neither read nor written: another writer's, added since
+        (read when the lock is taken)."""
+        return self._read([path for path in self.chunk_paths() if path.name not in self._known])
+
+    def _read(self, paths: list[Path]) -> list[Chunk]:
         fields = row_fields(self.observation_space)
         n_actions = int(getattr(self.action_space, "n", 0))
         chunks = []
-        for path in self.chunk_paths():
+        for path in paths:
+            self._known.add(path.name)
             try:
                 version = self.chunk_version(path)
                 chunks.append(Chunk(path, version, read_chunk(path, fields, n_actions, version)))
             except DataDirError as error:
                 if not self.skip_corrupt:
+                    self._known.discard(path.name)
                     raise DataDirError(f"{error}; delete or move the file, or pass skip_corrupt_data=True") from None
                 warnings.warn(f"skipped a corrupt chunk: {error}")
                 self.skipped.append(path)

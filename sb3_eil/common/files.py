@@ -4,6 +4,12 @@
 manifests); ``write_new_file`` links a temporary file into place under a name that is not taken
 (the data folder's chunks: nothing is ever overwritten). Both give the file the folder's usual
 permissions (``0o666`` less the umask) rather than ``mkstemp``'s private ``0o600``.
+
+A temporary file is named ``.sb3_eil.<pid>.<host>.<random>.tmp``, so that a killed writer's can
+be told from one being written: :func:`is_stale` is true only when its process is gone (on
+this host) or it is older than :data:`STALE_AFTER`. ``atomic_write`` removes the stale ones of
+its folder before writing (a killed save leaves a file as large as the model), and the data
+folder's writer those of its folder.
 """
 
 from __future__ import annotations
@@ -11,10 +17,22 @@ from __future__ import annotations
 import io
 import os
 import pickle
+import re
+import socket
 import tempfile
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+#: A temporary file older than this (seconds since it was last written) is stale whoever wrote it.
+STALE_AFTER = 3600.0
+PREFIX, SUFFIX = ".sb3_eil.", ".tmp"
+
+
+def host_tag() -> str:
+    """This host's name as temporary file names hold it (letters, digits and ``-``)."""
+    return re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname()) or "host"
 
 
 def _umask() -> int:
@@ -24,7 +42,7 @@ def _umask() -> int:
 
 
 def _write_temporary(folder: Path, write: Callable[[io.BufferedWriter], Any]) -> str:
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".sb3_eil.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f"{PREFIX}{os.getpid()}.{host_tag()}.", suffix=SUFFIX)
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)
@@ -38,18 +56,64 @@ def _write_temporary(folder: Path, write: Callable[[io.BufferedWriter], Any]) ->
 
 
 def is_temporary(path: Path) -> bool:
-    """Whether ``path`` is one of these temporary files (left behind by a killed writer)."""
-    return path.name.startswith(".sb3_eil.") and path.name.endswith(".tmp")
+    """Whether ``path`` is one of these temporary files (being written, or left by a killed writer)."""
+    return path.name.startswith(PREFIX) and path.name.endswith(SUFFIX)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def is_stale(path: Path, now: float | None = None) -> bool:
+    """Whether ``path`` is a temporary file left by a killed writer: its pid (written on this host)
+    is not running, or it was last written more than :data:`STALE_AFTER` seconds ago.
+
+    A name without pid and host (an older sb3-eil's) is stale only by age.
+
+    :param path: a file
+    :param now: the current time (default: ``time.time()``)
+    """
+    if not is_temporary(path):
+        return False
+    try:
+        age = (time.time() if now is None else now) - path.stat().st_mtime
+    except FileNotFoundError:
+        return False
+    if age > STALE_AFTER:
+        return True
+    pid, _, rest = path.name[len(PREFIX) : -len(SUFFIX)].partition(".")
+    host = rest.rpartition(".")[0]
+    return pid.isdigit() and host == host_tag() and not _alive(int(pid))
+
+
+def remove_stale(folder: Path) -> None:
+    """Remove the stale temporary files of ``folder`` (:func:`is_stale`)."""
+    try:
+        paths = list(folder.iterdir())
+    except OSError:
+        return
+    for path in paths:
+        if is_stale(path):
+            path.unlink(missing_ok=True)
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[io.BufferedWriter], Any]) -> Path:
     """Write ``path`` through a temporary file renamed over it: the old file or the new one, never half.
+
+    Stale temporary files in the folder (:func:`is_stale`: a killed save's) are removed first.
 
     :param path: the file
     :param write: writes the contents to a binary file object
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale(target.parent)
     tmp = _write_temporary(target.parent, write)
     try:
         os.replace(tmp, target)

@@ -21,6 +21,8 @@ import numpy as np
 GOOD = np.uint8(1)
 BAD = np.uint8(2)
 INTERVENTION = np.uint8(4)
+#: the labels by name, for messages
+LABEL_NAMES = {"GOOD": GOOD, "BAD": BAD, "INTERVENTION": INTERVENTION}
 
 Alpha = int | float
 

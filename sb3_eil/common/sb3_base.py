@@ -13,6 +13,7 @@ from __future__ import annotations
 import inspect
 import io
 import os
+import warnings
 from collections.abc import Iterable
 from difflib import get_close_matches
 from pathlib import Path
@@ -36,6 +37,7 @@ from sb3_eil.common.checks import check_env_to_learn_on, check_saved_class
 from sb3_eil.common.data_dir import DataDir, describe_space
 from sb3_eil.common.env_util import intervention_env, rebuild_spec
 from sb3_eil.common.files import atomic_pickle, atomic_write
+from sb3_eil.common.labeling import LABEL_NAMES
 from sb3_eil.common.policies import ActionFeaturePolicy, CnnPolicy, LinearPolicy, MlpPolicy, MultiInputPolicy, QPolicy
 
 SelfSB3Base = TypeVar("SelfSB3Base", bound="SB3Base")
@@ -72,6 +74,8 @@ class SB3Base(OffPolicyAlgorithm):
     n_refits: int
     n_demo_episodes: int
     iteration_offset: int
+    #: the label bits this class trains on: rows read back keep only these (the class's own attribute)
+    kept_labels: ClassVar[int]
     closed_episodes: list[ClosedEpisode]
     _step_budget: int | None
     _demonstration_target: int
@@ -147,13 +151,25 @@ class SB3Base(OffPolicyAlgorithm):
         data = DataDir(
             path, self.observation_space, self.action_space, type(self).__name__, skip_corrupt, self._env_spec()
         )
+        self.replay_buffer.kept_labels = self.kept_labels
         resumed = self.replay_buffer.attach(data)
+        self._warn_relabelled(self.replay_buffer.relabelled, str(path))
         # the first refit of a fresh model fits the newest resumed rows (aggregate=False)
         self.iteration_offset = max(self.iteration_offset, self.replay_buffer.max_iteration() - self.n_refits)
         if resumed and self.verbose:
             print(f"resumed {resumed} labelled rows from {path}")
         if data.skipped:
             print(f"skipped {len(data.skipped)} corrupt chunk(s) in {path}")
+
+    def _warn_relabelled(self, n_rows: int, source: str) -> None:
+        """Say that rows read back lost the labels this class does not train on (an EIL run's GOOD and BAD)."""
+        if n_rows:
+            kept = "/".join(name for name, bit in LABEL_NAMES.items() if bit & self.kept_labels)
+            warnings.warn(
+                f"{source}: {n_rows} rows hold labels {type(self).__name__} does not train on (it keeps {kept}): "
+                "those labels are left out here (the files keep them); EIL trains on all of them",
+                stacklevel=3,
+            )
 
     def _env_spec(self) -> EnvSpec | None:
         """The training env's spec before the wrapper (a dataset exported from ``data_dir`` names
@@ -347,12 +363,14 @@ class SB3Base(OffPolicyAlgorithm):
 
     def load_replay_buffer(self, path: str | Path, truncate_last_traj: bool = True) -> None:  # type: ignore[override]
         """Load aggregated data saved by ``save_replay_buffer``. It never writes into the saving
-        model's ``data_dir``; with a ``data_dir`` of this model's, new episodes go there.
+        model's ``data_dir``; with a ``data_dir`` of this model's, new episodes go there. The
+        rows keep only the labels this class trains on (:attr:`kept_labels`; warned): another
+        class's buffer is relabelled, e.g. HG-DAgger leaves out an EIL buffer's GOOD and BAD labels.
 
         :param path: the ``.pkl`` file
         :param truncate_last_traj: unused (episodes are stored closed)
         """
-        data = self.replay_buffer.data
+        data, unwritten = self.replay_buffer.data, self.replay_buffer.unwritten
         super().load_replay_buffer(path, truncate_last_traj)
         loaded = self.replay_buffer
         for name, space, ours in (
@@ -363,7 +381,8 @@ class SB3Base(OffPolicyAlgorithm):
                 raise ValueError(
                     f"{path} holds rows of another env: its {name} space is {space}, this model's is {ours}"
                 )
-        loaded.data = data
+        self._warn_relabelled(loaded.keep_labels(self.kept_labels), str(path))
+        loaded.data, loaded.unwritten = data, unwritten
 
     def close(self) -> None:
         """Release the ``data_dir`` writer lock (``learn()`` does when it returns or raises)."""

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_eil.common.base import InterventionAlgorithm
-from sb3_eil.common.labeling import Alpha, check_alpha, label_episode, settled_steps
+from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION, Alpha, check_alpha, label_episode, settled_steps
 from sb3_eil.common.policies import QPolicy
 
 
@@ -32,6 +32,8 @@ class EIL(InterventionAlgorithm):
         takeover BAD (beyond the paper: the gate judged it bad, but it was never executed)
     :param kwargs: the shared options of :class:`~sb3_eil.common.base.InterventionAlgorithm`
     """
+
+    kept_labels: ClassVar[int] = int(GOOD | BAD | INTERVENTION)
 
     def __init__(
         self,
