@@ -429,3 +429,23 @@ def test_a_step_budget_writes_the_settled_rows_of_the_episode_it_cuts(algorithm,
     assert len(steps) == len(set(steps))
     model.end_episodes()  # as sb3-eil train does when the run ends: every step is written
     assert rows_in(tmp_path) == model.num_timesteps == 60
+
+
+def test_another_class_reading_an_eil_run_keeps_only_the_labels_it_trains_on(tmp_path):
+    eil = EIL(RIGHT_TURN, data_dir=str(tmp_path / "data"), validation_set=None, seed=0).learn(n_iterations=2)
+    counts = eil.replay_buffer.label_counts()
+    assert counts["good"] and counts["intervention"]
+    only_expert = {"good": 0, "bad": 0, "intervention": counts["intervention"]}
+    kept = r"rows hold labels HGDAgger does not train on \(it keeps INTERVENTION\).*EIL trains on all of them"
+    with pytest.warns(UserWarning, match=kept):
+        resumed = HGDAgger(RIGHT_TURN, data_dir=str(tmp_path / "data"), seed=0)
+    assert resumed.replay_buffer.label_counts() == only_expert
+    assert resumed.evaluate_loss().bounds.item() == 0.0  # no GOOD or BAD row reaches its loss
+    eil.save_replay_buffer(tmp_path / "buffer")
+    loaded = HGDAgger(RIGHT_TURN, seed=0)
+    with pytest.warns(UserWarning, match=kept):
+        loaded.load_replay_buffer(tmp_path / "buffer.pkl")
+    assert loaded.replay_buffer.label_counts() == only_expert
+    back = EIL(RIGHT_TURN, seed=0)
+    back.load_replay_buffer(tmp_path / "buffer.pkl")  # EIL trains on every label: nothing to leave out
+    assert back.replay_buffer.label_counts() == counts
