@@ -3,6 +3,8 @@ label; a Minari dataset (or plain arrays) as the demonstration; format-1 folders
 
 import argparse
 import json
+import subprocess
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -13,6 +15,7 @@ from sb3_eil.cli import export
 from sb3_eil.common.buffers import InterventionBuffer, Labeler
 from sb3_eil.common.data_dir import ROW_DTYPES, DataDir
 from sb3_eil.common.datasets import Demonstration, demonstrations_of, export_minari
+from sb3_eil.common.files import host_tag
 from sb3_eil.common.labeling import BAD, INTERVENTION
 from sb3_eil.config import ConfigError
 
@@ -269,3 +272,33 @@ def test_a_run_exports_every_step_and_a_model_demonstrates_from_the_dataset(tmp_
     assert model.history[0]["demonstration"] and model.history[0]["expert_samples"] == hg.num_timesteps
     assert model.num_timesteps == 0  # no env step for it
     assert model.replay_buffer.label_counts() == {"good": 0, "bad": 0, "intervention": hg.num_timesteps}
+
+
+def test_an_export_that_fails_half_way_leaves_no_dataset_and_the_next_one_writes_it(tmp_path, monkeypatch):
+    from minari.dataset._storages.hdf5_storage import HDF5Storage
+
+    recorded_buffer(tmp_path / "data")
+    real = HDF5Storage.update_episodes
+
+    def half(self, episodes):
+        real(self, list(episodes)[:1])
+        raise KeyboardInterrupt  # killed after its first episode
+
+    monkeypatch.setattr(HDF5Storage, "update_episodes", half)
+    with pytest.raises(KeyboardInterrupt):
+        export_minari(tmp_path / "data", "cut/export-v0")
+    assert "cut/export-v0" not in minari.list_local_datasets()
+    monkeypatch.setattr(HDF5Storage, "update_episodes", real)
+    child = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    killed = tmp_path / f".sb3_eil.{int(child.stdout)}.{host_tag()}.abc.tmp"  # a SIGKILLed export's folder
+    (killed / "cut" / "export-v0").mkdir(parents=True)
+    dataset = export_minari(tmp_path / "data", "cut/export-v0")
+    assert dataset.total_episodes == len(EXPECTED) == minari.load_dataset("cut/export-v0").total_episodes
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".sb3_eil.")]  # both folders gone
+
+
+def test_a_partial_dataset_under_the_id_is_named_with_the_fix(tmp_path):
+    recorded_buffer(tmp_path / "data")
+    (tmp_path / "minari" / "half-v0" / "data").mkdir(parents=True)  # an older export, killed
+    with pytest.raises(ValueError, match=r"half-v0 already exists, and does not load .*minari delete half-v0"):
+        export_minari(tmp_path / "data", "half-v0")

@@ -24,9 +24,12 @@ model's spaces: a Minari dataset, its id, a :class:`Demonstration`, a tuple
 
 from __future__ import annotations
 
+import os
 import re
+import shutil
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -48,6 +51,7 @@ from sb3_eil.common.data_dir import (
     read_manifest,
     split_observations,
 )
+from sb3_eil.common.files import temporary_folder
 from sb3_eil.common.labeling import INTERVENTION
 
 if TYPE_CHECKING:
@@ -238,9 +242,16 @@ def export_minari(
     :param author_email: recorded in the dataset's metadata
     :param description: recorded in the dataset's metadata (default: says where it came from)
     :return: the dataset, as ``minari.load_dataset(dataset_id)`` also gives it
+    :raises ValueError: the id is taken (a dataset that does not load there is named so)
+
+    The dataset is written in a temporary folder beside Minari's datasets folder and renamed
+    into place when complete, so an export killed half way never leaves a partial dataset under
+    the id; the next export removes the killed one's folder.
     """
     minari = require_minari()
     from minari.data_collector import EpisodeBuffer
+    from minari.dataset.minari_dataset import parse_dataset_id
+    from minari.namespace import create_namespace, list_local_namespaces
 
     path = Path(data_dir)
     manifest = read_manifest(path)
@@ -260,20 +271,72 @@ def export_minari(
         raise DataDirError(f"{path} holds no chunk: nothing to export")
     buffers = [EpisodeBuffer(id=k, **episode) for k, episode in enumerate(episodes)]
     dataset_id = dataset_id or f"{re.sub(r'[^-_A-Za-z0-9]', '_', path.resolve().name)}-v0"
-    return minari.create_dataset_from_buffers(
-        dataset_id,
-        buffers,
-        env=spec,
-        eval_env=spec,  # the same env: said, not left for Minari to warn about
-        algorithm_name=f"sb3-eil {manifest.get('algorithm')}",
-        author=author,
-        author_email=author_email,
-        observation_space=observation_space,
-        action_space=action_space,
-        description=description or f"sb3-eil data_dir {path.resolve()}: labelled expert interventions",
-        data_format="hdf5",
-        jpeg_encoding=False,  # every row as it was: JPEG is lossy
-    )
+    final = minari_root() / dataset_id
+    if final.exists():
+        raise ValueError(_taken(minari, dataset_id))
+    # built in a folder of its own beside Minari's, then renamed into place: an export killed
+    # half way leaves no partial dataset under the id (the next export removes its folder)
+    staging = temporary_folder(minari_root().parent)
+    try:
+        with _datasets_path(staging):
+            minari.create_dataset_from_buffers(
+                dataset_id,
+                buffers,
+                env=spec,
+                eval_env=spec,  # the same env: said, not left for Minari to warn about
+                algorithm_name=f"sb3-eil {manifest.get('algorithm')}",
+                author=author,
+                author_email=author_email,
+                observation_space=observation_space,
+                action_space=action_space,
+                description=description or f"sb3-eil data_dir {path.resolve()}: labelled expert interventions",
+                data_format="hdf5",
+                jpeg_encoding=False,  # every row as it was: JPEG is lossy
+            )
+        namespace = parse_dataset_id(dataset_id)[0]
+        if namespace is not None and namespace not in list_local_namespaces():
+            create_namespace(namespace)
+        final.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            os.rename(staging / dataset_id, final)
+        except OSError:  # another export took the id meanwhile
+            raise ValueError(_taken(minari, dataset_id)) from None
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return minari.load_dataset(dataset_id)
+
+
+def minari_root() -> Path:
+    """Minari's datasets folder (``MINARI_DATASETS_PATH``, default ``~/.minari/datasets``)."""
+    from minari.storage.datasets_root_dir import get_dataset_path
+
+    return Path(get_dataset_path())
+
+
+@contextmanager
+def _datasets_path(folder: Path) -> Iterator[None]:
+    """Minari writes its datasets under ``folder`` while in the block."""
+    before = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(folder)
+    try:
+        yield
+    finally:
+        if before is None:
+            del os.environ["MINARI_DATASETS_PATH"]
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = before
+
+
+def _taken(minari: Any, dataset_id: str) -> str:
+    """Minari's refusal of a taken id, saying whether the dataset there loads (a partial one does not)."""
+    try:
+        minari.load_dataset(dataset_id)
+    except Exception as error:  # Minari raises what its files' readers raise
+        return (
+            f"a Minari dataset with ID {dataset_id} already exists, and does not load ({type(error).__name__}: "
+            f"{error}): an export killed half way by an older sb3-eil? Remove it (minari delete {dataset_id})"
+        )
+    return f"a Minari dataset with ID {dataset_id} already exists"
 
 
 def _export_spec(path: Path, manifest: dict[str, Any], env: str | None) -> EnvSpec:

@@ -18,6 +18,7 @@ import io
 import os
 import pickle
 import re
+import shutil
 import socket
 import tempfile
 import time
@@ -93,14 +94,25 @@ def is_stale(path: Path, now: float | None = None) -> bool:
 
 
 def remove_stale(folder: Path) -> None:
-    """Remove the stale temporary files of ``folder`` (:func:`is_stale`)."""
+    """Remove the stale temporary files (and folders, :func:`temporary_folder`) of ``folder`` (:func:`is_stale`)."""
     try:
         paths = list(folder.iterdir())
     except OSError:
         return
     for path in paths:
         if is_stale(path):
-            path.unlink(missing_ok=True)
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path, ignore_errors=True)
+            else:
+                path.unlink(missing_ok=True)
+
+
+def temporary_folder(parent: Path) -> Path:
+    """A new temporary folder in ``parent``, named as the temporary files are (:func:`is_stale` knows
+    it), where a result is built before it is renamed into place."""
+    parent.mkdir(parents=True, exist_ok=True)
+    remove_stale(parent)
+    return Path(tempfile.mkdtemp(dir=parent, prefix=f"{PREFIX}{os.getpid()}.{host_tag()}.", suffix=SUFFIX))
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[io.BufferedWriter], Any]) -> Path:
