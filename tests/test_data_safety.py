@@ -3,6 +3,7 @@ another env's rows; atomic model saves."""
 
 import errno
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -16,9 +17,9 @@ import numpy as np
 import pytest
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_eil import EIL, HGDAgger
+from sb3_eil import EIL, HGDAgger, cli
 from sb3_eil.common import files
-from sb3_eil.common.data_dir import DataDir, DataDirError
+from sb3_eil.common.data_dir import DataDir, DataDirError, read_manifest
 from sb3_eil.common.files import atomic_write
 
 RIGHT_TURN = "sb3_eil/RightTurn-v0"
@@ -449,3 +450,52 @@ def test_another_class_reading_an_eil_run_keeps_only_the_labels_it_trains_on(tmp
     back = EIL(RIGHT_TURN, seed=0)
     back.load_replay_buffer(tmp_path / "buffer.pkl")  # EIL trains on every label: nothing to leave out
     assert back.replay_buffer.label_counts() == counts
+
+
+# -- a damaged manifest: named with the repair, rebuilt from the chunks -----------------------------
+
+
+def copy_folder(source: Path, target: Path) -> None:
+    for path in source.iterdir():
+        if path.is_file():
+            (target / path.name).write_bytes(path.read_bytes())
+
+
+@pytest.mark.parametrize("damage", ["garbled", "truncated", "deleted"])
+def test_a_damaged_manifest_names_the_repair_which_rebuilds_it_from_the_chunks(damage, recorded, tmp_path, capsys):
+    copy_folder(recorded, tmp_path)
+    manifest = tmp_path / "manifest.json"
+    if damage == "garbled":
+        manifest.write_bytes(np.random.default_rng(0).bytes(300))
+    elif damage == "truncated":
+        manifest.write_text(manifest.read_text()[:40])
+    else:
+        manifest.unlink()
+    repair = rf"rebuild it .*sb3-eil data repair {re.escape(str(tmp_path))} --env ENV_ID"
+    with pytest.raises(DataDirError, match=repair):  # what export reads
+        read_manifest(tmp_path)
+    if damage != "deleted":  # a model writes a missing manifest from its own spaces
+        with pytest.raises(DataDirError, match=repair):
+            EIL(RIGHT_TURN, data_dir=str(tmp_path), seed=0)
+    cli.main(["data", "repair", str(tmp_path), "--env", RIGHT_TURN])
+    out = capsys.readouterr().out
+    assert f"wrote {tmp_path}/manifest.json for {RIGHT_TURN}: 2 chunk(s) read" in out
+    garbled = tmp_path / "manifest.json.garbled"
+    assert garbled.exists() == (damage != "deleted") and (f"kept as {garbled}" in out) == garbled.exists()
+    resumed = EIL(RIGHT_TURN, data_dir=str(tmp_path), seed=0)
+    assert resumed.replay_buffer.size() == EIL(RIGHT_TURN, data_dir=str(recorded), seed=0).replay_buffer.size() > 0
+    resumed.learn(n_iterations=1)
+
+
+def test_the_repair_refuses_another_envs_spaces_and_a_manifest_that_reads(recorded, tmp_path, capsys):
+    copy_folder(recorded, tmp_path)
+    (tmp_path / "manifest.json").write_text("{")
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["data", "repair", str(tmp_path), "--env", COUNTER])
+    assert exit_info.value.code == 2
+    assert "no chunk is of these spaces" in capsys.readouterr().err
+    assert (tmp_path / "manifest.json").read_text() == "{"  # nothing written
+    cli.main(["data", "repair", str(tmp_path), "--env", RIGHT_TURN])
+    with pytest.raises(SystemExit):
+        cli.main(["data", "repair", str(tmp_path), "--env", RIGHT_TURN])
+    assert "manifest.json reads: nothing to repair" in capsys.readouterr().err

@@ -19,6 +19,8 @@
   (:mod:`sb3_eil.cli.teleop`);
 - ``sb3-eil export --format minari DATA_DIR`` writes a run's ``data_dir`` as a Minari dataset
   (:mod:`sb3_eil.cli.export`; it needs the ``minari`` extra);
+- ``sb3-eil data repair DATA_DIR --env ID`` rebuilds a data_dir's manifest that does not read,
+  from its chunks and the env's spaces (:mod:`sb3_eil.cli.data`);
 - ``sb3-eil train-expert ARGS`` forwards to :func:`sb3_eil.cli.train_expert.main` (it needs the
   ``zoo`` extra; nothing else here does).
 
@@ -41,7 +43,7 @@ from typing import Any
 import torch as th
 
 import sb3_eil
-from sb3_eil.cli import benchmark, demo, enjoy, export, teleop, train, train_expert
+from sb3_eil.cli import benchmark, data, demo, enjoy, export, teleop, train, train_expert
 from sb3_eil.cli.parsing import Parser
 from sb3_eil.cli.signals import exit_status, stop_signals_as_interrupts, stopped_how
 from sb3_eil.config import ConfigError
@@ -55,6 +57,7 @@ PARSERS: tuple[Callable[[Any], None], ...] = (
     benchmark.add_parser,
     teleop.add_parser,
     export.add_parser,
+    data.add_parser,
 )
 #: subcommand -> what runs it (``train-expert`` forwards its raw arguments instead)
 COMMANDS: dict[str, Callable[[argparse.Namespace], Any]] = {
@@ -65,6 +68,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], Any]] = {
     "benchmark": benchmark.run,
     "export": export.run,
     "teleop": teleop.run,
+    "data": data.run,
 }
 
 

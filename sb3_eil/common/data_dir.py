@@ -37,6 +37,7 @@ Guarantees:
 from __future__ import annotations
 
 import fcntl
+import itertools
 import json
 import os
 import re
@@ -229,18 +230,7 @@ class DataDir:
         """Become the folder's only writer (idempotent); then clean a killed writer's temporary files."""
         if self._lock_fd is not None:
             return
-        fd = os.open(self.lock_path, os.O_RDWR | os.O_CREAT, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.read(fd, 64).decode(errors="replace").strip() or "unknown"
-            os.close(fd)
-            raise DataDirError(
-                f"{self.path} is being written by another process (pid {holder}): two writers would lose "
-                "episodes. Wait for it to finish, or give this run another data_dir"
-            ) from None
-        os.ftruncate(fd, 0)
-        os.write(fd, str(os.getpid()).encode())
+        fd = take_lock(self.path)
         self._lock_fd = fd
         status = os.fstat(fd)
         self._lock_id = (status.st_dev, status.st_ino)
@@ -352,20 +342,61 @@ class DataDir:
         return chunks
 
 
+def take_lock(path: Path) -> int:
+    """Lock a data folder's ``.lock`` (``fcntl.flock``, not blocking) and write this pid in it.
+
+    :param path: the folder
+    :return: the lock file's descriptor (closing it releases the lock)
+    :raises DataDirError: another process holds it, naming its pid
+    """
+    fd = os.open(path / ".lock", os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.read(fd, 64).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise DataDirError(
+            f"{path} is being written by another process (pid {holder}): two writers would lose "
+            "episodes. Wait for it to finish, or give this run another data_dir"
+        ) from None
+    os.ftruncate(fd, 0)
+    os.write(fd, str(os.getpid()).encode())
+    return fd
+
+
 def chunk_number(path: Path) -> int:
     """A chunk's number, from its name."""
     return int(path.stem.removeprefix("chunk_"))
 
 
+def repair_command(path: Path) -> str:
+    """The command that rebuilds a data folder's manifest, for messages."""
+    return f"sb3-eil data repair {path} --env ENV_ID (the env the rows came from)"
+
+
 def read_manifest(path: Path) -> dict[str, Any]:
-    """A data folder's manifest (format 1 or 2), or a ``DataDirError`` saying what is wrong."""
+    """A data folder's manifest (format 1 or 2), or a ``DataDirError`` saying what is wrong.
+
+    A manifest that does not read (or a folder of chunks without one) is named with the repair
+    that rebuilds it (:func:`repair_manifest`).
+    """
     manifest_path = path / "manifest.json"
     if not manifest_path.exists():
+        if path.is_dir() and any(CHUNK.fullmatch(p.name) for p in path.iterdir()):
+            raise DataDirError(f"{path} holds chunks but no manifest.json: rebuild it with {repair_command(path)}")
         raise DataDirError(f"{path} is not a data folder (no manifest.json): pass the data_dir of a run")
     try:
         manifest = json.loads(manifest_path.read_text())
+        if not isinstance(manifest, dict):
+            raise ValueError(f"a JSON {type(manifest).__name__}, not an object")
+        for key in ("observation_space", "action_space"):
+            if key not in manifest:
+                raise ValueError(f"no {key}")
     except (OSError, ValueError) as error:
-        raise DataDirError(f"{manifest_path}: not a readable manifest ({error})") from error
+        raise DataDirError(
+            f"{manifest_path}: not a readable manifest ({error}); the chunks are not touched: rebuild it from "
+            f"them with {repair_command(path)}"
+        ) from error
     if manifest.get("format_version") not in (1, FORMAT_VERSION):
         raise DataDirError(
             f"{manifest_path}: format version {manifest.get('format_version')!r}, this sb3-eil reads 1 and "
@@ -455,3 +486,104 @@ def read_chunk(
 def write_json(path: Path, data: dict[str, Any]) -> None:
     """Write a small JSON file atomically."""
     atomic_write(path, lambda f: f.write(json.dumps(data, indent=2).encode()))
+
+
+class Repair(NamedTuple):
+    """What :func:`repair_manifest` did: the chunks that read, those that do not, and where the
+    unreadable manifest was kept (``None`` when there was none)."""
+
+    chunks: int
+    corrupt: list[str]
+    kept: Path | None
+
+
+def repair_manifest(
+    path: str | os.PathLike,
+    observation_space: spaces.Space,
+    action_space: spaces.Space,
+    env_spec: EnvSpec | None = None,
+    algorithm: str = "unknown",
+) -> Repair:
+    """Rebuild a data folder's manifest from its chunks and the spaces of the env they came from
+    (``sb3-eil data repair DIR --env ID``), holding the folder's lock.
+
+    The chunks cannot give the spaces, which the manifest holds: they come from the env, and
+    every chunk is checked against them; when none reads, nothing is written (the spaces are
+    another env's). Chunks of format 1 (no episode fields) must all be numbered below those of
+    format 2, as a folder moved on from format 1 has them. The manifest that does not read is
+    kept beside, as ``manifest.json.garbled`` (``.1``, ``.2``, ... when taken).
+
+    :param path: the data folder
+    :param observation_space: the env's observation space (the rows')
+    :param action_space: the env's action space
+    :param env_spec: the env's spec, recorded (an export names it)
+    :param algorithm: recorded as the algorithm that wrote the folder
+    :raises DataDirError: the manifest reads (nothing to repair), another process writes the
+        folder, or no chunk is of these spaces
+    """
+    folder = Path(path)
+    manifest_path = folder / "manifest.json"
+    if not folder.is_dir():
+        raise DataDirError(f"{folder} is not a folder: pass the data_dir of a run")
+    fd = take_lock(folder)
+    try:
+        if manifest_path.exists():
+            try:
+                read_manifest(folder)
+            except DataDirError:
+                pass
+            else:
+                raise DataDirError(f"{manifest_path} reads: nothing to repair")
+        numbered = sorted((chunk_number(p), p) for p in folder.iterdir() if CHUNK.fullmatch(p.name))
+        names = {number: _fields_of(chunk) for number, chunk in numbered}  # None: does not read
+        format_1 = [number for number, found in names.items() if found is not None and "episode" not in found]
+        format_2 = [number for number, found in names.items() if found is not None and "episode" in found]
+        below = max(format_1) + 1 if format_1 else 0
+        if format_2 and format_1 and min(format_2) < below:
+            raise DataDirError(
+                f"{folder}: chunks of format 1 (chunk {max(format_1)}) come after chunks of format 2 (chunk "
+                f"{min(format_2)}): no sb3-eil writes them so; move the later ones out, then repair"
+            )
+        fields, n_actions = row_fields(observation_space), int(getattr(action_space, "n", 0))
+        corrupt = {}
+        for number, chunk in numbered:
+            try:
+                read_chunk(chunk, fields, n_actions, 1 if number < below else FORMAT_VERSION)
+            except DataDirError as error:
+                corrupt[chunk.name] = str(error)
+        if numbered and len(corrupt) == len(numbered):
+            first = next(iter(corrupt.values()))
+            raise DataDirError(
+                f"{folder}: no chunk is of these spaces (observations {observation_space}, actions {action_space}), "
+                f"e.g. {first}: pass the env the rows came from"
+            )
+        described = {
+            "observation_space": describe_space(observation_space),
+            "action_space": describe_space(action_space),
+        }
+        manifest: dict[str, Any] = {"format_version": FORMAT_VERSION, **described, "algorithm": algorithm}
+        manifest["env_spec"] = spec_json(env_spec)
+        if below:
+            manifest["format_1_chunks_below"] = below
+        kept = None
+        if manifest_path.exists():
+            kept = next(
+                candidate
+                for k in itertools.count()
+                if not (candidate := folder / ("manifest.json.garbled" + (f".{k}" if k else ""))).exists()
+            )
+            os.rename(manifest_path, kept)
+        write_json(manifest_path, manifest)
+        return Repair(len(numbered) - len(corrupt), sorted(corrupt.values()), kept)
+    finally:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+
+def _fields_of(path: Path) -> list[str] | None:
+    """The field names of an ``.npz`` chunk (``None`` when it does not read)."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return list(data.files)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        return None

@@ -1,0 +1,73 @@
+"""``sb3-eil data repair DIR --env ID``: mend a data_dir whose manifest does not read.
+
+The chunks hold every row; the manifest holds the spaces (which the chunks cannot restore), so
+the repair takes them from the env the rows came from, checks every chunk against them and
+writes a new manifest, keeping the one that did not read beside it
+(:func:`sb3_eil.common.data_dir.repair_manifest`).
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from sb3_eil.cli.parsing import add_num_threads
+from sb3_eil.config import ConfigError
+
+
+def repair(args: argparse.Namespace) -> None:
+    """``sb3-eil data repair`` with its parsed arguments.
+
+    :raises ConfigError: an unknown env id, or a folder the repair refuses (its manifest reads,
+        another process writes it, no chunk is of the env's spaces)
+    """
+    import gymnasium as gym
+
+    from sb3_eil.common.data_dir import DataDirError, repair_manifest
+
+    try:
+        env = gym.make(args.env)
+    except gym.error.Error as error:
+        raise ConfigError(f"--env {args.env!r}: {error}") from None
+    try:
+        done = repair_manifest(args.data_dir, env.observation_space, env.action_space, env_spec=gym.spec(args.env))
+    except DataDirError as error:
+        raise ConfigError(str(error)) from None
+    finally:
+        env.close()
+    kept = f"; the manifest that did not read is kept as {done.kept}" if done.kept else ""
+    print(f"wrote {args.data_dir}/manifest.json for {args.env}: {done.chunks} chunk(s) read{kept}")
+    if done.corrupt:
+        print(
+            f"{len(done.corrupt)} chunk(s) do not read (data_dir resumes them only with skip_corrupt_data=True):\n  "
+            + "\n  ".join(done.corrupt)
+        )
+
+
+#: ``sb3-eil data ACTION`` -> what runs it
+ACTIONS = {"repair": repair}
+
+
+def run(args: argparse.Namespace) -> None:
+    """``sb3-eil data ACTION ...`` with its parsed arguments (:func:`add_parser`)."""
+    ACTIONS[args.data_command](args)
+
+
+def add_parser(commands: Any) -> None:
+    """Add ``data`` and its actions (``repair``) to the subcommands of ``sb3-eil``.
+
+    :param commands: the ``sb3-eil`` parser's subparsers
+    """
+    parser = commands.add_parser(
+        "data", help="mend a data_dir (repair: rebuild a manifest that does not read)", description=__doc__
+    )
+    actions = parser.add_subparsers(dest="data_command", required=True)
+    fix = actions.add_parser(
+        "repair",
+        help="rebuild the manifest from the chunks and the env's spaces",
+        description="Rebuild DATA_DIR/manifest.json from its chunks and the spaces of --env, the env the rows came "
+        "from; every chunk is checked against them, and the manifest that did not read is kept beside.",
+    )
+    fix.add_argument("data_dir", help="the data_dir of a run")
+    fix.add_argument("--env", required=True, help="the env id the rows came from, e.g. sb3_eil/RightTurn-v0")
+    add_num_threads(fix)
