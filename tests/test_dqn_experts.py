@@ -200,3 +200,19 @@ def test_make_env_imports_the_package_that_registers_an_id(tmp_path, monkeypatch
     assert "EilTestCartPole-v0" not in gym.registry
     env = registry.make_env("EilTestCartPole-v0")
     assert env.spec.id == "EilTestCartPole-v0" and env.action_space == gym.spaces.Discrete(2)
+
+
+def test_train_expert_refuses_the_package_expert_folder_without_force(monkeypatch, capsys):
+    def trains(*args):
+        raise AssertionError("it went on to train into the package's expert folder")
+
+    monkeypatch.setattr("sb3_eil.cli.train_expert.train_with_zoo", trains)
+    before = {path.name: path.read_bytes() for path in ZOO_DIR.iterdir()}
+    monkeypatch.chdir(ZOO_DIR.parents[2])  # the folder above the package: docs/experts.md's relative path
+    for output in (str(ZOO_DIR), "sb3_eil/experts/zoo"):
+        with pytest.raises(SystemExit) as exit_info:
+            train_expert(["--env", "sb3_eil/CarRacingSteer-v0", "--output-dir", output])
+        assert exit_info.value.code == 2
+        err = capsys.readouterr().err
+        assert f"--output-dir {output} is the package's own expert folder" in err and "--force" in err
+    assert {path.name: path.read_bytes() for path in ZOO_DIR.iterdir()} == before

@@ -7,7 +7,9 @@ per env id); the env ids are registered by the zoo's ``--gym-packages sb3_eil``.
 it. The trained model is then
 
 - re-saved as ``<output-dir>/<name>.zip`` (``name`` is the env id with ``/`` replaced by ``-``)
-  holding each weight once (:func:`~sb3_eil.experts.training.save_compact`);
+  holding each weight once (:func:`~sb3_eil.experts.training.save_compact`); the package's own
+  expert folder (:data:`~sb3_eil.experts.shipped.ZOO_DIR`) is refused unless ``--force`` is
+  given, so a shipped expert is never replaced by mistake;
 - evaluated on ``--eval-episodes`` episodes seeded from ``--eval-seed`` (default
   :data:`~sb3_eil.common.seeds.EVALUATION_SEED`), and a random policy on the same seeds;
 - given its default gate threshold (:func:`~sb3_eil.experts.training.gate_threshold`): the
@@ -48,6 +50,7 @@ from sb3_eil.common.evaluation import run_episodes
 from sb3_eil.common.seeds import EVALUATION_SEED
 from sb3_eil.config import CONFIG_DIR
 from sb3_eil.experts.dqn import DQNExpert
+from sb3_eil.experts.shipped import ZOO_DIR
 from sb3_eil.experts.training import (
     env_config,
     gate_threshold,
@@ -121,6 +124,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--timesteps", type=int, default=None, help="training steps (default: n_timesteps of --conf)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--output-dir", type=Path, default=Path("experts"), help="where the zip and json go")
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help=f"write into the package's own expert folder ({ZOO_DIR}), replacing a shipped expert",
+    )
     parser.add_argument("--log-folder", type=Path, default=None, help="the zoo's log folder (default: a temporary one)")
     parser.add_argument("--eval-episodes", type=int, default=20)
     parser.add_argument(
@@ -145,6 +153,12 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"no hyperparameter file at {args.conf}: pass --conf {DEFAULT_CONF}")
     if not 0.0 < args.quantile < 1.0:
         parser.error(f"--quantile={args.quantile} must be in (0, 1)")
+    if args.output_dir.resolve() == ZOO_DIR.resolve() and not args.force:
+        parser.error(
+            f"--output-dir {args.output_dir} is the package's own expert folder: the shipped experts there "
+            "would be replaced. Write to a folder of yours (e.g. --output-dir experts, then "
+            "DQNExpert.load(path)), or add --force to replace them"
+        )
     try:
         hyperparams = load_hyperparams(args.conf, args.env)
     except KeyError as error:
@@ -157,6 +171,7 @@ def main(argv: list[str] | None = None) -> None:
         *("--env", args.env, "--conf", _relative(args.conf), "--timesteps", str(timesteps), "--seed", str(args.seed)),
         *("--eval-episodes", str(args.eval_episodes), "--eval-seed", str(args.eval_seed)),
         *("--quantile", str(args.quantile), "--output-dir", _relative(args.output_dir)),
+        *(("--force",) if args.force else ()),
     ]
 
     with contextlib.ExitStack() as stack:
