@@ -499,3 +499,11 @@ def test_the_repair_refuses_another_envs_spaces_and_a_manifest_that_reads(record
     with pytest.raises(SystemExit):
         cli.main(["data", "repair", str(tmp_path), "--env", RIGHT_TURN])
     assert "manifest.json reads: nothing to repair" in capsys.readouterr().err
+
+
+def test_train_on_a_step_budget_keeps_every_step_in_its_data_dir(tmp_path, capsys):
+    flags = ["-f", str(tmp_path / "logs"), "--seed", "0", "--no-progress", "--verbose", "0", "--eval-freq", "-1"]
+    flags += ["-params", "validation_set:0", "gradient_steps:5", f"data_dir:{tmp_path / 'data'}"]
+    cli.main(["train", "--env", "sb3_eil/Hallway-v0", "-n", "100", *flags])
+    assert "100 env steps" in capsys.readouterr().out
+    assert rows_in(tmp_path / "data") == 100  # the episode the budget cut too
