@@ -406,9 +406,9 @@ def test_unknown_hyperparameters_are_named_with_suggestions():
 
 
 def test_other_bad_settings():
-    with pytest.raises(ValueError, match="alpha_l=-1 is negative"):
+    with pytest.raises(ValueError, match="alpha_l must be an integer >= 0 .*got -1"):
         EIL(COUNTER, alpha_l=-1)
-    with pytest.raises(ValueError, match="lam=-1 is negative"):
+    with pytest.raises(ValueError, match="lam must be a finite number >= 0, got -1"):
         EIL(COUNTER, lam=-1)
     with pytest.raises(ValueError, match="classification_loss='svm' is unknown"):
         EIL(COUNTER, classification_loss="svm")

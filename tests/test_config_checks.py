@@ -32,14 +32,45 @@ def refused(tmp_path, capsys, argv: list[str]) -> str:
         ("batch_size:0", "batch_size must be an integer >= 1, got 0"),
         ("batch_size:2.5", "batch_size must be an integer >= 1, got 2.5"),
         ("batch_size:true", "batch_size must be an integer >= 1, got True"),
-        ("gradient_steps:0", "gradient_steps must be an integer >= 1 or -1, got 0"),
-        ("gradient_steps:-2", "gradient_steps must be an integer >= 1 or -1, got -2"),
-        ("n_epochs:0", "n_epochs must be an integer >= 1 or null, got 0"),
+        (
+            "gradient_steps:-2",
+            "gradient_steps must be an integer >= 0 or -1 (at most 1,000,000), got -2: 0 is no refit, -1 one update "
+            "per env step collected",
+        ),
+        (
+            "gradient_steps:1.0e+12",
+            "gradient_steps must be an integer >= 0 or -1 (at most 1,000,000), got 1000000000000.0: 0 is no refit, "
+            "-1 one update per env step collected",
+        ),
+        ("n_demo_episodes:1.0e+12", "n_demo_episodes must be an integer >= 0 (at most 1,000,000), got 1000000000000.0"),
+        (
+            "batch_size:100000000000000000000000",
+            "batch_size must be an integer >= 1, got 100000000000000000000000: no setting takes an integer above "
+            "9,223,372,036,854,775,807 (int64)",
+        ),
+        ("validation_seed:abc", "validation_seed must be an integer >= 0 (at most 4,294,967,295), got 'abc'"),
+        ("online:'false'", "online must be true or false, got 'false', a string: write false without quotes"),
+        ("keep_best:'maybe'", "keep_best must be true or false, got 'maybe'"),
+        ("data_dir:5", "data_dir must be a folder path (a string) or null, got 5"),
+        (
+            "learning_rate:1.0e+300",
+            "learning_rate must be a finite number > 0 or lin_<number> (linear decay to 0), got 1e+300: it is beyond "
+            "float32's range (+-3.4e+38), where it becomes inf",
+        ),
+        (
+            "lam:1.0e+300",
+            "lam must be a finite number >= 0, got 1e+300: it is beyond float32's range (+-3.4e+38), where it becomes inf",
+        ),
+        (
+            "margin:-1.0e+300",
+            "margin must be a finite number >= 0, got -1e+300",
+        ),
+        ("n_epochs:0", "n_epochs must be an integer >= 1 (at most 1,000,000) or null, got 0"),
         ("train_freq:0", "train_freq must be an integer >= 1, got 0"),
         ("train_freq:[0, step]", "train_freq must be an integer >= 1, got 0"),
         ("train_freq:[2, steps]", "train_freq must be an integer >= 1 or [n, episode] / [n, step], got [2, 'steps']"),
-        ("n_demo_episodes:-1", "n_demo_episodes must be an integer >= 0, got -1"),
-        ("validation_set:-1", "validation_set must be an integer >= 0 or null, got -1"),
+        ("n_demo_episodes:-1", "n_demo_episodes must be an integer >= 0 (at most 1,000,000), got -1"),
+        ("validation_set:-1", "validation_set must be an integer >= 0 (at most 1,000,000) or null, got -1"),
         ("margin:-0.5", "margin must be a finite number >= 0, got -0.5"),
         ("l2:-0.001", "l2 must be a finite number >= 0, got -0.001"),
         ("lam:-1.0", "lam must be a finite number >= 0, got -1.0"),
@@ -52,11 +83,13 @@ def refused(tmp_path, capsys, argv: list[str]) -> str:
         ),
         (
             "alpha_l:1.5",
-            "alpha_l must be an integer >= 0 (steps) or a float in [0, 1] (a fraction of the segment), got 1.5",
+            "alpha_l must be an integer >= 0 (steps) or a float in [0, 1] (a fraction of the segment), got 1.5: a "
+            "float is a fraction; pass an int to count steps (e.g. alpha_l=2)",
         ),
         (
             "alpha_e:-1",
-            "alpha_e must be an integer >= 0 (steps) or a float in [0, 1] (a fraction of the segment), got -1",
+            "alpha_e must be an integer >= 0 (steps) or a float in [0, 1] (a fraction of the segment), got -1: pass "
+            "a number of steps >= 0, e.g. alpha_e=0",
         ),
         ("learning_rate:0", "learning_rate must be a finite number > 0 or lin_<number> (linear decay to 0), got 0"),
         (

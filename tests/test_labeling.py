@@ -70,10 +70,13 @@ def test_zero_alpha_and_empty_episode():
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"alpha_l": -1}, "alpha_l=-1 is negative"),
-        ({"alpha_e": -2}, "alpha_e=-2 is negative"),
-        ({"alpha_l": 1.5}, "alpha_l=1.5 is a float outside"),
-        ({"alpha_e": -0.1}, "alpha_e=-0.1 is a float outside"),
+        ({"alpha_l": -1}, r"alpha_l must be an integer >= 0 \(steps\).*got -1: pass a number of steps >= 0"),
+        ({"alpha_e": -2}, r"alpha_e must be .*got -2: pass a number of steps >= 0"),
+        (
+            {"alpha_l": 1.5},
+            r"alpha_l must be .*a float in \[0, 1\].*got 1.5: .*pass an int to count steps \(e.g. alpha_l=2\)",
+        ),
+        ({"alpha_e": -0.1}, r"alpha_e must be .*got -0.1: a float is a fraction"),
     ],
 )
 def test_bad_alpha_is_rejected(kwargs, message):

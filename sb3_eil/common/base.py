@@ -22,6 +22,7 @@ from typing import Any, ClassVar, TypeVar, cast
 
 import numpy as np
 import torch as th
+from sb3_contrib.common.maskable.utils import is_masking_supported
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import (
     GymEnv,
@@ -39,8 +40,15 @@ from sb3_eil.common.buffers import (
     Labeler,
     obs_at,
 )
-from sb3_eil.common.checks import check_budget, check_choice, check_refit, check_refit_head
-from sb3_eil.common.datasets import demonstrations_of
+from sb3_eil.common.checks import (
+    check_budget,
+    check_choice,
+    check_finite,
+    check_hyperparameters,
+    check_refit,
+    check_refit_head,
+)
+from sb3_eil.common.datasets import check_demonstration_masks, demonstrations_of
 from sb3_eil.common.env_util import policy_and_env
 from sb3_eil.common.evaluation import ValidationSet, validation_set_of
 from sb3_eil.common.exact import ExactSolution, solve
@@ -176,6 +184,37 @@ class InterventionAlgorithm(SB3Base):
     ) -> None:
         if unknown:
             self.reject_unknown(unknown)
+        # the rules the YAML reader applies too (sb3_eil.common.checks.RULES); 64.0 becomes 64
+        checked = check_hyperparameters(
+            learning_rate=learning_rate,
+            batch_size=batch_size,
+            gradient_steps=gradient_steps,
+            n_epochs=n_epochs,
+            train_freq=train_freq,
+            n_demo_episodes=n_demo_episodes,
+            reinit=reinit,
+            online=online,
+            aggregate=aggregate,
+            margin=margin,
+            l2=l2,
+            keep_best=keep_best,
+            validation_seed=validation_seed,
+            label_failures=label_failures,
+            data_dir=data_dir,
+            skip_corrupt_data=skip_corrupt_data,
+            seed=seed,
+            **({} if isinstance(validation_set, ValidationSet) else {"validation_set": validation_set}),
+        )
+        batch_size, gradient_steps, n_epochs = checked["batch_size"], checked["gradient_steps"], checked["n_epochs"]
+        train_freq, n_demo_episodes, seed = checked["train_freq"], checked["n_demo_episodes"], checked["seed"]
+        validation_seed = checked["validation_seed"]
+        validation_set = checked.get("validation_set", validation_set)
+        if initial_parameters is not None:
+            check_finite(
+                list(initial_parameters.values()) if isinstance(initial_parameters, dict) else initial_parameters,
+                "initial_parameters",
+                "the policy's weights would be NaN from the start; give finite weights",
+            )
         chosen_policy, wrapped_env = policy_and_env(policy, env, self.policy_aliases, type(self).__name__)
         check_choice(classification_loss, "classification_loss", ("hinge", "cross_entropy"))
         check_choice(ranking_reduction, "ranking_reduction", ("sum", "mean"))
@@ -209,6 +248,7 @@ class InterventionAlgorithm(SB3Base):
             if self.env is None:
                 raise ValueError("demonstrations= needs the env (its spaces are checked): pass env= too")
             self._demonstrations = demonstrations_of(demonstrations, self.observation_space, self.action_space)
+            check_demonstration_masks(self._demonstrations, is_masking_supported(self.env))
         if self.env is not None and self.n_demo_episodes > 0:  # an env whose expert cannot demonstrate (from_info)
             self.env.env_method("check_mode", "expert")
         self.initial_parameters = initial_parameters
@@ -489,11 +529,31 @@ class InterventionAlgorithm(SB3Base):
         n_updates = 0
         has_rows = any(counts.values())  # without rows every refit would be arbitrary: none changes a weight
         if has_rows and (gradient_steps > 0 or (method == "minibatch" and self.n_epochs is not None)):
+            before = th.nn.utils.parameters_to_vector(self.trainable_parameters()).detach().clone()
             n_updates = self._refit(method, iteration, counts, gradient_steps, batch_size)
+            self._check_weights(before, method)
         self.policy.set_training_mode(False)
         self.n_refits += 1
         self._n_updates += n_updates
         self._refit_totals["time"] = self._refit_totals.get("time", 0.0) + time.perf_counter() - started
+
+    def _check_weights(self, before: th.Tensor, method: str) -> None:
+        """A refit that made a weight NaN or inf puts the weights of ``before`` back and raises, naming
+        the refit, the step and the likely cause (``keep_best`` would otherwise quietly return an
+        older iterate, and every later refit stay NaN)."""
+        after = th.nn.utils.parameters_to_vector(self.trainable_parameters())
+        if bool(th.isfinite(after).all()):
+            return
+        th.nn.utils.vector_to_parameters(before, self.trainable_parameters())
+        bad = "NaN" if bool(th.isnan(after).any()) else "inf"
+        learning_rate = self.lr_schedule(self._current_progress_remaining)
+        raise FloatingPointError(
+            f"refit {self.n_refits + 1} (after env step {self.num_timesteps}, refit={method!r}) made the policy's "
+            f"weights {bad}; the weights before it are kept. Likely cause: learning_rate={learning_rate:g} is too "
+            f"high for these observations (or lam={self.lam:g}, margin={self.margin:g}, bound={self.bound:g} too "
+            "large): lower learning_rate (e.g. 1e-3) or scale the observations; on a linear head, refit='lbfgs' "
+            "takes no learning rate"
+        )
 
     def _refit(
         self, method: str, iteration: int | None, counts: dict[str, int], gradient_steps: int, batch_size: int

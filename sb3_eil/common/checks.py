@@ -1,22 +1,229 @@
-"""Checks of what users hand the algorithms: budgets, saved files, policy names.
+"""Checks of what users hand the algorithms: hyperparameters, budgets, saved files, policy names.
 
-Each refuses bad input with an error that names the problem and the fix; the loop in
+Each refuses bad input with an error that names the value, the rule and the fix; the loop in
 ``base.py`` calls them, so it stays free of input handling.
+
+The hyperparameters' rules (:data:`RULES`) are stated once, here: the constructors call them
+(:func:`check_hyperparameters`) and so does the YAML reader (:mod:`sb3_eil.config_checks`, which
+adds where a value was written and how to write it in YAML). A rule takes ``(name, value)`` and
+returns the value as the algorithm takes it (``64.0`` becomes ``64``), or raises ``TypeError``
+(a value of the wrong kind) or ``ValueError`` (out of range), one line:
+``<name> must be <the rule>, got <value>[: <the fix>]``.
 """
 
 from __future__ import annotations
 
 import io
 import json
+import math
 import os
 import zipfile
+from collections.abc import Callable
 from difflib import get_close_matches
+from numbers import Integral, Real
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 if TYPE_CHECKING:
     from stable_baselines3.common.vec_env import VecEnv
+
+#: One rule: ``(name, value) -> value as the algorithm takes it``, or ``TypeError`` / ``ValueError``.
+Rule = Callable[[str, Any], Any]
+#: The largest integer any setting takes (numpy's and torch's int64).
+INT64_MAX = 2**63 - 1
+#: The largest float32: the learner's weights and the loss's constants are float32, and a larger
+#: number becomes inf there (the weights then NaN).
+FLOAT32_MAX = float(np.finfo(np.float32).max)
+#: The largest seed (numpy's legacy seeding takes ``[0, 2**32)``).
+SEED_MAX = 2**32 - 1
+#: The most updates of one refit, and the most expert episodes of a demonstration: beyond these
+#: a run would not end in days (a refit of 1e6 minibatch steps takes about 15 minutes here).
+MAX_UPDATES = 1_000_000
+MAX_EPISODES = 1_000_000
+
+
+def is_real(value: Any) -> bool:
+    """A real number, not a bool (``True`` would pass ``numbers.Real`` as 1)."""
+    return isinstance(value, Real) and not isinstance(value, bool)
+
+
+def _refuse(name: str, expected: str, value: Any, kind: type[Exception] = ValueError, fix: str = "") -> Exception:
+    return kind(f"{name} must be {expected}, got {value!r}" + (f": {fix}" if fix else ""))
+
+
+def integer(
+    minimum: int, *, also: tuple[int, ...] = (), optional: bool = False, maximum: int = INT64_MAX, fix: str = ""
+) -> Rule:
+    """A whole number in ``[minimum, maximum]`` (or one of ``also``; ``None`` too if ``optional``).
+
+    :param minimum: the least value
+    :param also: other values accepted (``-1``: as many as steps collected)
+    :param optional: ``None`` is accepted
+    :param maximum: the largest value (default :data:`INT64_MAX`)
+    :param fix: what to do, added to the error
+    """
+    expected = f"an integer >= {minimum}" + "".join(f" or {value}" for value in also)
+    expected += f" (at most {maximum:,})" if maximum < INT64_MAX else ""
+    expected += " or null" if optional else ""
+
+    def check(name: str, value: Any) -> Any:
+        if value is None and optional:
+            return None
+        if not is_real(value) or not math.isfinite(value) or value != int(value):
+            raise _refuse(name, expected, value, TypeError if not is_real(value) else ValueError, fix)
+        if value > maximum == INT64_MAX:
+            raise _refuse(name, expected, value, fix=f"no setting takes an integer above {INT64_MAX:,} (int64)")
+        if (value < minimum and value not in also) or value > maximum:
+            raise _refuse(name, expected, value, fix=fix)
+        return int(value)
+
+    return check
+
+
+def number(
+    minimum: float | None = None,
+    *,
+    finite: bool = True,
+    maximum: float | None = None,
+    optional: bool = False,
+    above: bool = False,
+) -> Rule:
+    """A number in ``[minimum, maximum]`` (``(minimum, ...`` if ``above``), within float32's range,
+    finite unless ``finite=False`` (then ``+-inf`` too), never NaN (``None`` too if ``optional``)."""
+    bounds = [f"{'>' if above else '>='} {minimum}"] if minimum is not None else []
+    bounds += [f"<= {maximum}"] if maximum is not None else []
+    expected = ("a finite number" if finite else "a number (.inf and -.inf allowed)") + (
+        f" {' and '.join(bounds)}" if bounds else ""
+    )
+    expected += " or null" if optional else ""
+
+    def check(name: str, value: Any) -> Any:
+        if value is None and optional:
+            return None
+        if not is_real(value):
+            raise _refuse(name, expected, value, TypeError)
+        if math.isnan(value) or (finite and math.isinf(value)):
+            raise _refuse(name, expected, value)
+        if (minimum is not None and (value <= minimum if above else value < minimum)) or (
+            maximum is not None and value > maximum
+        ):
+            raise _refuse(name, expected, value)
+        if math.isfinite(value) and abs(value) > FLOAT32_MAX:
+            raise _refuse(
+                name, expected, value, fix=f"it is beyond float32's range (+-{FLOAT32_MAX:.3g}), where it becomes inf"
+            )
+        return value
+
+    return check
+
+
+ALPHA = "an integer >= 0 (steps) or a float in [0, 1] (a fraction of the segment)"
+
+
+def alpha(name: str, value: Any) -> Any:
+    """``alpha_l`` / ``alpha_e``: an integer ``>= 0`` counts steps, a float in ``[0, 1]`` is a fraction."""
+    if not is_real(value):
+        raise _refuse(name, ALPHA, value, TypeError)
+    if not math.isfinite(value):
+        raise _refuse(name, ALPHA, value)
+    if isinstance(value, Integral) and value < 0:
+        raise _refuse(name, ALPHA, value, fix=f"pass a number of steps >= 0, e.g. {name}=0")
+    if not isinstance(value, Integral) and not 0.0 <= value <= 1.0:
+        steps = math.ceil(float(value)) if value > 0 else 0
+        raise _refuse(
+            name, ALPHA, value, fix=f"a float is a fraction; pass an int to count steps (e.g. {name}={steps})"
+        )
+    return value
+
+
+def train_freq(name: str, value: Any) -> Any:
+    """``train_freq``: closed episodes per iteration (``>= 1``), or ``(n, "episode")`` / ``(n, "step")``."""
+    count = integer(1)
+    if isinstance(value, list | tuple):
+        if len(value) != 2 or value[1] not in ("episode", "step"):
+            raise _refuse(name, "an integer >= 1 or [n, episode] / [n, step]", value)
+        return (count(name, value[0]), value[1])
+    return count(name, value)
+
+
+def learning_rate(name: str, value: Any) -> Any:
+    """A finite number ``> 0`` within float32's range, or a schedule (a callable of the progress)."""
+    if callable(value):
+        return value
+    return number(0, above=True)(name, value)
+
+
+def boolean(name: str, value: Any) -> bool:
+    """``True`` or ``False`` (a string such as ``'false'`` would count as true)."""
+    if not isinstance(value, bool | np.bool_):
+        raise _refuse(name, "true or false", value, TypeError)
+    return bool(value)
+
+
+def folder(name: str, value: Any) -> Any:
+    """A folder path (a non-empty string or path), or ``None``."""
+    if value is None:
+        return None
+    if not isinstance(value, str | os.PathLike):
+        raise _refuse(name, "a folder path (a string) or null", value, TypeError)
+    if not os.fspath(value):
+        raise _refuse(name, "a folder path", value, fix="'' is the working folder; name one, e.g. 'runs/data'")
+    return value
+
+
+#: The rules of the algorithms' hyperparameters, by name (the constructors' keyword arguments).
+RULES: dict[str, Rule] = {
+    "batch_size": integer(1),
+    "gradient_steps": integer(
+        0, also=(-1,), maximum=MAX_UPDATES, fix="0 is no refit, -1 one update per env step collected"
+    ),
+    "n_epochs": integer(1, optional=True, maximum=MAX_UPDATES),
+    "train_freq": train_freq,
+    "n_demo_episodes": integer(0, maximum=MAX_EPISODES),
+    "validation_set": integer(0, optional=True, maximum=MAX_EPISODES),
+    "validation_seed": integer(0, maximum=SEED_MAX),
+    "seed": integer(0, optional=True, maximum=SEED_MAX),
+    "margin": number(0),
+    "l2": number(0),
+    "lam": number(0),
+    "bound": number(),
+    "alpha_l": alpha,
+    "alpha_e": alpha,
+    "p": number(0, maximum=1),
+    "learning_rate": learning_rate,
+    **dict.fromkeys(
+        ("reinit", "online", "aggregate", "keep_best", "label_failures", "skip_corrupt_data", "label_rejected"),
+        boolean,
+    ),
+    "data_dir": folder,
+}
+
+
+def check_hyperparameters(**values: Any) -> dict[str, Any]:
+    """The values by their :data:`RULES`, as the algorithm takes them (names without a rule pass as they are).
+
+    :raises TypeError: a value of the wrong kind
+    :raises ValueError: a value out of range
+    """
+    return {name: RULES[name](name, value) if name in RULES else value for name, value in values.items()}
+
+
+def check_finite(array: Any, what: str, fix: str) -> None:
+    """Refuse NaN and inf in a float array (observations, weights), naming the first row that holds one.
+
+    :param array: an array, or a dict of arrays
+    :param what: what it is, for the message
+    :param fix: what to do, for the message
+    """
+    parts = array.items() if isinstance(array, dict) else [("", array)]
+    for key, value in parts:
+        values = np.asarray(value)
+        if np.issubdtype(values.dtype, np.floating) and not np.isfinite(values).all():
+            bad = "NaN" if np.isnan(values).any() else "inf"
+            where = np.argwhere(~np.isfinite(values))[0].tolist() if values.ndim else []
+            at = f" (key {key!r})" if key else ""
+            raise ValueError(f"{what}{at} holds {bad}" + (f" at {tuple(where)}" if where else "") + f": {fix}")
 
 
 def check_choice(value: Any, name: str, choices: tuple[str, ...]) -> None:

@@ -39,6 +39,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec
 
+from sb3_eil.common.checks import check_finite
 from sb3_eil.common.data_dir import (
     FINAL,
     Chunk,
@@ -141,6 +142,26 @@ def demonstrations_of(source: Any, observation_space: spaces.Space, action_space
     return episodes
 
 
+def check_demonstration_masks(demonstrations: list[Demonstration], masked: bool) -> None:
+    """Demonstrations come with action masks exactly when the env has them (sb3-contrib's ``action_masks()``).
+
+    :param demonstrations: the episodes (:func:`demonstrations_of`)
+    :param masked: the env has action masks
+    :raises ValueError: masks missing on a masked env, or given for an env without masks
+    """
+    for k, demo in enumerate(demonstrations):
+        if masked and demo.action_masks is None:
+            raise ValueError(
+                f"demonstration episode {k} has no action masks, and this env has them (action_masks()): give each "
+                "episode's masks (Demonstration(action_masks=...), or infos['action_mask'] in a Minari dataset)"
+            )
+        if not masked and demo.action_masks is not None:
+            raise ValueError(
+                f"demonstration episode {k} has action masks, and this env has none: leave them out "
+                "(action_masks=None), or demonstrate on the env the masks came from"
+            )
+
+
 def _as_demonstration(item: Any) -> Demonstration:
     if isinstance(item, Demonstration):
         return item
@@ -214,6 +235,7 @@ def _check_episode(
                 f"{where}: {name} has shape {shape}, expected {(n, *field_shape(space))} "
                 f"({n} actions, observations of {space})"
             )
+    check_finite(given, f"{where}: the observations", "the learner's weights would become NaN; fix or drop those steps")
     if episode.action_masks is not None and np.shape(episode.action_masks) != (n, action_space.n):
         raise ValueError(
             f"{where}: action_masks has shape {np.shape(episode.action_masks)}, expected {(n, action_space.n)}"

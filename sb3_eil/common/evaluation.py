@@ -24,7 +24,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from sb3_eil.common.env_util import rebuild_env
 from sb3_eil.common.seeds import VALIDATION_SEED
 from sb3_eil.experts.base import Expert
-from sb3_eil.wrappers.checks import n_discrete_actions
+from sb3_eil.wrappers.checks import check_expert_choice, n_discrete_actions
 
 #: ``(obs, action_mask or None) -> action``
 Policy = Callable[[Any, np.ndarray | None], Any]
@@ -136,7 +136,8 @@ def collect_validation_set(
     def act(obs: Any, mask: np.ndarray | None) -> int:
         view = expert_obs(env) if expert_obs is not None else obs
         costs.append(expert.costs(view, n_actions))
-        return int(expert.act_masked(view, mask))
+        where = f"collecting the validation set (its step {len(costs) - 1})"
+        return int(check_expert_choice(expert.act_masked(view, mask), env.action_space, mask, where, expert))
 
     episodes = run_episodes(env, act, range(seed, seed + n_episodes))
     masks = [mask for episode in episodes for mask in episode.masks]

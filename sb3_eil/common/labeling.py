@@ -14,9 +14,12 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
-from numbers import Integral, Real
+from numbers import Integral
+from typing import cast
 
 import numpy as np
+
+from sb3_eil.common import checks
 
 GOOD = np.uint8(1)
 BAD = np.uint8(2)
@@ -28,23 +31,16 @@ Alpha = int | float
 
 
 def check_alpha(alpha: Alpha, name: str = "alpha") -> Alpha:
-    """Validate an ``alpha``: an ``int >= 0`` counts steps, a ``float`` in ``[0, 1]`` is a fraction.
+    """Validate an ``alpha``: an ``int >= 0`` counts steps, a ``float`` in ``[0, 1]`` is a fraction
+    (the rule of :func:`sb3_eil.common.checks.alpha`, which the YAML reader applies too).
 
     :param alpha: the value to check
     :param name: its name in the error message
     :return: ``alpha`` unchanged
+    :raises TypeError: not a number
+    :raises ValueError: a negative int, or a float outside ``[0, 1]``
     """
-    if isinstance(alpha, bool) or not isinstance(alpha, Real):
-        raise TypeError(f"{name} must be an int (steps) or a float in [0, 1] (fraction), got {alpha!r}")
-    if isinstance(alpha, Integral):
-        if alpha < 0:
-            raise ValueError(f"{name}={alpha} is negative: pass a number of steps >= 0")
-    elif not 0.0 <= float(alpha) <= 1.0:
-        raise ValueError(
-            f"{name}={alpha} is a float outside [0, 1]: a float is a fraction of the segment; "
-            f"pass an int to count steps (e.g. {name}={math.ceil(float(alpha)) if alpha > 0 else 0})"
-        )
-    return alpha
+    return cast(Alpha, checks.alpha(name, alpha))
 
 
 def alpha_steps(alpha: Alpha, segment_length: int) -> int:

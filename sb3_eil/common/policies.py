@@ -31,6 +31,33 @@ def greedy(q_values: th.Tensor, action_masks: th.Tensor | None = None) -> th.Ten
     return q_values.argmin(dim=1)
 
 
+def check_action_masks(action_masks: Any, n_actions: int, n_rows: int) -> np.ndarray:
+    """``predict``'s masks as a ``(n_rows, n_actions)`` bool array: one mask per observation, each with
+    an available action (the argmin of none would be action 0, which the env marks unavailable).
+
+    :param action_masks: ``True`` where an action is available: ``(n_actions,)`` for one observation,
+        ``(n_rows, n_actions)`` for a batch
+    :param n_actions: the actions of the action space
+    :param n_rows: the observations given
+    :raises ValueError: masks of another shape, or a row with no available action
+    """
+    masks = np.asarray(action_masks, dtype=bool)
+    if masks.shape not in ((n_actions,), (n_rows, n_actions)) or (masks.ndim == 1 and n_rows != 1):
+        expected = f"({n_actions},) for one observation" if n_rows == 1 else f"({n_rows}, {n_actions})"
+        raise ValueError(
+            f"action_masks has shape {masks.shape}, expected {expected}: one mask of {n_actions} actions per "
+            "observation, True where the action is available"
+        )
+    masks = masks.reshape(n_rows, n_actions)
+    empty = np.flatnonzero(~masks.any(axis=1))
+    if len(empty):
+        raise ValueError(
+            f"action_masks marks every action unavailable in row {int(empty[0])}: the greedy action would be "
+            "one the env refuses; at least one action must be available (True)"
+        )
+    return masks
+
+
 class QPolicy(BasePolicy):
     """A cost network ``Q(s, .)`` with one output per discrete action, and its greedy policy.
 
@@ -121,9 +148,8 @@ class QPolicy(BasePolicy):
             return super().predict(observation, state, episode_start, deterministic)
         self.set_training_mode(False)
         obs_tensor, vectorized = self.obs_to_tensor(observation)
-        masks = th.as_tensor(np.asarray(action_masks, dtype=bool), device=self.device).reshape(
-            -1, int(self.action_space.n)
-        )
+        first = next(iter(obs_tensor.values())) if isinstance(obs_tensor, dict) else obs_tensor
+        masks = th.as_tensor(check_action_masks(action_masks, int(self.action_space.n), len(first)), device=self.device)
         with th.no_grad():
             actions = greedy(self(obs_tensor), masks).cpu().numpy()
         return (actions if vectorized else actions.squeeze(axis=0)), state

@@ -8,6 +8,7 @@ from typing import Any
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_eil.common.base import InterventionAlgorithm
+from sb3_eil.common.checks import check_hyperparameters
 from sb3_eil.common.policies import QPolicy
 from sb3_eil.wrappers.intervention import check_probability
 
@@ -34,7 +35,7 @@ class DAgger(InterventionAlgorithm):
         beta_schedule: Callable[[int], float] | None = None,
         **kwargs: Any,
     ) -> None:
-        self.p = check_probability(p, "p")
+        self.p = check_hyperparameters(p=p)["p"]  # the rule the YAML reader applies too
         self.beta_schedule = beta_schedule
         super().__init__(policy, env, **kwargs)
 

@@ -8,7 +8,8 @@ import numpy as np
 from stable_baselines3.common.type_aliases import GymEnv
 
 from sb3_eil.common.base import InterventionAlgorithm
-from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION, Alpha, check_alpha, label_episode, settled_steps
+from sb3_eil.common.checks import check_hyperparameters
+from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION, Alpha, label_episode, settled_steps
 from sb3_eil.common.policies import QPolicy
 
 
@@ -46,10 +47,11 @@ class EIL(InterventionAlgorithm):
         label_rejected: bool = False,
         **kwargs: Any,
     ) -> None:
-        self.alpha_l = check_alpha(alpha_l, "alpha_l")
-        self.alpha_e = check_alpha(alpha_e, "alpha_e")
-        if lam < 0:
-            raise ValueError(f"lam={lam} is negative: it weighs the classification term, use lam >= 0")
+        # the rules the YAML reader applies too (sb3_eil.common.checks.RULES)
+        checked = check_hyperparameters(
+            alpha_l=alpha_l, alpha_e=alpha_e, lam=lam, bound=bound, label_rejected=label_rejected
+        )
+        self.alpha_l, self.alpha_e = checked["alpha_l"], checked["alpha_e"]
         self.lam = lam
         self.bound = bound
         self.label_rejected = label_rejected

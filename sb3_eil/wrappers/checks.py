@@ -31,11 +31,19 @@ def n_discrete_actions(action_space: spaces.Space, who: str) -> int:
     return int(action_space.n)
 
 
-def check_observation(obs: Any, step: int, where: str) -> None:
-    """Refuse NaN and inf in (float parts of) an observation."""
+def check_observation(obs: Any, step: int, where: str, space: spaces.Space | None = None) -> None:
+    """Refuse an observation of another shape than ``space`` says (of a ``Box``, or the ``Box``
+    entries of a ``Dict``), and NaN and inf in (float parts of) it."""
     parts = obs.items() if isinstance(obs, dict) else [("", obs)]
     for key, value in parts:
         array = np.asarray(value)
+        expected = space.spaces.get(key) if isinstance(space, spaces.Dict) else space
+        if isinstance(expected, spaces.Box) and array.shape != expected.shape:
+            name = f" (key {key!r})" if key else ""
+            raise ValueError(
+                f"step {step}: the env's {where} observation{name} has shape {array.shape}, and its observation "
+                f"space {expected} says {expected.shape}: fix the env, or its observation_space"
+            )
         if np.issubdtype(array.dtype, np.floating) and not np.isfinite(array).all():
             bad = "NaN" if np.isnan(array).any() else "inf"
             name = f" (key {key!r})" if key else ""
@@ -104,10 +112,45 @@ def check_mask(mask: np.ndarray, n_actions: int, step: int) -> np.ndarray:
     return mask
 
 
-def check_expert_action(action: int, mask: np.ndarray | None, step: int, expert: Any) -> None:
-    """An expert never chooses an action the env marks unavailable."""
+def check_expert_action(action: int, mask: np.ndarray | None, step: int | str, expert: Any) -> None:
+    """An expert never chooses an action the env marks unavailable.
+
+    :param step: the step (or where it is, e.g. ``"validation episode 0, step 3"``), for the message
+    """
     if mask is not None and not mask[action]:
         raise ValueError(
-            f"step {step}: expert {expert!r} chose action {action}, which the env's action_masks() marks "
+            f"{_at(step)}: expert {expert!r} chose action {action}, which the env's action_masks() marks "
             "unavailable: override act_masked(obs, action_mask) to choose among the available actions"
         )
+
+
+def _at(step: int | str) -> str:
+    return f"step {step}" if isinstance(step, int) else step
+
+
+def check_expert_choice(
+    raw: Any, action_space: spaces.Space, mask: np.ndarray | None, step: int | str, expert: Any
+) -> Any:
+    """An expert's action is an element of the env's action space (an int ``0 .. n-1`` for a
+    ``Discrete`` one, a one-element array read as its int) and, with masks, an available one.
+
+    :param raw: what the expert's ``act`` returned
+    :param action_space: the env's action space
+    :param mask: the available actions, or ``None``
+    :param step: the step (or where it is), for the message
+    :param expert: the expert, for the message
+    :return: the action (a plain int for a ``Discrete`` space)
+    """
+    action = raw
+    if isinstance(action_space, spaces.Discrete):
+        array = np.asarray(raw)
+        if array.size == 1 and np.issubdtype(array.dtype, np.integer):
+            action = int(array.reshape(()))
+    if not action_space.contains(action):
+        raise ValueError(
+            f"{_at(step)}: expert {expert!r} returned action {raw!r}, which is not in the env's action space "
+            f"{action_space}: make its act(obs) return an element of that space"
+        )
+    if mask is not None:
+        check_expert_action(action, mask, step, expert)
+    return action

@@ -8,6 +8,8 @@ expert (section 5.1); the composable gates around it model an imperfect human.
 
 from __future__ import annotations
 
+import math
+import numbers
 from collections.abc import Callable
 
 import numpy as np
@@ -40,6 +42,14 @@ class ThresholdGate(Gate):
     """
 
     def __init__(self, threshold: float, release: float | None = None) -> None:
+        for name, value in (("threshold", threshold), ("release", release)):
+            if value is not None and (isinstance(value, bool) or not isinstance(value, numbers.Real)):
+                raise TypeError(f"{name} must be a number (inf: never take over, -inf: always), got {value!r}")
+            if value is not None and math.isnan(value):
+                raise ValueError(
+                    f"{name}={value}: a gate compares costs with it, and every comparison with NaN is false (the "
+                    "expert would never take over, or never hand back); give a number, or inf for never"
+                )
         self.threshold = float(threshold)
         self.release = self.threshold if release is None else float(release)
         if self.release > self.threshold:

@@ -16,7 +16,7 @@ from sb3_eil.wrappers.checks import (
     check_control,
     check_cost,
     check_discrete,
-    check_expert_action,
+    check_expert_choice,
     check_gate,
     check_mask,
     check_observation,
@@ -219,7 +219,7 @@ class InterventionWrapper(gym.Wrapper):
     # -- gymnasium API -------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(seed=seed, options=options)
-        check_observation(obs, self.total_steps, "reset")
+        check_observation(obs, self.total_steps, "reset", self.observation_space)
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         if self.gate is not None:
@@ -264,7 +264,7 @@ class InterventionWrapper(gym.Wrapper):
 
         executed = expert_action if intervened else learner_action
         obs, reward, terminated, truncated, info = self.env.step(executed)
-        check_observation(obs, step + 1, "step")
+        check_observation(obs, step + 1, "step", self.observation_space)
         self._obs = obs
         relabel = self._project(steering is not None, info, bool(terminated or truncated), expert_action, step)
         if relabel is not None:
@@ -414,14 +414,7 @@ class InterventionWrapper(gym.Wrapper):
             raw = self.env.get_wrapper_attr("nearest_primitive")(control)
         else:
             raw = expert.act_masked(view, mask)  # act(view) for experts that ignore masks
-        action = self._normalise(raw)
-        if not self.action_space.contains(action):
-            raise ValueError(
-                f"step {self.total_steps}: expert {expert!r} returned action {raw!r}, which is not in the "
-                f"env's action space {self.action_space}: make its act(obs) return an element of that space"
-            )
-        check_expert_action(action, mask, self.total_steps, expert)
-        return action
+        return check_expert_choice(raw, self.action_space, mask, self.total_steps, expert)
 
     def _check_continuous(self, expert: Expert) -> None:
         """A continuous expert needs an env that executes and projects its controls; ``project_every``
@@ -540,7 +533,7 @@ class ReportedInterventionWrapper(InterventionWrapper):
         step = self.total_steps
         mask = self._action_mask(step)
         obs, reward, terminated, truncated, info = self.env.step(learner_action)
-        check_observation(obs, step + 1, "step")
+        check_observation(obs, step + 1, "step", self.observation_space)
         self._obs = obs
         if self.intervention_key not in info:
             raise KeyError(
