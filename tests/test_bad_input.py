@@ -3,6 +3,7 @@
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch as th
 from gymnasium import spaces
 from scripted import CounterEnv, MaskedCounterEnv
 
@@ -156,3 +157,116 @@ def test_a_misspelt_policy_alias_is_suggested():
         ValueError, match=r"'MlpPolicyy' is neither a policy alias nor a registered env id: did you mean 'MlpPolicy'\?"
     ):
         EIL("MlpPolicyy", gym.make(RIGHT_TURN))
+
+
+# -- the constructors: the rules the YAML reader applies too ---------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"batch_size": 0}, r"batch_size must be an integer >= 1, got 0"),
+        ({"train_freq": 0}, r"train_freq must be an integer >= 1, got 0"),
+        ({"l2": -1}, r"l2 must be a finite number >= 0, got -1"),
+        ({"n_demo_episodes": -1}, r"n_demo_episodes must be an integer >= 0 \(at most 1,000,000\), got -1"),
+        ({"n_demo_episodes": 10**12}, r"n_demo_episodes must be an integer >= 0 \(at most 1,000,000\), got 10+"),
+        ({"gradient_steps": 10**12}, r"gradient_steps must be an integer >= 0 or -1 \(at most 1,000,000\), got 10+"),
+        ({"margin": float("nan")}, r"margin must be a finite number >= 0, got nan"),
+        ({"lam": float("inf")}, r"lam must be a finite number >= 0, got inf"),
+        ({"lam": 1e300}, r"lam must be a finite number >= 0, got 1e\+300: it is beyond float32's range"),
+        ({"learning_rate": 0}, r"learning_rate must be a finite number > 0, got 0"),
+        ({"validation_set": -1}, r"validation_set must be an integer >= 0 \(at most 1,000,000\) or null, got -1"),
+        ({"validation_set": "3"}, r"validation_set must be an integer >= 0 .* or null, got '3'"),
+        ({"validation_seed": -1}, r"validation_seed must be an integer >= 0 \(at most 4,294,967,295\), got -1"),
+        ({"seed": -5}, r"seed must be an integer >= 0 \(at most 4,294,967,295\) or null, got -5"),
+        ({"online": "false"}, r"online must be true or false, got 'false'"),
+        ({"keep_best": "maybe"}, r"keep_best must be true or false, got 'maybe'"),
+        ({"data_dir": ""}, r"data_dir must be a folder path, got '': '' is the working folder; name one"),
+        ({"data_dir": 5}, r"data_dir must be a folder path \(a string\) or null, got 5"),
+        ({"alpha_l": 1.5}, r"alpha_l must be .*got 1.5: a float is a fraction; pass an int .*alpha_l=2"),
+        ({"initial_parameters": [0.0, np.nan] + [0.0] * 62}, r"initial_parameters holds NaN at \(1,\): the policy"),
+    ],
+)
+def test_the_constructors_refuse_what_the_yaml_reader_refuses(kwargs, message, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # data_dir='' would write here
+    with pytest.raises((TypeError, ValueError), match=message):
+        EIL(RIGHT_TURN, **kwargs)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_gradient_steps_0_is_no_refit():
+    model = EIL(RIGHT_TURN, gradient_steps=0, validation_set=None, seed=0)
+    before = [p.detach().clone() for p in model.policy.parameters()]
+    model.learn(n_iterations=1)
+    assert model.n_refits == 2 and all(th.equal(a, b) for a, b in zip(before, model.policy.parameters(), strict=True))
+
+
+def test_nan_demonstrations_and_missing_masks_are_refused_when_the_model_is_made():
+    observations = np.zeros((3, 1), np.float32)
+    observations[1, 0] = np.nan
+    env = InterventionWrapper(CounterEnv(), scripted_expert(), ThresholdGate(2.0))
+    with pytest.raises(ValueError, match=r"the demonstration, episode 0: the observations .*holds NaN at \(1, 0\)"):
+        BC("MlpPolicy", env, demonstrations=(observations, np.ones(3, np.int64)))
+    masked = InterventionWrapper(MaskedCounterEnv(), scripted_expert(), ThresholdGate(2.0))
+    with pytest.raises(ValueError, match=r"demonstration episode 0 has no action masks, and this env has them"):
+        BC("MlpPolicy", masked, demonstrations=(np.zeros((3, 1), np.float32), np.ones(3, np.int64)))
+
+
+def test_a_refit_that_makes_the_weights_nan_raises_naming_the_step_and_keeps_the_weights_before():
+    model = EIL("sb3_eil/Hallway-v0", refit="minibatch", learning_rate=3e38, gradient_steps=20, validation_set=None)
+    before = [p.detach().clone() for p in model.policy.parameters()]
+    with pytest.raises(
+        FloatingPointError,
+        match=r"refit 1 \(after env step \d+, refit='minibatch'\) made the policy's weights (inf|NaN); the weights before it are kept. Likely cause: learning_rate=3e\+38",
+    ):
+        model.learn(n_iterations=1)
+    assert all(th.equal(a, b) for a, b in zip(before, model.policy.parameters(), strict=True))
+
+
+# -- elsewhere in the API -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["threshold", "release"])
+def test_a_nan_threshold_gate_is_refused(name):
+    kwargs = {"threshold": 1.0, name: float("nan")}
+    with pytest.raises(ValueError, match=rf"{name}=nan: .*every comparison with NaN is false"):
+        ThresholdGate(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("masks", "message"),
+    [
+        (np.zeros(3, bool), r"action_masks marks every action unavailable in row 0"),
+        (np.ones(2, bool), r"action_masks has shape \(2,\), expected \(3,\) for one observation"),
+        (np.ones((2, 3), bool), r"action_masks has shape \(2, 3\), expected \(3,\) for one observation"),
+    ],
+)
+def test_predict_refuses_masks_of_no_action_or_of_the_wrong_shape(masks, message):
+    model = EIL("MlpPolicy", InterventionWrapper(MaskedCounterEnv(), scripted_expert(), ThresholdGate(2.0)))
+    with pytest.raises(ValueError, match=message):
+        model.predict(np.zeros(1, np.float32), action_masks=masks)
+
+
+def test_observations_of_another_shape_than_the_space_are_refused_at_their_step():
+    class Wrong(CounterEnv):
+        def step(self, action):
+            obs, *rest = super().step(action)
+            return np.zeros(2, np.float32), *rest
+
+    env = InterventionWrapper(Wrong(), scripted_expert(), ThresholdGate(2.0), mode="gated")
+    env.reset(seed=0)
+    with pytest.raises(
+        ValueError,
+        match=r"step 1: the env's step observation has shape \(2,\), and its observation space .* says \(1,\)",
+    ):
+        env.step(0)
+
+
+def test_an_expert_returning_an_action_outside_the_space_is_refused_in_the_validation_rollouts_too():
+    expert = CallableExpert(lambda o: -1, lambda o, a: 0.0, name="minus one")
+    env = InterventionWrapper(gym.make("CartPole-v1"), expert, ThresholdGate(2.0))  # a spec: D_T is collected
+    with pytest.raises(
+        ValueError,
+        match=r"collecting the validation set \(its step 0\): expert .*minus one.* returned action -1, which is not in the env's action space Discrete\(2\)",
+    ):
+        EIL("MlpPolicy", env).learn(n_iterations=1)
