@@ -15,7 +15,9 @@ The rules, unlike rl_zoo3's own reader (which ``eval``s some strings):
 
 - the file is read with PyYAML's safe loader: no Python tags; the document is composed first
   and refused, before any Python object is built, when its aliases expand it beyond
-  :data:`MAX_NODES` nodes or nest deeper than :data:`MAX_ALIAS_DEPTH` (a "billion laughs" file);
+  :data:`MAX_NODES` nodes or nest deeper than :data:`MAX_ALIAS_DEPTH` (a "billion laughs" file),
+  or when a mapping gives a key twice (YAML would keep the last without a word); a file that is
+  not UTF-8 text is refused as such;
   anchors and ``<<`` merge keys work, so entries that repeat another write ``<<: *name`` and
   their differences; a file that does not parse is reported with its line and column;
 - objects are named, never evaluated, and a name resolves only to the kind its key expects
@@ -37,6 +39,7 @@ The rules, unlike rl_zoo3's own reader (which ``eval``s some strings):
 from __future__ import annotations
 
 import difflib
+import inspect
 import os
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
@@ -49,6 +52,7 @@ import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import LinearSchedule
 
+from sb3_eil.common.checks import check_policy_kwargs
 from sb3_eil.config_checks import GATE_NUMBERS, RULES, find_nan
 
 # The name rules live in sb3_eil.names (the YAML env factory uses them too); their former home
@@ -150,6 +154,40 @@ def check_expansion(root: yaml.Node, name: str) -> None:
     visit(root)
 
 
+def check_duplicate_keys(root: yaml.Node, name: str) -> None:
+    """Refuse a mapping that gives one key twice (YAML keeps the last without a word).
+
+    A ``<<`` merge key's values may be overridden by the mapping's own keys, as YAML means them to.
+
+    :param root: the composed document
+    :param name: the file (or flag), for messages
+    :raises ConfigError: naming the line and column of the second, and the line of the first
+    """
+    seen: set[int] = set()
+    stack = [root]
+    while stack:
+        node = stack.pop()
+        if id(node) in seen:  # an alias: checked where its anchor is
+            continue
+        seen.add(id(node))
+        if isinstance(node, yaml.SequenceNode):
+            stack.extend(node.value)
+        elif isinstance(node, yaml.MappingNode):
+            first: dict[Any, yaml.Node] = {}
+            for key_node, value_node in node.value:
+                stack.extend((key_node, value_node))
+                if not isinstance(key_node, yaml.ScalarNode) or key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = (key_node.tag, key_node.value)
+                if key in first:
+                    raise ConfigError(
+                        f"{_position(name, key_node.start_mark)}: {key_node.value!r} is given twice in this mapping "
+                        f"(first on line {first[key].start_mark.line + 1}), and YAML would keep the last without a "
+                        "word: keep one"
+                    )
+                first[key] = key_node
+
+
 def _record_origins(
     loader: yaml.SafeLoader, node: yaml.Node, path: tuple[Any, ...], name: str, origins: Origins
 ) -> None:
@@ -179,6 +217,7 @@ def parse_yaml(stream: str | IO[str], name: str, what: str = "the config file") 
         if node is None:
             return None, {}
         check_expansion(node, name)
+        check_duplicate_keys(node, name)
         data = loader.construct_document(node)
         origins: Origins = {}
         _record_origins(loader, node, (), name, origins)
@@ -208,6 +247,10 @@ def read_yaml(path: str | os.PathLike) -> tuple[Any, Origins]:
             return parse_yaml(file, str(path))
     except OSError as error:
         raise ConfigError(f"cannot read {path}: {error.strerror or error}") from error
+    except UnicodeDecodeError as error:
+        raise ConfigError(
+            f"{path}: not a text file (byte {error.start} is not UTF-8): pass a YAML hyperparameter file"
+        ) from None
 
 
 def load_yaml(path: str | os.PathLike) -> Any:
@@ -321,6 +364,7 @@ def named_objects(spec: Any, key: str, located: Located | None = None) -> list[N
         if not isinstance(kwargs, dict | None):
             raise located.error(path, f"{key}: the arguments of {name} must be a mapping, got {kwargs!r}")
         target = located.resolve(name, key, path)
+        _check_arguments(target, kwargs or {}, key, name, path, located)
         kwargs = resolve_nested(kwargs or {}, (*path, name), located)
         if key == "env_wrapper":
             _numbers(kwargs, (*path, name), located, GATE_NUMBERS)
@@ -338,6 +382,45 @@ def _numbers(
             values[key] = RULES[key](key, values[key])
         except ValueError as error:
             raise located.error((*path, key), str(error)) from None
+
+
+def _unknown(keys: Iterable[Any], valid: list[str]) -> str:
+    """Unknown keys with the valid ones they resemble, then the valid ones."""
+    hints = []
+    for key in keys:
+        close = difflib.get_close_matches(str(key), valid, n=2)
+        hints.append(f"{key!r}" + (f" (did you mean {' or '.join(map(repr, close))}?)" if close else ""))
+    return f"{', '.join(hints)}; valid: {', '.join(valid)}"
+
+
+#: Callback arguments that take Python objects (a function, a callback, an env), which a config
+#: cannot give: a name there would stay a string, and fail once training runs.
+OBJECT_ARGUMENTS = ("callback", "callbacks", "callback_on_new_best", "callback_after_eval", "eval_env")
+
+
+def _check_arguments(
+    target: Any, kwargs: dict[str, Any], key: str, name: str, path: tuple[Any, ...], located: Located
+) -> None:
+    """The keyword arguments a named object is given are its own (listed when one is not)."""
+    try:
+        parameters = inspect.signature(target).parameters
+    except (TypeError, ValueError):  # no signature to check against
+        return
+    if any(p.kind is p.VAR_KEYWORD for p in parameters.values()):
+        return
+    skipped = 1 if key == "env_wrapper" else 0  # a wrapper's first argument is the env
+    valid = [n for n, p in list(parameters.items())[skipped:] if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    unknown = [argument for argument in kwargs if argument not in valid]
+    if unknown:
+        raise located.error((*path, name, unknown[0]), f"{key} {name}: unknown argument(s) {_unknown(unknown, valid)}")
+    if key == "callback":
+        given = [argument for argument in kwargs if argument in OBJECT_ARGUMENTS]
+        if given:
+            raise located.error(
+                (*path, name, given[0]),
+                f"callback {name}: {given[0]!r} takes a Python object (a function, a callback or an env), which a "
+                "config cannot give (names are not called there): build this callback in Python, or use another",
+            )
 
 
 def wrapper_chain(wrappers: list[Named]) -> Callable[[gym.Env], gym.Env] | None:
@@ -421,13 +504,9 @@ def prepare(
             raise located.error((key,), f"{key!r} is set on the command line ({flag}), not in the config")
     valid = valid_keys(algorithm)
     unknown = [key for key in entry if key not in valid]
-    if unknown:
-        hints = []
-        for key in unknown:
-            close = difflib.get_close_matches(str(key), valid, n=2)
-            hints.append(f"{key!r}" + (f" (did you mean {' or '.join(map(repr, close))}?)" if close else ""))
-        raise ConfigError(
-            f"{where}: unknown hyperparameter(s) for {algorithm.__name__}: {', '.join(hints)}; valid: {', '.join(valid)}"
+    if unknown:  # named where the first was written (a file's line, or the -params flag)
+        raise located.error(
+            (unknown[0],), f"unknown hyperparameter(s) for {algorithm.__name__}: {_unknown(unknown, valid)}"
         )
     nan = find_nan(entry)
     if nan is not None:
@@ -460,6 +539,11 @@ def prepare(
         key: value if key in ("policy", "learning_rate") else resolve_nested(value, (key,), located)
         for key, value in values.items()
     }
+    try:
+        check_policy_kwargs(run.hyperparameters.get("policy_kwargs"))
+    except (TypeError, ValueError) as error:
+        field = str(error).partition(" must be")[0].split(".")
+        raise located.error(tuple(field), str(error)) from None
     return run
 
 

@@ -38,6 +38,7 @@ from unittest import mock
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.common.callbacks import OBJECTIVES, InterventionEvalCallback
 from sb3_eil.config import CONFIG_DIR, ConfigError
+from sb3_eil.envs import ensure_registered
 from sb3_eil.extras import require_zoo
 
 # The YAML env factory's first home: files and saved config.yml records name it here too.
@@ -177,6 +178,23 @@ def _zoo_evaluation(objective: str) -> contextlib.AbstractContextManager[Any]:
     )
 
 
+def check_env_flag(argv: Sequence[str]) -> None:
+    """The zoo's ``--env`` is a registered id once its ``--gym-packages`` are imported (the zoo
+    itself would end in a traceback); said in one line with the closest ids.
+
+    :param argv: the zoo's arguments
+    :raises ConfigError: naming the id, or the package that does not import
+    """
+    flags = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    flags.add_argument("--env", default=None)
+    flags.add_argument("--gym-packages", nargs="+", default=[])
+    known, _ = flags.parse_known_args(list(argv))
+    if known.env is not None:
+        import rl_zoo3.import_envs  # noqa: F401  (the zoo's own env packages register their ids, as its train does)
+
+        ensure_registered(known.env, known.gym_packages)
+
+
 def _has_flag(argv: Sequence[str], *flags: str) -> bool:
     return any(arg in flags or arg.startswith(tuple(f"{flag}=" for flag in flags)) for arg in argv)
 
@@ -218,6 +236,10 @@ def main(argv: Sequence[str] | None = None) -> None:
         rest += ["--folder", "logs"]
 
     require_zoo(parser.prog)
+    try:
+        check_env_flag(rest)
+    except ConfigError as error:
+        parser.exit(2, f"{parser.prog} {args.command}: error: {error}\n")
     register_algorithms()
     if args.command == "train":
         from rl_zoo3.train import train as run

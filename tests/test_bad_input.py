@@ -250,7 +250,7 @@ def test_predict_refuses_masks_of_no_action_or_of_the_wrong_shape(masks, message
 def test_observations_of_another_shape_than_the_space_are_refused_at_their_step():
     class Wrong(CounterEnv):
         def step(self, action):
-            obs, *rest = super().step(action)
+            _, *rest = super().step(action)
             return np.zeros(2, np.float32), *rest
 
     env = InterventionWrapper(Wrong(), scripted_expert(), ThresholdGate(2.0), mode="gated")

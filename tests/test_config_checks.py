@@ -139,9 +139,9 @@ def test_a_bad_callback_is_refused_before_the_run_folder(tmp_path, capsys):
     conf.write_text(f"{HALLWAY}:\n  callback:\n    - sb3_eil.common.callbacks.PolicyRolloutCallback: {{no_such: 1}}\n")
     line = refused(tmp_path, capsys, ["-conf", str(conf)])
     assert line.startswith(
-        "sb3-eil train: error: TMP/bad.yml:3:7: callback sb3_eil.common.callbacks.PolicyRolloutCallback: "
+        "sb3-eil train: error: TMP/bad.yml:3:65: callback sb3_eil.common.callbacks.PolicyRolloutCallback: "
+        "unknown argument(s) 'no_such'; valid: every, n_episodes,"
     )
-    assert "unexpected keyword argument 'no_such'" in line
 
 
 @pytest.mark.parametrize("threshold", [math.inf, -math.inf])

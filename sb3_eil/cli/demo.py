@@ -13,7 +13,7 @@ import gymnasium as gym
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_eil.algorithms import ALGOS
-from sb3_eil.cli.parsing import add_num_threads, at_least
+from sb3_eil.cli.parsing import add_num_threads, at_least, seed_value
 from sb3_eil.common.env_util import intervention_env
 from sb3_eil.common.evaluation import evaluate_interventions
 from sb3_eil.common.policies import ActionFeaturePolicy
@@ -215,7 +215,7 @@ def add_parser(commands: Any) -> None:
     parser.add_argument(
         "--iterations", type=at_least(1), default=EIL.default_iterations, help="after the demonstration"
     )
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_value, default=0)
     parser.add_argument("--eval-episodes", type=at_least(1), default=5, help="episodes of the learner alone at the end")
     parser.add_argument(
         "--compare",

@@ -17,8 +17,8 @@ import gymnasium as gym
 import numpy as np
 
 from sb3_eil.algorithms import ALGOS
-from sb3_eil.cli.experiment import BEST_MODEL, checkpoints, ensure_registered, env_name, make_env_fn, run_dir
-from sb3_eil.cli.parsing import add_num_threads, at_least
+from sb3_eil.cli.experiment import BEST_MODEL, check_run_flags, checkpoints, env_name, make_env_fn, run_dir
+from sb3_eil.cli.parsing import add_num_threads, at_least, seed_value
 from sb3_eil.cli.train import ENTRY_DEFAULTS
 from sb3_eil.common.evaluation import evaluate_interventions
 from sb3_eil.config import ConfigError, prepare, read_yaml
@@ -81,7 +81,7 @@ def enjoy(args: argparse.Namespace) -> None:
     :raises ConfigError: for a run, model or config record that cannot be used
     """
     algorithm = ALGOS[args.algo]
-    ensure_registered(args.env, args.gym_packages)
+    check_run_flags(args.env, args.gym_packages, args.device)
     name = env_name(args.env)
     if args.model:
         model_path, config_path = Path(args.model), Path(args.model).parent / name / "config.yml"
@@ -141,7 +141,7 @@ def add_parser(commands: Any) -> None:
         help="run whole episodes until this many steps are done (default: 1000, as rl_zoo3)",
     )
     parser.add_argument("--n-episodes", type=at_least(1), default=None, help="run this many episodes instead")
-    parser.add_argument("--seed", type=int, default=0, help="episode k is reset with seed + k")
+    parser.add_argument("--seed", type=seed_value, default=0, help="episode k is reset with seed + k")
     parser.add_argument(
         "--no-render",
         action="store_true",

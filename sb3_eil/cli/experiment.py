@@ -10,8 +10,6 @@ helpers (:func:`run_dir`, :func:`checkpoints`, ...) serve ``sb3-eil enjoy`` too.
 from __future__ import annotations
 
 import dataclasses
-import difflib
-import importlib
 import re
 import shutil
 import signal
@@ -30,9 +28,11 @@ from sb3_eil.algorithms import ALGOS
 from sb3_eil.cli.signals import exit_status, ignore_stop_signals, stop_signals_as_interrupts, stopped_how
 from sb3_eil.common.base import InterventionAlgorithm
 from sb3_eil.common.callbacks import InterventionEvalCallback
+from sb3_eil.common.checks import check_device
 from sb3_eil.common.evaluation import evaluate_interventions
 from sb3_eil.common.seeds import EVALUATION_SEED
 from sb3_eil.config import ConfigError, RunConfig, wrapper_chain
+from sb3_eil.envs import ensure_registered
 from sb3_eil.wrappers.intervention import has_wrapper_attr
 
 #: The exit status after Ctrl-C (128 + SIGINT, as shells report it; SIGTERM gives 128 + SIGTERM).
@@ -76,17 +76,17 @@ def run_dir(log_folder: str | Path, algo: str, env_id: str, exp_id: int) -> Path
     return path
 
 
-def ensure_registered(env_id: str, packages: Sequence[str] = ()) -> None:
-    """Import ``packages`` (and highway-env, for its ids) until ``env_id`` is a registered env id."""
-    for package in packages:
-        importlib.import_module(package)
-    if env_id not in gym.registry:
-        import highway_env  # noqa: F401  (registers highway-fast-v0 & co.)
-    if env_id not in gym.registry:
-        close = ", ".join(difflib.get_close_matches(env_id, list(gym.registry), n=3)) or "none close"
-        raise ConfigError(
-            f"{env_id!r} is not a registered env id (closest: {close}); register it or use --gym-packages"
-        )
+def check_run_flags(env_id: str, packages: Sequence[str] = (), device: str = "auto") -> None:
+    """The flags ``train`` and ``enjoy`` share, before anything is made: ``--device`` names a torch
+    device, and ``--env`` is a registered id once ``--gym-packages`` are imported (:func:`ensure_registered`).
+
+    :raises ConfigError: naming the flag, the value and the fix
+    """
+    try:
+        check_device(device)
+    except ValueError as error:
+        raise ConfigError(f"--{error}") from None
+    ensure_registered(env_id, packages)
 
 
 def make_env_fn(env_id: str, run: RunConfig) -> Callable[[], gym.Env]:

@@ -6,6 +6,8 @@ import argparse
 from collections.abc import Callable
 from typing import NoReturn
 
+from sb3_eil.common.checks import SEED_MAX
+
 
 class Parser(argparse.ArgumentParser):
     """An argument parser whose usage errors are one line: the problem and where the help is."""
@@ -30,6 +32,20 @@ def at_least(minimum: int) -> Callable[[str], int]:
         return value
 
     return parse
+
+
+def seed_value(text: str) -> int:
+    """An argparse ``type`` for ``--seed``: an integer in ``[0, 2**32 - 1]``.
+
+    :param text: the flag's value
+    """
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"expected a seed, an integer from 0 to {SEED_MAX}, got {text!r}")
+    return value
 
 
 def thread_count(text: str) -> int:

@@ -40,7 +40,7 @@ from stable_baselines3.common.logger import Logger
 
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.cli.demo import TABLE_HEADER, IterationPrinter
-from sb3_eil.cli.parsing import add_num_threads, at_least
+from sb3_eil.cli.parsing import add_num_threads, at_least, seed_value
 from sb3_eil.cli.signals import ignore_stop_signals, stop_signals_as_interrupts, stopped_how
 from sb3_eil.common.refit import Refit
 from sb3_eil.config import ConfigError
@@ -534,7 +534,7 @@ def add_parser(commands: Any) -> None:
     parser.add_argument(
         "--demo-episodes", type=at_least(0), default=0, help="episodes you drive first (a demonstration)"
     )
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_value, default=0)
     parser.add_argument("--save", default=None, help="save the model there at the end (a .zip)")
     parser.add_argument(
         "--refit",

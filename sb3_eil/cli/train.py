@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from sb3_eil.algorithms import ALGOS
-from sb3_eil.cli.experiment import Experiment, ensure_registered
-from sb3_eil.cli.parsing import add_num_threads, at_least
+from sb3_eil.cli.experiment import Experiment, check_run_flags
+from sb3_eil.cli.parsing import add_num_threads, at_least, seed_value
 from sb3_eil.config import (
     CONFIG_DIR,
     Origins,
@@ -64,7 +64,7 @@ def read_run_entry(args: argparse.Namespace) -> tuple[dict[str, Any], Origins, s
         env_kwargs, env_origins = parse_overrides(args.env_kwargs, "--env-kwargs")
         entry["env_kwargs"] = {**(entry.get("env_kwargs") or {}), **env_kwargs}
         origins = override(origins, env_origins, ("env_kwargs",))
-    if args.n_timesteps > 0:
+    if args.n_timesteps is not None:
         entry["n_timesteps"] = args.n_timesteps
         origins = override(origins, {("n_timesteps",): f"-n {args.n_timesteps}"})
     return entry, origins, where
@@ -76,7 +76,7 @@ def experiment(args: argparse.Namespace) -> Experiment:
     :param args: ``sb3-eil train``'s parsed arguments (:func:`add_parser`)
     :raises ConfigError: for an env id, entry or override that cannot be used
     """
-    ensure_registered(args.env, args.gym_packages)
+    check_run_flags(args.env, args.gym_packages, args.device)
     entry, origins, where = read_run_entry(args)
     run = prepare(entry, ALGOS[args.algo], where, origins)
     callbacks = make_callbacks(run.callback)
@@ -85,7 +85,7 @@ def experiment(args: argparse.Namespace) -> Experiment:
         env_id=args.env,
         config=run,
         where=where,
-        seed=args.seed if args.seed >= 0 else random.randrange(2**31),
+        seed=args.seed if args.seed is not None else random.randrange(2**31),
         callbacks=callbacks,
         log_folder=args.log_folder,
         tensorboard_log=args.tensorboard_log,
@@ -126,8 +126,10 @@ def add_parser(commands: Any) -> None:
     parser.add_argument(
         "-conf", "--conf-file", default=None, help="hyperparameter YAML (default: sb3_eil/zoo_configs/<algo>.yml)"
     )
-    parser.add_argument("-n", "--n-timesteps", type=int, default=-1, help="override n_timesteps (env steps)")
-    parser.add_argument("--seed", type=int, default=-1, help="random seed (default: a random one, recorded)")
+    parser.add_argument(
+        "-n", "--n-timesteps", type=at_least(1), default=None, help="override n_timesteps (env steps, >= 1)"
+    )
+    parser.add_argument("--seed", type=seed_value, default=None, help="random seed (default: a random one, recorded)")
     parser.add_argument("-tb", "--tensorboard-log", default="", help="TensorBoard folder (default: <run>/tensorboard)")
     parser.add_argument("-f", "--log-folder", default="logs", help="runs go to <log-folder>/<algo>/<env>_<n>/")
     parser.add_argument(
@@ -136,7 +138,7 @@ def add_parser(commands: Any) -> None:
     parser.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY:VALUE", help="gym.make keyword arguments")
     parser.add_argument(
         "--eval-freq",
-        type=int,
+        type=at_least(-1),
         default=0,
         help="evaluate the learner alone every N steps, keeping the best as best_model.zip (0: 10 times; -1: never)",
     )

@@ -45,6 +45,7 @@ from sb3_eil.common.checks import (
     check_choice,
     check_finite,
     check_hyperparameters,
+    check_policy_kwargs,
     check_refit,
     check_refit_head,
 )
@@ -209,6 +210,7 @@ class InterventionAlgorithm(SB3Base):
         train_freq, n_demo_episodes, seed = checked["train_freq"], checked["n_demo_episodes"], checked["seed"]
         validation_seed = checked["validation_seed"]
         validation_set = checked.get("validation_set", validation_set)
+        check_policy_kwargs(policy_kwargs)
         if initial_parameters is not None:
             check_finite(
                 list(initial_parameters.values()) if isinstance(initial_parameters, dict) else initial_parameters,

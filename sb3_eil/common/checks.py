@@ -209,6 +209,63 @@ def check_hyperparameters(**values: Any) -> dict[str, Any]:
     return {name: RULES[name](name, value) if name in RULES else value for name, value in values.items()}
 
 
+def check_policy_kwargs(policy_kwargs: Any) -> None:
+    """``policy_kwargs`` is a mapping whose ``net_arch`` (hidden layer sizes) and ``activation_fn``
+    (an activation class: built with no argument, it maps a tensor to one of the same shape) the
+    policies can build.
+
+    :raises TypeError: or ``ValueError``, naming the key, the value and what it must be
+    """
+    if policy_kwargs is None:
+        return
+    if not isinstance(policy_kwargs, dict):
+        raise _refuse("policy_kwargs", "a mapping of the policy's keyword arguments", policy_kwargs, TypeError)
+    net_arch = policy_kwargs.get("net_arch")
+    sizes = list(net_arch) if isinstance(net_arch, list | tuple) else None
+    if net_arch is not None and (
+        sizes is None or not all(isinstance(n, Integral) and not isinstance(n, bool) and int(n) >= 1 for n in sizes)
+    ):
+        raise _refuse(
+            "policy_kwargs.net_arch",
+            "a list of hidden layer sizes (integers >= 1), e.g. [64, 64] ([]: a linear head)",
+            net_arch,
+            TypeError if sizes is None else ValueError,
+        )
+    activation = policy_kwargs.get("activation_fn")
+    if activation is None:
+        return
+    import torch as th
+
+    expected = "an activation class, e.g. torch.nn.ReLU or torch.nn.Tanh"
+    if not (isinstance(activation, type) and issubclass(activation, th.nn.Module)):
+        raise _refuse("policy_kwargs.activation_fn", expected, activation, TypeError)
+    try:
+        shape = tuple(activation()(th.zeros(2, 3)).shape)
+    except Exception as error:  # what a module built without arguments raises: any
+        raise _refuse(
+            "policy_kwargs.activation_fn", expected, activation, fix=f"it does not act on a tensor alone ({error})"
+        ) from None
+    if shape != (2, 3):
+        raise _refuse("policy_kwargs.activation_fn", expected, activation, fix=f"it maps a (2, 3) tensor to {shape}")
+
+
+def check_device(device: Any) -> None:
+    """A torch device: ``"auto"``, a ``torch.device`` or a name torch reads (``"cpu"``, ``"cuda:0"``).
+
+    :raises ValueError: naming the device and the kinds torch knows
+    """
+    import torch as th
+
+    if device == "auto" or isinstance(device, th.device):
+        return
+    try:
+        th.device(device)
+    except (RuntimeError, TypeError) as error:
+        raise ValueError(
+            f"device {device!r} is not a torch device ({str(error).splitlines()[0]}): use auto, cpu, cuda or cuda:N"
+        ) from None
+
+
 def check_finite(array: Any, what: str, fix: str) -> None:
     """Refuse NaN and inf in a float array (observations, weights), naming the first row that holds one.
 

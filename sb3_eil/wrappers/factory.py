@@ -70,6 +70,12 @@ def intervention_wrapper(
         view = expert_view(env.spec.id)
     else:
         view = expert_obs
+    for name, value in (("expert_kwargs", expert_kwargs), ("gate_kwargs", gate_kwargs)):
+        if value is not None and not isinstance(value, dict):
+            raise TypeError(
+                f"{name} must be a mapping of the {name.partition('_')[0]}'s keyword arguments (e.g. {{name: value}}) "
+                f"or null, got {value!r}"
+            )
     expert_, gate_ = _expert(expert, expert_kwargs, env), _gate(gate, gate_kwargs, threshold, release)
     return InterventionWrapper(env, expert_, gate_, mode=mode, expert_obs=view, project_every=project_every)
 
