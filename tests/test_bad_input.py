@@ -270,3 +270,13 @@ def test_an_expert_returning_an_action_outside_the_space_is_refused_in_the_valid
         match=r"collecting the validation set \(its step 0\): expert .*minus one.* returned action -1, which is not in the env's action space Discrete\(2\)",
     ):
         EIL("MlpPolicy", env).learn(n_iterations=1)
+
+
+def test_a_demonstration_longer_than_the_step_budget_is_refused_before_a_step():
+    model = EIL(RIGHT_TURN, n_demo_episodes=50, seed=0)
+    with pytest.raises(
+        ValueError,
+        match=r"n_demo_episodes=50 expert episodes take at least as many env steps, more than total_timesteps=10",
+    ):
+        model.learn(total_timesteps=10)
+    assert model.num_timesteps == 0

@@ -336,6 +336,13 @@ class InterventionAlgorithm(SB3Base):
         """
         env = self._training_env  # a model loaded without one says how to give it one
         total_timesteps, n_iterations = check_budget(total_timesteps, n_iterations)
+        to_demonstrate = self.n_demo_episodes if self.n_refits == 0 and self._demonstrations is None else 0
+        if total_timesteps is not None and to_demonstrate > total_timesteps:
+            raise ValueError(
+                f"n_demo_episodes={to_demonstrate} expert episodes take at least as many env steps, more than "
+                f"total_timesteps={total_timesteps}: the demonstration alone would overrun the budget; demonstrate "
+                "fewer episodes or give a larger budget"
+            )
         if total_timesteps is None and n_iterations is None:
             n_iterations = self.default_iterations
         budget = total_timesteps if total_timesteps is not None else self._estimated_steps(n_iterations or 0)
