@@ -15,12 +15,22 @@ The convention for doc writers:
 
 Test ids are ``file:line`` of the opening fence. The parser is CommonMark's (markdown-it-py,
 which rich, a core dependency, brings), so fences inside lists and ``~~~`` fences count too.
+
+Every Python block also pastes into Python 3.11's interactive interpreter, line by line as a
+reader pastes it (checked with ``code.InteractiveConsole``, compiling each statement, running
+none): a blank line ends an indented block there, so classes and functions have none inside,
+and a top-level line after an indented block follows a blank line.
+
+The ```bash blocks of docs/benchmarks.md run as written, in order, in an empty folder: each line
+runs, unless it ends with a ``# example...`` comment (a long run, a cluster: shown, not run).
 """
 
 from __future__ import annotations
 
+import code as repl
 import os
 import re
+import shlex
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -169,3 +179,87 @@ def test_doc_block_runs(code: str, tmp_path: Path):
         pytest.fail(f"the block ran over {TIMEOUT_S} s; shrink its budget or mark it no-run\n{stderr}", pytrace=False)
     if result.returncode != 0:
         pytest.fail(f"the block failed (exit status {result.returncode}):\n{result.stderr}", pytrace=False)
+
+
+class PasteConsole(repl.InteractiveConsole):
+    """The interactive interpreter's reading of pasted lines (``codeop``, as the REPL's), compiling
+    each complete statement and running none: the syntax errors a paste would raise."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.errors: list[str] = []
+        self.where = 0
+
+    def runcode(self, code: object) -> None:  # compiled, not run
+        pass
+
+    def showsyntaxerror(self, filename: str | None = None, **kwargs: object) -> None:
+        error = sys.exc_info()[1]
+        self.errors.append(f"line {self.where}: {type(error).__name__}: {getattr(error, 'msg', error)}")
+
+
+def paste_errors(block: Block) -> list[str]:
+    """The syntax errors of pasting ``block`` into the REPL, line by line (doc line numbers)."""
+    console = PasteConsole()
+    for offset, line in enumerate(block.code.splitlines(), start=1):
+        console.where = block.line + offset
+        console.push(line)
+    console.push("")  # the reader's Enter after the paste
+    return console.errors
+
+
+def test_paste_errors_finds_the_blank_line_inside_a_class_and_the_missing_one_after_a_loop():
+    assert paste_errors(Block(1, "class A:\n    x = 1\n\n    y = 2\n")) == [
+        "line 5: IndentationError: unexpected indent"
+    ]
+    assert paste_errors(Block(1, "for i in []:\n    pass\nprint(1)\n")) == ["line 4: SyntaxError: invalid syntax"]
+    assert paste_errors(Block(1, "class A:\n    x = 1\n    y = 2\n\nprint(A.y)\n")) == []
+
+
+@pytest.mark.parametrize("path", DOC_FILES, ids=lambda path: path.relative_to(ROOT).as_posix())
+def test_every_python_block_pastes_into_the_repl(path: Path):
+    errors = [
+        f"{path.relative_to(ROOT).as_posix()} {error}"
+        for block in parse_blocks(path.read_text(encoding="utf-8"))
+        for error in paste_errors(block)
+    ]
+    assert errors == []
+
+
+BENCHMARKS = ROOT / "docs" / "benchmarks.md"
+
+
+def shell_lines(text: str) -> list[list[str]]:
+    """The commands of the ```bash blocks that run (not marked ``# example``), split as the shell does."""
+    commands = []
+    for token in MarkdownIt("commonmark").parse(text):
+        if token.type == "fence" and token.info.split()[:1] == ["bash"]:
+            for line in token.content.splitlines():
+                comment = line.partition("#")[2].strip()
+                words = shlex.split(line, comments=True)
+                if words and not comment.startswith("example"):
+                    commands.append(words)
+    return commands
+
+
+def test_the_benchmark_commands_that_run_are_quick_and_read_only_what_an_earlier_one_wrote():
+    written: set[str] = set()
+    commands = shell_lines(BENCHMARKS.read_text(encoding="utf-8"))
+    assert commands, "no bash line runs in docs/benchmarks.md"
+    for words in commands:
+        assert words[:2] == ["sb3-eil", "benchmark"], f"{shlex.join(words)}: not a benchmark command"
+        if words[2:3] == ["report"]:
+            assert words[3] in written, f"{shlex.join(words)}: reads a folder no earlier line wrote"
+            continue
+        assert "--quick" in words, f"{shlex.join(words)}: a long run: mark it # example"
+        results = words[words.index("--results") + 1] if "--results" in words else "benchmark_results"
+        written.add(results)
+
+
+@pytest.mark.slow
+def test_the_benchmark_commands_run_as_written_in_order(tmp_path: Path, monkeypatch):
+    from sb3_eil import cli
+
+    monkeypatch.chdir(tmp_path)
+    for words in shell_lines(BENCHMARKS.read_text(encoding="utf-8")):
+        cli.main([*words[2:], "--no-progress"] if words[2:3] != ["report"] else words[2:])
