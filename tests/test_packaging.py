@@ -78,3 +78,16 @@ def test_repeated_entries_are_merged_from_one(algo):
             }
         }
     ]
+
+
+def test_ci_installs_ray_in_a_step_of_its_own_and_runs_the_ray_test_there():
+    script = ROOT / ".ci" / "run"
+    assert subprocess.run(["bash", "-n", str(script)], capture_output=True).returncode == 0  # it parses
+    lines = [line.strip() for line in script.read_text().splitlines() if line.strip() and not line.startswith("#")]
+    suite = lines.index("python -m pytest -q")  # the README's test command, without ray
+    install = next(i for i, line in enumerate(lines) if line.startswith("pip install") and ".[ray]" in line)
+    test_id = "tests/test_benchmark.py::test_the_same_grid_runs_on_a_ray_cluster"
+    run = next(i for i, line in enumerate(lines) if line.startswith("python -m pytest") and test_id in line)
+    assert suite < install < run
+    assert any(line == 'python -c "import ray"' for line in lines[install:run])  # a skip cannot pass the step
+    assert f"def {test_id.rpartition('::')[2]}(" in (ROOT / test_id.partition("::")[0]).read_text()
