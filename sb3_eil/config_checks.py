@@ -15,7 +15,7 @@ import math
 from typing import Any
 
 from sb3_eil.common import checks
-from sb3_eil.common.checks import Rule, alpha, integer, number, train_freq  # noqa: F401  (the rules' old home)
+from sb3_eil.common.checks import Rule, alpha, integer, number, train_freq  # noqa: F401  (named here too)
 
 __all__ = ["GATE_NUMBERS", "RULES", "Rule", "alpha", "find_nan", "integer", "learning_rate", "not_a_number", "number"]
 

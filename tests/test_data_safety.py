@@ -507,3 +507,17 @@ def test_train_on_a_step_budget_keeps_every_step_in_its_data_dir(tmp_path, capsy
     cli.main(["train", "--env", "sb3_eil/Hallway-v0", "-n", "100", *flags])
     assert "100 env steps" in capsys.readouterr().out
     assert rows_in(tmp_path / "data") == 100  # the episode the budget cut too
+
+
+def test_a_learn_refused_for_rows_it_cannot_write_lets_the_folder_go(tmp_path, monkeypatch):
+    import sb3_eil.common.data_dir as data_dir_module
+
+    def full(*args):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    model = HGDAgger(RIGHT_TURN, data_dir=str(tmp_path), validation_set=None, seed=0)
+    monkeypatch.setattr(data_dir_module, "write_new_file", full)
+    for _ in range(2):  # the second is refused before a step
+        with pytest.raises(DataDirError, match="could not be written"):
+            model.learn(n_iterations=1)
+        assert not model.replay_buffer.data.locked  # another process may take the folder

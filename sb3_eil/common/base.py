@@ -346,10 +346,10 @@ class InterventionAlgorithm(SB3Base):
         if total_timesteps is None and n_iterations is None:
             n_iterations = self.default_iterations
         budget = total_timesteps if total_timesteps is not None else self._estimated_steps(n_iterations or 0)
-        # one writer per data_dir, from before the first step to the end of learn(); the chunks
-        # another writer added since are read first, and those a failure left are written
-        self.replay_buffer.begin_writing()
         try:
+            # one writer per data_dir, from before the first step to the end of learn(); the chunks
+            # another writer added since are read first, and those a failure left are written
+            self.replay_buffer.begin_writing()
             if reset_num_timesteps or self._last_obs is None or not self.replay_buffer.episodes:
                 # the env is about to be reset: episodes still open are kept, as truncated
                 labeler = Labeler(self.label_steps, self.settled_steps, self.label_rejected)
