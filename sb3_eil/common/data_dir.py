@@ -321,16 +321,15 @@ class DataDir:
         n_actions = int(getattr(self.action_space, "n", 0))
         chunks = []
         for path in paths:
-            self._known.add(path.name)
             try:
                 version = self.chunk_version(path)
                 chunks.append(Chunk(path, version, read_chunk(path, fields, n_actions, version)))
             except DataDirError as error:
                 if not self.skip_corrupt:
-                    self._known.discard(path.name)
                     raise DataDirError(f"{error}; delete or move the file, or pass skip_corrupt_data=True") from None
                 warnings.warn(f"skipped a corrupt chunk: {error}")
                 self.skipped.append(path)
+        self._known.update(path.name for path in paths)  # all read (or skipped): none is read twice
         old = sum(chunk.version == 1 for chunk in chunks)
         if old:
             warnings.warn(
