@@ -52,7 +52,7 @@ import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import LinearSchedule
 
-from sb3_eil.common.checks import check_policy_kwargs
+from sb3_eil.common.checks import check_policy_kwargs, describe_unknown
 from sb3_eil.config_checks import GATE_NUMBERS, RULES, find_nan
 
 # The name rules live in sb3_eil.names (the YAML env factory uses them too); their former home
@@ -384,15 +384,6 @@ def _numbers(
             raise located.error((*path, key), str(error)) from None
 
 
-def _unknown(keys: Iterable[Any], valid: list[str]) -> str:
-    """Unknown keys with the valid ones they resemble, then the valid ones."""
-    hints = []
-    for key in keys:
-        close = difflib.get_close_matches(str(key), valid, n=2)
-        hints.append(f"{key!r}" + (f" (did you mean {' or '.join(map(repr, close))}?)" if close else ""))
-    return f"{', '.join(hints)}; valid: {', '.join(valid)}"
-
-
 #: Callback arguments that take Python objects (a function, a callback, an env), which a config
 #: cannot give: a name there would stay a string, and fail once training runs.
 OBJECT_ARGUMENTS = ("callback", "callbacks", "callback_on_new_best", "callback_after_eval", "eval_env")
@@ -412,7 +403,9 @@ def _check_arguments(
     valid = [n for n, p in list(parameters.items())[skipped:] if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)]
     unknown = [argument for argument in kwargs if argument not in valid]
     if unknown:
-        raise located.error((*path, name, unknown[0]), f"{key} {name}: unknown argument(s) {_unknown(unknown, valid)}")
+        raise located.error(
+            (*path, name, unknown[0]), f"{key} {name}: unknown argument(s) {describe_unknown(unknown, valid)}"
+        )
     if key == "callback":
         given = [argument for argument in kwargs if argument in OBJECT_ARGUMENTS]
         if given:
@@ -506,7 +499,7 @@ def prepare(
     unknown = [key for key in entry if key not in valid]
     if unknown:  # named where the first was written (a file's line, or the -params flag)
         raise located.error(
-            (unknown[0],), f"unknown hyperparameter(s) for {algorithm.__name__}: {_unknown(unknown, valid)}"
+            (unknown[0],), f"unknown hyperparameter(s) for {algorithm.__name__}: {describe_unknown(unknown, valid)}"
         )
     nan = find_nan(entry)
     if nan is not None:

@@ -409,6 +409,19 @@ def check_saved_class(path: str | os.PathLike | io.BufferedIOBase, cls: type) ->
     raise ValueError(f"{path} was saved by {described}, not by sb3_eil: load it with {library}.{algorithm}.load(path)")
 
 
+def describe_unknown(names: Any, valid: list[str]) -> str:
+    """Unknown names, each with the valid ones it resembles, then the valid ones (for messages).
+
+    :param names: the unknown names
+    :param valid: the names accepted
+    """
+    hints = []
+    for name in names:
+        close = get_close_matches(str(name), valid, n=2)
+        hints.append(f"{name!r}" + (f" (did you mean {' or '.join(map(repr, close))}?)" if close else ""))
+    return f"{', '.join(hints)}; valid: {', '.join(valid)}"
+
+
 def check_policy_name(name: str, aliases: dict[str, Any], registry: Any) -> None:
     """A string that is neither a policy alias nor a registered env id, but looks like an alias, is a typo."""
     if name in aliases or name in registry:

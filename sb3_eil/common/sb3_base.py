@@ -15,7 +15,6 @@ import io
 import os
 import warnings
 from collections.abc import Iterable
-from difflib import get_close_matches
 from pathlib import Path
 from typing import Any, ClassVar, TypeVar, cast
 
@@ -33,7 +32,7 @@ from stable_baselines3.common.utils import should_collect_more_steps
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_eil.common.buffers import ClosedEpisode, InterventionBuffer, IterationStats
-from sb3_eil.common.checks import check_env_to_learn_on, check_saved_class
+from sb3_eil.common.checks import check_env_to_learn_on, check_saved_class, describe_unknown
 from sb3_eil.common.data_dir import DataDir, describe_space
 from sb3_eil.common.env_util import intervention_env, rebuild_spec
 from sb3_eil.common.files import atomic_pickle, atomic_write
@@ -93,12 +92,9 @@ class SB3Base(OffPolicyAlgorithm):
     @classmethod
     def reject_unknown(cls, unknown: dict[str, Any]) -> None:
         """Refuse unknown keyword arguments, suggesting the hyperparameters they resemble."""
-        valid = cls.hyperparameters()
-        hints = []
-        for name in unknown:
-            close = get_close_matches(name, valid, n=2)
-            hints.append(f"{name!r}" + (f" (did you mean {' or '.join(map(repr, close))}?)" if close else ""))
-        raise TypeError(f"unknown hyperparameter(s) for {cls.__name__}: {', '.join(hints)}; valid: {', '.join(valid)}")
+        raise TypeError(
+            f"unknown hyperparameter(s) for {cls.__name__}: {describe_unknown(unknown, cls.hyperparameters())}"
+        )
 
     # -- weights, data, budgets --------------------------------------------------------------------
     def _setup_model(self) -> None:
