@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import re
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -202,6 +203,7 @@ def interrupted_at(k: int, script=TAKEOVER):
 
 
 def test_ctrl_c_keeps_the_episode_in_progress_and_saves_the_model(tmp_path, capsys):
+    handlers = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
     with pytest.raises(KeyboardInterrupt):
         teleop("eil", ENV, events=interrupted_at(4), fps=0, data_dir=str(tmp_path), save=str(tmp_path / "model.zip"))
     (chunk,) = tmp_path.glob("chunk_*.npz")
@@ -210,3 +212,4 @@ def test_ctrl_c_keeps_the_episode_in_progress_and_saves_the_model(tmp_path, caps
         assert data["labels"].tolist() == [BAD, BAD, INTERVENTION]
     assert (tmp_path / "model.zip").is_file()
     assert "interrupted: 0 iterations, the episode in progress kept as truncated" in capsys.readouterr().out
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == handlers  # put back

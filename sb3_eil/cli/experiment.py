@@ -25,7 +25,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 import sb3_eil
 from sb3_eil.algorithms import ALGOS
-from sb3_eil.cli.signals import exit_status, ignore_stop_signals, stop_signals_as_interrupts, stopped_how
+from sb3_eil.cli.signals import exit_status, stop_signals_as_interrupts, stop_signals_ignored, stopped_how
 from sb3_eil.common.base import InterventionAlgorithm
 from sb3_eil.common.callbacks import InterventionEvalCallback
 from sb3_eil.common.checks import check_device
@@ -238,9 +238,9 @@ class Experiment:
                 model.end_episodes()  # a step budget leaves the cut episode open: nothing waits in memory
         except KeyboardInterrupt as error:  # learn() kept the episodes it cut
             # as rl_zoo3 on Ctrl-C: keep what was learned; a second signal must not cut the save short
-            ignore_stop_signals()
-            model.save(model_path)
-            env.close()
+            with stop_signals_ignored():
+                model.save(model_path)
+                env.close()
             print(
                 f"\n{stopped_how(error)} after {model.num_timesteps} env steps: the last iterate is saved in {model_path}, "
                 f"the config record in {config_path} (sb3-eil enjoy loads them)",

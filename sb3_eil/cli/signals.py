@@ -12,8 +12,9 @@ from __future__ import annotations
 import signal
 import threading
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from types import FrameType
+from typing import Any
 
 #: The signals handled as Ctrl-C besides SIGINT (Python's own ``KeyboardInterrupt``).
 STOP_SIGNALS = (signal.SIGTERM,)
@@ -46,22 +47,26 @@ def _raise_stopped(signum: int, frame: FrameType | None) -> None:
 
 
 @contextmanager
-def stop_signals_as_interrupts() -> Iterator[None]:
-    """Within the block, :data:`STOP_SIGNALS` raise :class:`Stopped`; the handlers before are put
-    back after it. Outside the main thread (where Python cannot set handlers) it does nothing."""
+def _handled(signums: tuple[int, ...], handler: Any) -> Iterator[None]:
+    """Within the block, ``signums`` go to ``handler``; the handlers before are put back after it.
+    Outside the main thread (where Python cannot set handlers) it does nothing."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = {signum: signal.signal(signum, _raise_stopped) for signum in STOP_SIGNALS}
+    previous = {signum: signal.signal(signum, handler) for signum in signums}
     try:
         yield
     finally:
-        for signum, handler in previous.items():
+        for signum, before in previous.items():
             # None: a handler set outside Python (SDL's, when pygame's display was opened first)
-            signal.signal(signum, signal.SIG_DFL if handler is None else handler)
+            signal.signal(signum, signal.SIG_DFL if before is None else before)
 
 
-def ignore_stop_signals() -> None:
-    """Ignore Ctrl-C and the stop signals from here on: a second one must not cut a save short."""
-    for signum in (signal.SIGINT, *STOP_SIGNALS):
-        signal.signal(signum, signal.SIG_IGN)
+def stop_signals_as_interrupts() -> AbstractContextManager[None]:
+    """Within the block, :data:`STOP_SIGNALS` raise :class:`Stopped` (as Ctrl-C raises ``KeyboardInterrupt``)."""
+    return _handled(STOP_SIGNALS, _raise_stopped)
+
+
+def stop_signals_ignored() -> AbstractContextManager[None]:
+    """Within the block, Ctrl-C and the stop signals are ignored: a second one must not cut a save short."""
+    return _handled((signal.SIGINT, *STOP_SIGNALS), signal.SIG_IGN)

@@ -41,7 +41,7 @@ from stable_baselines3.common.logger import Logger
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.cli.demo import TABLE_HEADER, IterationPrinter
 from sb3_eil.cli.parsing import add_num_threads, at_least, seed_value
-from sb3_eil.cli.signals import ignore_stop_signals, stop_signals_as_interrupts, stopped_how
+from sb3_eil.cli.signals import stop_signals_as_interrupts, stop_signals_ignored, stopped_how
 from sb3_eil.common.refit import Refit
 from sb3_eil.config import ConfigError
 from sb3_eil.experts.base import masked_argmin
@@ -434,9 +434,9 @@ def teleop(
                 window.close()
                 wrapper.close()
     except KeyboardInterrupt as error:  # learn() kept the episode in progress (as truncated)
-        ignore_stop_signals()  # a second one must not cut the save short
         if save is not None:
-            model.save(save)
+            with stop_signals_ignored():  # a second signal must not cut the save short
+                model.save(save)
         print(f"\n{stopped_how(error)}: {kept_message(model, data_dir, save)}", flush=True)
         raise
     if save is not None:
