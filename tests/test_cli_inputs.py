@@ -4,23 +4,12 @@ naming the value, the rule and the fix (exit status 2), and no run folder is cre
 from __future__ import annotations
 
 import pytest
+from test_config_checks import refused
 
-from sb3_eil import cli
 from sb3_eil.config import ConfigError, parse_yaml
 
 HALLWAY = "sb3_eil/Hallway-v0"
 WRAPPER = "sb3_eil.wrappers.intervention_wrapper"
-
-
-def refused(tmp_path, capsys, argv: list[str]) -> str:
-    """``sb3-eil train ARGV``'s one-line error; it must exit with status 2 and create no log folder."""
-    logs = tmp_path / "logs"
-    with pytest.raises(SystemExit) as exit_info:
-        cli.main(["train", "--env", HALLWAY, "-f", str(logs), "--no-progress", "--verbose", "0", *argv])
-    assert exit_info.value.code == 2
-    assert not logs.exists()
-    (line,) = capsys.readouterr().err.splitlines()
-    return line.replace(str(tmp_path), "TMP")
 
 
 @pytest.mark.parametrize(

@@ -7,10 +7,10 @@ import os
 import signal
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from test_data_safety import rows_in
 
 from sb3_eil.cli.signals import Stopped, exit_status, stop_signals_as_interrupts, stopped_how
 
@@ -28,14 +28,6 @@ InterventionAlgorithm._on_step = _on_step
 from sb3_eil.cli import main
 main(sys.argv[2:])
 """
-
-
-def rows_in(folder: Path) -> int:
-    total = 0
-    for path in folder.glob("chunk_*.npz"):
-        with np.load(path) as data:
-            total += len(data["labels"])
-    return total
 
 
 def sigterm_at(step: int, args: list[str]) -> subprocess.CompletedProcess:
