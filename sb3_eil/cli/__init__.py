@@ -19,6 +19,8 @@
   (:mod:`sb3_eil.cli.teleop`);
 - ``sb3-eil export --format minari DATA_DIR`` writes a run's ``data_dir`` as a Minari dataset
   (:mod:`sb3_eil.cli.export`; it needs the ``minari`` extra);
+- ``sb3-eil data repair DATA_DIR --env ID`` rebuilds a data_dir's manifest that does not read,
+  from its chunks and the env's spaces (:mod:`sb3_eil.cli.data`);
 - ``sb3-eil train-expert ARGS`` forwards to :func:`sb3_eil.cli.train_expert.main` (it needs the
   ``zoo`` extra; nothing else here does).
 
@@ -26,7 +28,9 @@
 otherwise: the policies are small, and with a thread per core a busy second core slows a run
 several times. Usage errors and bad configs end with a one-line message and exit status 2.
 ``--trust`` (``train``, ``enjoy``, ``train-expert``) loads zips whose pickles hold objects beyond
-what SB3 and sb3_eil save (:mod:`sb3_eil.safe_load`).
+what SB3 and sb3_eil save (:mod:`sb3_eil.safe_load`). SIGTERM stops a command as Ctrl-C does
+(:mod:`sb3_eil.cli.signals`): ``train`` and ``teleop`` save the model first; the exit status is
+``128 +`` the signal's number (130, 143).
 
 As a program (``sb3-eil``, ``python -m sb3_eil``), the command leaves the working folder off
 ``sys.path`` (:func:`drop_working_folder`): a config naming ``mymod:attr`` imports no ``mymod.py``
@@ -50,6 +54,7 @@ from typing import Any
 import sb3_eil
 from sb3_eil.cli import parsers
 from sb3_eil.cli.parsing import Parser
+from sb3_eil.cli.signals import exit_status, stop_signals_as_interrupts, stopped_how
 
 #: The subcommands' parser builders, in the order of the help.
 PARSERS: tuple[Callable[[Any], None], ...] = (
@@ -60,6 +65,7 @@ PARSERS: tuple[Callable[[Any], None], ...] = (
     parsers.add_benchmark,
     parsers.add_teleop,
     parsers.add_export,
+    parsers.add_data,
 )
 
 
@@ -86,6 +92,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], Any]] = {
     "benchmark": command("sb3_eil.cli.benchmark:run"),
     "export": command("sb3_eil.cli.export:run"),
     "teleop": command("sb3_eil.cli.teleop:run"),
+    "data": command("sb3_eil.cli.data:run"),
 }
 
 
@@ -139,16 +146,16 @@ def main(argv: Sequence[str] | None = None) -> None:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     import torch as th
 
-    from sb3_eil.cli.experiment import INTERRUPTED
     from sb3_eil.config import ConfigError
     from sb3_eil.safe_load import UnsafePickleError, trusting
 
     if args.num_threads > 0:
         th.set_num_threads(args.num_threads)
     try:
-        with trusting() if getattr(args, "trust", False) else contextlib.nullcontext():
+        trust = trusting() if getattr(args, "trust", False) else contextlib.nullcontext()
+        with stop_signals_as_interrupts(), trust:  # SIGTERM stops a command as Ctrl-C does
             COMMANDS[args.command](args)
     except (ConfigError, UnsafePickleError) as error:
         parser.exit(2, f"sb3-eil {args.command}: error: {error}\n")
-    except KeyboardInterrupt:  # outside train's learning, where it saves the model first
-        parser.exit(INTERRUPTED, f"\nsb3-eil {args.command}: interrupted\n")
+    except KeyboardInterrupt as error:  # outside train's learning and teleop's session, which save first
+        parser.exit(exit_status(error), f"\nsb3-eil {args.command}: {stopped_how(error)}\n")

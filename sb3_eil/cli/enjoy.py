@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from sb3_eil.algorithms import ALGOS
-from sb3_eil.cli.experiment import BEST_MODEL, checkpoints, ensure_registered, env_name, make_env_fn, run_dir
+from sb3_eil.cli.experiment import BEST_MODEL, check_run_flags, checkpoints, env_name, make_env_fn, run_dir
 from sb3_eil.cli.train import ENTRY_DEFAULTS
 from sb3_eil.common.evaluation import evaluate_interventions
 from sb3_eil.config import ConfigError, prepare, read_yaml
@@ -80,7 +80,7 @@ def enjoy(args: argparse.Namespace) -> None:
     :raises ConfigError: for a run, model or config record that cannot be used
     """
     algorithm = ALGOS[args.algo]
-    ensure_registered(args.env, args.gym_packages)
+    check_run_flags(args.env, args.gym_packages, args.device)
     name = env_name(args.env)
     if args.model:
         model_path, config_path = Path(args.model), Path(args.model).parent / name / "config.yml"

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from sb3_eil.cli.parsing import add_num_threads, at_least
+from sb3_eil.cli.parsing import add_num_threads, at_least, seed_value
 
 #: ``--algo`` choices: the keys of :data:`sb3_eil.algorithms.ALGOS`.
 ALGORITHMS = ("bc", "dagger", "eil", "hg_dagger")
@@ -74,7 +74,7 @@ def add_demo(commands: Any) -> None:
         default=None,
         help="after the demonstration (default: the algorithm's default_iterations, 24)",
     )
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_value, default=0)
     parser.add_argument("--eval-episodes", type=at_least(1), default=5, help="episodes of the learner alone at the end")
     parser.add_argument(
         "--compare",
@@ -100,8 +100,10 @@ def add_train(commands: Any) -> None:
     parser.add_argument(
         "-conf", "--conf-file", default=None, help="hyperparameter YAML (default: sb3_eil/zoo_configs/<algo>.yml)"
     )
-    parser.add_argument("-n", "--n-timesteps", type=int, default=-1, help="override n_timesteps (env steps)")
-    parser.add_argument("--seed", type=int, default=-1, help="random seed (default: a random one, recorded)")
+    parser.add_argument(
+        "-n", "--n-timesteps", type=at_least(1), default=None, help="override n_timesteps (env steps, >= 1)"
+    )
+    parser.add_argument("--seed", type=seed_value, default=None, help="random seed (default: a random one, recorded)")
     parser.add_argument("-tb", "--tensorboard-log", default="", help="TensorBoard folder (default: <run>/tensorboard)")
     parser.add_argument("-f", "--log-folder", default="logs", help="runs go to <log-folder>/<algo>/<env>_<n>/")
     parser.add_argument(
@@ -110,7 +112,7 @@ def add_train(commands: Any) -> None:
     parser.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY:VALUE", help="gym.make keyword arguments")
     parser.add_argument(
         "--eval-freq",
-        type=int,
+        type=at_least(-1),
         default=0,
         help="evaluate the learner alone every N steps, keeping the best as best_model.zip (0: 10 times; -1: never)",
     )
@@ -162,7 +164,7 @@ def add_enjoy(commands: Any) -> None:
         help="run whole episodes until this many steps are done (default: 1000, as rl_zoo3)",
     )
     parser.add_argument("--n-episodes", type=at_least(1), default=None, help="run this many episodes instead")
-    parser.add_argument("--seed", type=int, default=0, help="episode k is reset with seed + k")
+    parser.add_argument("--seed", type=seed_value, default=0, help="episode k is reset with seed + k")
     parser.add_argument(
         "--no-render",
         action="store_true",
@@ -256,7 +258,7 @@ def add_teleop(commands: Any) -> None:
     parser.add_argument(
         "--demo-episodes", type=at_least(0), default=0, help="episodes you drive first (a demonstration)"
     )
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=seed_value, default=0)
     parser.add_argument("--save", default=None, help="save the model there at the end (a .zip)")
     parser.add_argument(
         "--refit",
@@ -297,3 +299,26 @@ def add_export(commands: Any) -> None:
         "--code-permalink", default=None, help="the code that wrote the data, recorded (default: sb3-eil==<version>)"
     )
     add_num_threads(parser)
+
+
+def add_data(commands: Any) -> None:
+    """Add ``data`` and its actions (``repair``) to the subcommands of ``sb3-eil``.
+
+    :param commands: the ``sb3-eil`` parser's subparsers
+    """
+    parser = commands.add_parser(
+        "data",
+        help="mend a data_dir (repair: rebuild a manifest that does not read)",
+        description="Mend a data_dir whose manifest does not read: the chunks hold every row, the manifest the "
+        "spaces, which the repair takes from the env the rows came from.",
+    )
+    actions = parser.add_subparsers(dest="data_command", required=True)
+    fix = actions.add_parser(
+        "repair",
+        help="rebuild the manifest from the chunks and the env's spaces",
+        description="Rebuild DATA_DIR/manifest.json from its chunks and the spaces of --env, the env the rows came "
+        "from; every chunk is checked against them, and the manifest that did not read is kept beside.",
+    )
+    fix.add_argument("data_dir", help="the data_dir of a run")
+    fix.add_argument("--env", required=True, help="the env id the rows came from, e.g. sb3_eil/RightTurn-v0")
+    add_num_threads(fix)

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_eil.algorithms import ALGOS
-from sb3_eil.cli.experiment import Experiment, ensure_registered
+from sb3_eil.cli.experiment import Experiment, check_run_flags
 from sb3_eil.config import (
     CONFIG_DIR,
     Origins,
@@ -63,7 +63,7 @@ def read_run_entry(args: argparse.Namespace) -> tuple[dict[str, Any], Origins, s
         env_kwargs, env_origins = parse_overrides(args.env_kwargs, "--env-kwargs")
         entry["env_kwargs"] = {**(entry.get("env_kwargs") or {}), **env_kwargs}
         origins = override(origins, env_origins, ("env_kwargs",))
-    if args.n_timesteps > 0:
+    if args.n_timesteps is not None:
         entry["n_timesteps"] = args.n_timesteps
         origins = override(origins, {("n_timesteps",): f"-n {args.n_timesteps}"})
     return entry, origins, where
@@ -75,7 +75,7 @@ def experiment(args: argparse.Namespace) -> Experiment:
     :param args: ``sb3-eil train``'s parsed arguments (:func:`sb3_eil.cli.parsers.add_train`)
     :raises ConfigError: for an env id, entry or override that cannot be used
     """
-    ensure_registered(args.env, args.gym_packages)
+    check_run_flags(args.env, args.gym_packages, args.device)
     entry, origins, where = read_run_entry(args)
     run = prepare(entry, ALGOS[args.algo], where, origins)
     callbacks = make_callbacks(run.callback)
@@ -84,7 +84,7 @@ def experiment(args: argparse.Namespace) -> Experiment:
         env_id=args.env,
         config=run,
         where=where,
-        seed=args.seed if args.seed >= 0 else random.randrange(2**31),
+        seed=args.seed if args.seed is not None else random.randrange(2**31),
         callbacks=callbacks,
         log_folder=args.log_folder,
         tensorboard_log=args.tensorboard_log,

@@ -23,6 +23,7 @@ from typing import Any, ClassVar, TypeVar, cast
 
 import numpy as np
 import torch as th
+from sb3_contrib.common.maskable.utils import is_masking_supported
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.type_aliases import (
     GymEnv,
@@ -40,13 +41,21 @@ from sb3_eil.common.buffers import (
     Labeler,
     obs_at,
 )
-from sb3_eil.common.checks import check_budget, check_choice, check_refit, check_refit_head
-from sb3_eil.common.datasets import demonstrations_of
+from sb3_eil.common.checks import (
+    check_budget,
+    check_choice,
+    check_finite,
+    check_hyperparameters,
+    check_policy_kwargs,
+    check_refit,
+    check_refit_head,
+)
+from sb3_eil.common.datasets import check_demonstration_masks, demonstrations_of
 from sb3_eil.common.env_util import policy_and_env
 from sb3_eil.common.evaluation import ValidationSet, validation_set_of
 from sb3_eil.common.exact import ExactSolution, solve
 from sb3_eil.common.hinges import HingeCache, Hinges, Objective
-from sb3_eil.common.labeling import label_all
+from sb3_eil.common.labeling import INTERVENTION, label_all
 from sb3_eil.common.losses import ClassificationLoss, EILLoss, LossMean, RankingReduction, eil_loss
 from sb3_eil.common.policies import QPolicy
 from sb3_eil.common.refit import (
@@ -137,6 +146,9 @@ class InterventionAlgorithm(SB3Base):
     default_iterations: ClassVar[int] = 24
     #: with ``progress_bar=None``, ``learn(total_timesteps)`` shows SB3's progress bar on a terminal from this many
     progress_steps: ClassVar[int] = 2000
+    #: the label bits ``label_steps`` gives and the refit trains on (EIL: all three); rows read
+    #: back (a data_dir, a loaded buffer) keep only these
+    kept_labels: ClassVar[int] = int(INTERVENTION)
     # the objective's weights; EIL exposes them as hyperparameters
     lam: float = 1.0
     bound: float = 0.0
@@ -182,6 +194,38 @@ class InterventionAlgorithm(SB3Base):
     ) -> None:
         if unknown:
             self.reject_unknown(unknown)
+        # the rules the YAML reader applies too (sb3_eil.common.checks.RULES); 64.0 becomes 64
+        checked = check_hyperparameters(
+            learning_rate=learning_rate,
+            batch_size=batch_size,
+            gradient_steps=gradient_steps,
+            n_epochs=n_epochs,
+            train_freq=train_freq,
+            n_demo_episodes=n_demo_episodes,
+            reinit=reinit,
+            online=online,
+            aggregate=aggregate,
+            margin=margin,
+            l2=l2,
+            keep_best=keep_best,
+            validation_seed=validation_seed,
+            label_failures=label_failures,
+            data_dir=data_dir,
+            skip_corrupt_data=skip_corrupt_data,
+            seed=seed,
+            **({} if isinstance(validation_set, ValidationSet) else {"validation_set": validation_set}),
+        )
+        batch_size, gradient_steps, n_epochs = checked["batch_size"], checked["gradient_steps"], checked["n_epochs"]
+        train_freq, n_demo_episodes, seed = checked["train_freq"], checked["n_demo_episodes"], checked["seed"]
+        validation_seed = checked["validation_seed"]
+        validation_set = checked.get("validation_set", validation_set)
+        check_policy_kwargs(policy_kwargs)
+        if initial_parameters is not None:
+            check_finite(
+                list(initial_parameters.values()) if isinstance(initial_parameters, dict) else initial_parameters,
+                "initial_parameters",
+                "the policy's weights would be NaN from the start; give finite weights",
+            )
         chosen_policy, wrapped_env = policy_and_env(policy, env, self.policy_aliases, type(self).__name__)
         check_choice(classification_loss, "classification_loss", ("hinge", "cross_entropy"))
         check_choice(ranking_reduction, "ranking_reduction", ("sum", "mean"))
@@ -216,6 +260,7 @@ class InterventionAlgorithm(SB3Base):
             if self.env is None:
                 raise ValueError("demonstrations= needs the env (its spaces are checked): pass env= too")
             self._demonstrations = demonstrations_of(demonstrations, self.observation_space, self.action_space)
+            check_demonstration_masks(self._demonstrations, is_masking_supported(self.env))
         if self.env is not None and self.n_demo_episodes > 0:  # an env whose expert cannot demonstrate (from_info)
             self.env.env_method("check_mode", "expert")
         self.initial_parameters = initial_parameters
@@ -304,20 +349,28 @@ class InterventionAlgorithm(SB3Base):
         """
         env = self._training_env  # a model loaded without one says how to give it one
         total_timesteps, n_iterations = check_budget(total_timesteps, n_iterations)
+        to_demonstrate = self.n_demo_episodes if self.n_refits == 0 and self._demonstrations is None else 0
+        if total_timesteps is not None and to_demonstrate > total_timesteps:
+            raise ValueError(
+                f"n_demo_episodes={to_demonstrate} expert episodes take at least as many env steps, more than "
+                f"total_timesteps={total_timesteps}: the demonstration alone would overrun the budget; demonstrate "
+                "fewer episodes or give a larger budget"
+            )
         if total_timesteps is None and n_iterations is None:
             n_iterations = self.default_iterations
         budget = total_timesteps if total_timesteps is not None else self._estimated_steps(n_iterations or 0)
         if progress_bar is None:  # an iteration budget's steps are only estimated: no bar unless asked
             progress_bar = total_timesteps is not None and budget >= self.progress_steps and sys.stderr.isatty()
-        data = self.replay_buffer.data
-        if data is not None:
-            data.lock()  # one writer per data_dir, from before the first step to the end of learn()
         threads_before = use_threads(threads_for(self.num_threads, self.policy, self.device))
         try:
+            # one writer per data_dir, from before the first step to the end of learn(); the chunks
+            # another writer added since are read first, and those a failure left are written
+            self.replay_buffer.begin_writing()
             if reset_num_timesteps or self._last_obs is None or not self.replay_buffer.episodes:
                 # the env is about to be reset: episodes still open are kept, as truncated
                 labeler = Labeler(self.label_steps, self.settled_steps, self.label_rejected)
                 self.replay_buffer.start_episodes(env.num_envs, labeler, self._row_iteration, self._last_obs)
+                self.replay_buffer.check_written()
             total_timesteps, callback = self._setup_learn(
                 budget, callback, reset_num_timesteps, tb_log_name or type(self).__name__, progress_bar
             )
@@ -325,6 +378,9 @@ class InterventionAlgorithm(SB3Base):
                 warnings.filterwarnings("ignore", message="rich is experimental/alpha")
                 callback.on_training_start(locals(), globals())
             self._algorithm_1(callback, log_interval, total_timesteps, n_iterations)
+        except KeyboardInterrupt:  # Ctrl-C (or a signal the CLI turns into one): keep the episodes cut here
+            self._keep_open_episodes()
+            raise
         finally:
             self._set_mode("monitor")
             self.close()
@@ -333,6 +389,30 @@ class InterventionAlgorithm(SB3Base):
             self.policy.load_state_dict(self._best[1])
         callback.on_training_end()
         return self
+
+    def end_episodes(self) -> None:
+        """Close every open episode as truncated and write all its rows (the data_dir's chunks
+        too): for a run that stops here, so that nothing the expert gave waits in memory. The
+        next ``learn`` resets the env. ``learn`` does it itself on Ctrl-C (``KeyboardInterrupt``).
+
+        :raises DataDirError: when chunks could not be written (they stay queued)
+        """
+        data = self.replay_buffer.data
+        held = data is not None and data.locked
+        try:
+            self.replay_buffer.close_open_episodes(self._row_iteration, self._last_obs)
+            self._last_obs = None  # the episodes are closed: the next learn() resets the env
+            self.replay_buffer.check_written()
+        finally:
+            if not held:
+                self.close()
+
+    def _keep_open_episodes(self) -> None:
+        """:meth:`end_episodes` while a ``KeyboardInterrupt`` propagates: a failure is warned, not raised."""
+        try:
+            self.end_episodes()
+        except Exception as error:  # the interrupt matters more; say what could not be kept
+            warnings.warn(f"the episodes open at the interrupt could not all be written: {error}", stacklevel=3)
 
     def _algorithm_1(
         self, callback: BaseCallback, log_interval: int, total_timesteps: int, n_iterations: int | None
@@ -370,6 +450,7 @@ class InterventionAlgorithm(SB3Base):
         if demonstration and self._demonstrations is not None:  # from data: no env step
             self.replay_buffer.stats = IterationStats()
             collected = self.replay_buffer.add_demonstrations(self._demonstrations, self._row_iteration)
+            self.replay_buffer.check_written()
             self.expert_samples += collected
             self._demonstrations = None  # written (to the data_dir too: a resumed run has it)
         else:
@@ -378,6 +459,12 @@ class InterventionAlgorithm(SB3Base):
             if not rollout.continue_training:
                 return False
             collected = rollout.episode_timesteps
+            if self._step_budget is not None and self.num_timesteps >= self._step_budget:
+                # the budget cut the open episodes: their settled rows are written and fitted now (the
+                # episodes stay open: learn(reset_num_timesteps=False) continues them)
+                for i in range(len(self.replay_buffer.episodes)):
+                    self.replay_buffer.settle(i, self._row_iteration)
+                self.replay_buffer.check_written()
         if demonstration or not self.online:  # online: refitted after every step already
             self.train(self._gradient_steps(collected), self.batch_size)
         suboptimality = self._validate()
@@ -433,6 +520,7 @@ class InterventionAlgorithm(SB3Base):
                 if self.demonstrator is not None:
                     self._training_env.env_method("set_demonstrator", None, indices=[i])
         self._last_obs = new_obs
+        replay_buffer.check_written()  # a chunk that could not be written stops learning here, kept
 
     def _on_step(self) -> None:
         """Online: refit after every env step, on the rows whose labels are settled."""
@@ -469,11 +557,31 @@ class InterventionAlgorithm(SB3Base):
         n_updates = 0
         has_rows = any(counts.values())  # without rows every refit would be arbitrary: none changes a weight
         if has_rows and (gradient_steps > 0 or (method == "minibatch" and self.n_epochs is not None)):
+            before = th.nn.utils.parameters_to_vector(self.trainable_parameters()).detach().clone()
             n_updates = self._refit(method, iteration, counts, gradient_steps, batch_size)
+            self._check_weights(before, method)
         self.policy.set_training_mode(False)
         self.n_refits += 1
         self._n_updates += n_updates
         self._refit_totals["time"] = self._refit_totals.get("time", 0.0) + time.perf_counter() - started
+
+    def _check_weights(self, before: th.Tensor, method: str) -> None:
+        """A refit that made a weight NaN or inf puts the weights of ``before`` back and raises, naming
+        the refit, the step and the likely cause (``keep_best`` would otherwise quietly return an
+        older iterate, and every later refit stay NaN)."""
+        after = th.nn.utils.parameters_to_vector(self.trainable_parameters())
+        if bool(th.isfinite(after).all()):
+            return
+        th.nn.utils.vector_to_parameters(before, self.trainable_parameters())
+        bad = "NaN" if bool(th.isnan(after).any()) else "inf"
+        learning_rate = self.lr_schedule(self._current_progress_remaining)
+        raise FloatingPointError(
+            f"refit {self.n_refits + 1} (after env step {self.num_timesteps}, refit={method!r}) made the policy's "
+            f"weights {bad}; the weights before it are kept. Likely cause: learning_rate={learning_rate:g} is too "
+            f"high for these observations (or lam={self.lam:g}, margin={self.margin:g}, bound={self.bound:g} too "
+            "large): lower learning_rate (e.g. 1e-3) or scale the observations; on a linear head, refit='lbfgs' "
+            "takes no learning rate"
+        )
 
     def _refit(
         self, method: str, iteration: int | None, counts: dict[str, int], gradient_steps: int, batch_size: int

@@ -20,15 +20,24 @@ Guarantees:
   highest there + 1, never the count;
 - one writer at a time: an OS advisory lock (``fcntl.flock``) is taken when writing starts and
   released when ``learn()`` ends (or the process dies: the OS releases it, so a killed run never
-  blocks the next); a second writer is refused with the holder's pid;
-- temporary files of a killed writer are removed by the next writer, once it holds the lock;
+  blocks the next); a second writer is refused with the holder's pid. The lock file stays;
+  before each chunk the writer checks that ``.lock`` is still the file it locked (deleted or
+  replaced, a second writer could lock a new one), and stops with an error if not. ``flock``
+  on a network file system may lock only within one machine: see docs/data.md;
+- the chunks another writer added since the folder was read are read when the lock is taken
+  (:meth:`DataDir.read_new`), so episode ids, given under the lock, stay unique in the folder;
+- temporary files of a killed writer (its pid dead, or old) are removed by the next writer,
+  once it holds the lock (:func:`~sb3_eil.common.files.is_stale`);
 - rows from another env (other spaces than the manifest's) are refused, naming both;
-- a corrupt chunk is an error naming the file and what is wrong, unless ``skip_corrupt``.
+- a corrupt chunk is an error naming the file and what is wrong, unless ``skip_corrupt``;
+- a manifest that does not read is rebuilt from the chunks and the env's spaces by
+  :func:`repair_manifest` (``sb3-eil data repair DIR --env ID``), which its error names.
 """
 
 from __future__ import annotations
 
 import fcntl
+import itertools
 import json
 import os
 import re
@@ -44,7 +53,7 @@ from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec
 from stable_baselines3.common.preprocessing import get_obs_shape
 
-from sb3_eil.common.files import atomic_write, is_temporary, write_new_file
+from sb3_eil.common.files import atomic_write, remove_stale, write_new_file
 
 T = TypeVar("T")
 #: version of the chunk format and manifest
@@ -167,7 +176,11 @@ class DataDir:
         self.env_spec = env_spec
         self.skipped: list[Path] = []
         self._lock_fd: int | None = None
+        #: the lock file's (device, inode) while it is held
+        self._lock_id: tuple[int, int] | None = None
         self._next = 0
+        #: the names of the chunks read or written by this object (:meth:`read_new` reads the others)
+        self._known: set[str] = set()
         #: chunks numbered below this are of format 1 (all of them in a folder still of format 1)
         self.format_1_below: int | None = 0
         self.path.mkdir(parents=True, exist_ok=True)
@@ -209,26 +222,19 @@ class DataDir:
         return manifest
 
     # -- one writer --------------------------------------------------------------------------------
+    @property
+    def lock_path(self) -> Path:
+        return self.path / ".lock"
+
     def lock(self) -> None:
         """Become the folder's only writer (idempotent); then clean a killed writer's temporary files."""
         if self._lock_fd is not None:
             return
-        fd = os.open(self.path / ".lock", os.O_RDWR | os.O_CREAT, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.read(fd, 64).decode(errors="replace").strip() or "unknown"
-            os.close(fd)
-            raise DataDirError(
-                f"{self.path} is being written by another process (pid {holder}): two writers would lose "
-                "episodes. Wait for it to finish, or give this run another data_dir"
-            ) from None
-        os.ftruncate(fd, 0)
-        os.write(fd, str(os.getpid()).encode())
+        fd = take_lock(self.path)
         self._lock_fd = fd
-        for path in self.path.iterdir():
-            if is_temporary(path):
-                path.unlink(missing_ok=True)
+        status = os.fstat(fd)
+        self._lock_id = (status.st_dev, status.st_ino)
+        remove_stale(self.path)
         self._next = self.next_number()
         if self.format_1_below is None:  # the first writer of format 2: the chunks there are of format 1
             self.format_1_below = self._next
@@ -241,6 +247,25 @@ class DataDir:
             fcntl.flock(self._lock_fd, fcntl.LOCK_UN)
             os.close(self._lock_fd)
             self._lock_fd = None
+            self._lock_id = None
+
+    def check_lock(self) -> None:
+        """The lock is held, on the file that ``.lock`` still is: if it was deleted or replaced, a
+        second writer may hold a new one. Then the lock is let go and a ``DataDirError`` raised."""
+        try:
+            status = os.stat(self.lock_path)
+            now: tuple[int, int] | None = (status.st_dev, status.st_ino)
+        except FileNotFoundError:
+            now = None
+        if self._lock_id is not None and now == self._lock_id:
+            return
+        self.unlock()
+        what = "was deleted" if now is None else "was replaced by another file"
+        raise DataDirError(
+            f"{self.lock_path} {what} while this process held it: a second writer may be writing {self.path} "
+            "now, and the two would lose episodes. Stop the other writer; the next learn() locks the folder "
+            "again (leave .lock in place: it is how writers find each other)"
+        )
 
     @property
     def locked(self) -> bool:
@@ -261,12 +286,17 @@ class DataDir:
         return numbered[-1][0] + 1 if numbered else 0
 
     def write(self, rows: dict[str, np.ndarray]) -> Path:
-        """Write one chunk of rows under a new number (taking the lock first if needed)."""
+        """Write one chunk of rows under a new number (taking the lock first if needed).
+
+        :raises DataDirError: when ``.lock`` is no longer the file this writer locked (:meth:`check_lock`)
+        """
         self.lock()
+        self.check_lock()
         start = self._next
         # numpy's stubs let **rows fill savez's allow_pickle flag; rows holds arrays only
         path = write_new_file(self.path, lambda k: f"chunk_{start + k:08d}.npz", lambda f: np.savez(f, **rows))  # type: ignore[arg-type]
         self._next = chunk_number(path) + 1  # the number write_new_file took
+        self._known.add(path.name)
         return path
 
     def chunk_version(self, path: Path) -> int:
@@ -279,10 +309,18 @@ class DataDir:
         Chunks of format 2 hold every step written, those labelled 0 (not trained on) too: the
         rows to train on are those labelled non-zero.
         """
+        return self._read(self.chunk_paths())
+
+    def read_new(self) -> list[Chunk]:
+        """The chunks this object has neither read nor written: another writer's, added since
+        (read when the lock is taken)."""
+        return self._read([path for path in self.chunk_paths() if path.name not in self._known])
+
+    def _read(self, paths: list[Path]) -> list[Chunk]:
         fields = row_fields(self.observation_space)
         n_actions = int(getattr(self.action_space, "n", 0))
         chunks = []
-        for path in self.chunk_paths():
+        for path in paths:
             try:
                 version = self.chunk_version(path)
                 chunks.append(Chunk(path, version, read_chunk(path, fields, n_actions, version)))
@@ -291,6 +329,7 @@ class DataDir:
                     raise DataDirError(f"{error}; delete or move the file, or pass skip_corrupt_data=True") from None
                 warnings.warn(f"skipped a corrupt chunk: {error}")
                 self.skipped.append(path)
+        self._known.update(path.name for path in paths)  # all read (or skipped): none is read twice
         old = sum(chunk.version == 1 for chunk in chunks)
         if old:
             warnings.warn(
@@ -302,20 +341,61 @@ class DataDir:
         return chunks
 
 
+def take_lock(path: Path) -> int:
+    """Lock a data folder's ``.lock`` (``fcntl.flock``, not blocking) and write this pid in it.
+
+    :param path: the folder
+    :return: the lock file's descriptor (closing it releases the lock)
+    :raises DataDirError: another process holds it, naming its pid
+    """
+    fd = os.open(path / ".lock", os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.read(fd, 64).decode(errors="replace").strip() or "unknown"
+        os.close(fd)
+        raise DataDirError(
+            f"{path} is being written by another process (pid {holder}): two writers would lose "
+            "episodes. Wait for it to finish, or give this run another data_dir"
+        ) from None
+    os.ftruncate(fd, 0)
+    os.write(fd, str(os.getpid()).encode())
+    return fd
+
+
 def chunk_number(path: Path) -> int:
     """A chunk's number, from its name."""
     return int(path.stem.removeprefix("chunk_"))
 
 
+def repair_command(path: Path) -> str:
+    """The command that rebuilds a data folder's manifest, for messages."""
+    return f"sb3-eil data repair {path} --env ENV_ID (the env the rows came from)"
+
+
 def read_manifest(path: Path) -> dict[str, Any]:
-    """A data folder's manifest (format 1 or 2), or a ``DataDirError`` saying what is wrong."""
+    """A data folder's manifest (format 1 or 2), or a ``DataDirError`` saying what is wrong.
+
+    A manifest that does not read (or a folder of chunks without one) is named with the repair
+    that rebuilds it (:func:`repair_manifest`).
+    """
     manifest_path = path / "manifest.json"
     if not manifest_path.exists():
+        if path.is_dir() and any(CHUNK.fullmatch(p.name) for p in path.iterdir()):
+            raise DataDirError(f"{path} holds chunks but no manifest.json: rebuild it with {repair_command(path)}")
         raise DataDirError(f"{path} is not a data folder (no manifest.json): pass the data_dir of a run")
     try:
         manifest = json.loads(manifest_path.read_text())
+        if not isinstance(manifest, dict):
+            raise ValueError(f"a JSON {type(manifest).__name__}, not an object")
+        for key in ("observation_space", "action_space"):
+            if key not in manifest:
+                raise ValueError(f"no {key}")
     except (OSError, ValueError) as error:
-        raise DataDirError(f"{manifest_path}: not a readable manifest ({error})") from error
+        raise DataDirError(
+            f"{manifest_path}: not a readable manifest ({error}); the chunks are not touched: rebuild it from "
+            f"them with {repair_command(path)}"
+        ) from error
     if manifest.get("format_version") not in (1, FORMAT_VERSION):
         raise DataDirError(
             f"{manifest_path}: format version {manifest.get('format_version')!r}, this sb3-eil reads 1 and "
@@ -405,3 +485,104 @@ def read_chunk(
 def write_json(path: Path, data: dict[str, Any]) -> None:
     """Write a small JSON file atomically."""
     atomic_write(path, lambda f: f.write(json.dumps(data, indent=2).encode()))
+
+
+class Repair(NamedTuple):
+    """What :func:`repair_manifest` did: the chunks that read, those that do not, and where the
+    unreadable manifest was kept (``None`` when there was none)."""
+
+    chunks: int
+    corrupt: list[str]
+    kept: Path | None
+
+
+def repair_manifest(
+    path: str | os.PathLike,
+    observation_space: spaces.Space,
+    action_space: spaces.Space,
+    env_spec: EnvSpec | None = None,
+    algorithm: str = "unknown",
+) -> Repair:
+    """Rebuild a data folder's manifest from its chunks and the spaces of the env they came from
+    (``sb3-eil data repair DIR --env ID``), holding the folder's lock.
+
+    The chunks cannot give the spaces, which the manifest holds: they come from the env, and
+    every chunk is checked against them; when none reads, nothing is written (the spaces are
+    another env's). Chunks of format 1 (no episode fields) must all be numbered below those of
+    format 2, as a folder moved on from format 1 has them. The manifest that does not read is
+    kept beside, as ``manifest.json.garbled`` (``.1``, ``.2``, ... when taken).
+
+    :param path: the data folder
+    :param observation_space: the env's observation space (the rows')
+    :param action_space: the env's action space
+    :param env_spec: the env's spec, recorded (an export names it)
+    :param algorithm: recorded as the algorithm that wrote the folder
+    :raises DataDirError: the manifest reads (nothing to repair), another process writes the
+        folder, or no chunk is of these spaces
+    """
+    folder = Path(path)
+    manifest_path = folder / "manifest.json"
+    if not folder.is_dir():
+        raise DataDirError(f"{folder} is not a folder: pass the data_dir of a run")
+    fd = take_lock(folder)
+    try:
+        if manifest_path.exists():
+            try:
+                read_manifest(folder)
+            except DataDirError:
+                pass
+            else:
+                raise DataDirError(f"{manifest_path} reads: nothing to repair")
+        numbered = sorted((chunk_number(p), p) for p in folder.iterdir() if CHUNK.fullmatch(p.name))
+        names = {number: _fields_of(chunk) for number, chunk in numbered}  # None: does not read
+        format_1 = [number for number, found in names.items() if found is not None and "episode" not in found]
+        format_2 = [number for number, found in names.items() if found is not None and "episode" in found]
+        below = max(format_1) + 1 if format_1 else 0
+        if format_2 and format_1 and min(format_2) < below:
+            raise DataDirError(
+                f"{folder}: chunks of format 1 (chunk {max(format_1)}) come after chunks of format 2 (chunk "
+                f"{min(format_2)}): no sb3-eil writes them so; move the later ones out, then repair"
+            )
+        fields, n_actions = row_fields(observation_space), int(getattr(action_space, "n", 0))
+        corrupt = {}
+        for number, chunk in numbered:
+            try:
+                read_chunk(chunk, fields, n_actions, 1 if number < below else FORMAT_VERSION)
+            except DataDirError as error:
+                corrupt[chunk.name] = str(error)
+        if numbered and len(corrupt) == len(numbered):
+            first = next(iter(corrupt.values()))
+            raise DataDirError(
+                f"{folder}: no chunk is of these spaces (observations {observation_space}, actions {action_space}), "
+                f"e.g. {first}: pass the env the rows came from"
+            )
+        described = {
+            "observation_space": describe_space(observation_space),
+            "action_space": describe_space(action_space),
+        }
+        manifest: dict[str, Any] = {"format_version": FORMAT_VERSION, **described, "algorithm": algorithm}
+        manifest["env_spec"] = spec_json(env_spec)
+        if below:
+            manifest["format_1_chunks_below"] = below
+        kept = None
+        if manifest_path.exists():
+            kept = next(
+                candidate
+                for k in itertools.count()
+                if not (candidate := folder / ("manifest.json.garbled" + (f".{k}" if k else ""))).exists()
+            )
+            os.rename(manifest_path, kept)
+        write_json(manifest_path, manifest)
+        return Repair(len(numbered) - len(corrupt), sorted(corrupt.values()), kept)
+    finally:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+
+def _fields_of(path: Path) -> list[str] | None:
+    """The field names of an ``.npz`` chunk (``None`` when it does not read)."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return list(data.files)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        return None

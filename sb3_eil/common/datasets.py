@@ -24,9 +24,12 @@ model's spaces: a Minari dataset, its id, a :class:`Demonstration`, a tuple
 
 from __future__ import annotations
 
+import os
 import re
+import shutil
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -36,6 +39,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec
 
+from sb3_eil.common.checks import check_finite
 from sb3_eil.common.data_dir import (
     FINAL,
     Chunk,
@@ -48,6 +52,7 @@ from sb3_eil.common.data_dir import (
     read_manifest,
     split_observations,
 )
+from sb3_eil.common.files import temporary_folder
 from sb3_eil.common.labeling import INTERVENTION
 
 if TYPE_CHECKING:
@@ -137,6 +142,26 @@ def demonstrations_of(source: Any, observation_space: spaces.Space, action_space
     return episodes
 
 
+def check_demonstration_masks(demonstrations: list[Demonstration], masked: bool) -> None:
+    """Demonstrations come with action masks exactly when the env has them (sb3-contrib's ``action_masks()``).
+
+    :param demonstrations: the episodes (:func:`demonstrations_of`)
+    :param masked: the env has action masks
+    :raises ValueError: masks missing on a masked env, or given for an env without masks
+    """
+    for k, demo in enumerate(demonstrations):
+        if masked and demo.action_masks is None:
+            raise ValueError(
+                f"demonstration episode {k} has no action masks, and this env has them (action_masks()): give each "
+                "episode's masks (Demonstration(action_masks=...), or infos['action_mask'] in a Minari dataset)"
+            )
+        if not masked and demo.action_masks is not None:
+            raise ValueError(
+                f"demonstration episode {k} has action masks, and this env has none: leave them out "
+                "(action_masks=None), or demonstrate on the env the masks came from"
+            )
+
+
 def _as_demonstration(item: Any) -> Demonstration:
     if isinstance(item, Demonstration):
         return item
@@ -210,6 +235,7 @@ def _check_episode(
                 f"{where}: {name} has shape {shape}, expected {(n, *field_shape(space))} "
                 f"({n} actions, observations of {space})"
             )
+    check_finite(given, f"{where}: the observations", "the learner's weights would become NaN; fix or drop those steps")
     if episode.action_masks is not None and np.shape(episode.action_masks) != (n, action_space.n):
         raise ValueError(
             f"{where}: action_masks has shape {np.shape(episode.action_masks)}, expected {(n, action_space.n)}"
@@ -241,9 +267,16 @@ def export_minari(
     :param code_permalink: the versioned code that wrote the data, recorded in the dataset's
         metadata (``sb3-eil export`` gives ``sb3-eil==<version>``)
     :return: the dataset, as ``minari.load_dataset(dataset_id)`` also gives it
+    :raises ValueError: the id is taken (a dataset that does not load there is named so)
+
+    The dataset is written in a temporary folder beside Minari's datasets folder and renamed
+    into place when complete, so an export killed half way never leaves a partial dataset under
+    the id; the next export removes the killed one's folder.
     """
     minari = require_minari()
     from minari.data_collector import EpisodeBuffer
+    from minari.dataset.minari_dataset import parse_dataset_id
+    from minari.namespace import create_namespace, list_local_namespaces
 
     path = Path(data_dir)
     manifest = read_manifest(path)
@@ -263,21 +296,73 @@ def export_minari(
         raise DataDirError(f"{path} holds no chunk: nothing to export")
     buffers = [EpisodeBuffer(id=k, **episode) for k, episode in enumerate(episodes)]
     dataset_id = dataset_id or f"{re.sub(r'[^-_A-Za-z0-9]', '_', path.resolve().name)}-v0"
-    return minari.create_dataset_from_buffers(
-        dataset_id,
-        buffers,
-        env=spec,
-        eval_env=spec,  # the same env: said, not left for Minari to warn about
-        algorithm_name=f"sb3-eil {manifest.get('algorithm')}",
-        author=author,
-        author_email=author_email,
-        code_permalink=code_permalink,
-        observation_space=observation_space,
-        action_space=action_space,
-        description=description or f"sb3-eil data_dir {path.resolve()}: labelled expert interventions",
-        data_format="hdf5",
-        jpeg_encoding=False,  # every row as it was: JPEG is lossy
-    )
+    final = minari_root() / dataset_id
+    if final.exists():
+        raise ValueError(_taken(minari, dataset_id))
+    # built in a folder of its own beside Minari's, then renamed into place: an export killed
+    # half way leaves no partial dataset under the id (the next export removes its folder)
+    staging = temporary_folder(minari_root().parent)
+    try:
+        with _datasets_path(staging):
+            minari.create_dataset_from_buffers(
+                dataset_id,
+                buffers,
+                env=spec,
+                eval_env=spec,  # the same env: said, not left for Minari to warn about
+                algorithm_name=f"sb3-eil {manifest.get('algorithm')}",
+                author=author,
+                author_email=author_email,
+                code_permalink=code_permalink,
+                observation_space=observation_space,
+                action_space=action_space,
+                description=description or f"sb3-eil data_dir {path.resolve()}: labelled expert interventions",
+                data_format="hdf5",
+                jpeg_encoding=False,  # every row as it was: JPEG is lossy
+            )
+        namespace = parse_dataset_id(dataset_id)[0]
+        if namespace is not None and namespace not in list_local_namespaces():
+            create_namespace(namespace)
+        final.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            os.rename(staging / dataset_id, final)
+        except OSError:  # another export took the id meanwhile
+            raise ValueError(_taken(minari, dataset_id)) from None
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return minari.load_dataset(dataset_id)
+
+
+def minari_root() -> Path:
+    """Minari's datasets folder (``MINARI_DATASETS_PATH``, default ``~/.minari/datasets``)."""
+    from minari.storage.datasets_root_dir import get_dataset_path
+
+    return Path(get_dataset_path())
+
+
+@contextmanager
+def _datasets_path(folder: Path) -> Iterator[None]:
+    """Minari writes its datasets under ``folder`` while in the block."""
+    before = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(folder)
+    try:
+        yield
+    finally:
+        if before is None:
+            del os.environ["MINARI_DATASETS_PATH"]
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = before
+
+
+def _taken(minari: Any, dataset_id: str) -> str:
+    """Minari's refusal of a taken id, saying whether the dataset there loads (a partial one does not)."""
+    try:
+        minari.load_dataset(dataset_id)
+    except Exception as error:  # Minari raises what its files' readers raise
+        return (
+            f"a Minari dataset with ID {dataset_id} already exists, and does not load ({type(error).__name__}: "
+            f"{error}): an export killed half way by an older sb3-eil? Remove it (minari delete {dataset_id})"
+        )
+    return f"a Minari dataset with ID {dataset_id} already exists"
 
 
 def _export_spec(path: Path, manifest: dict[str, Any], env: str | None) -> EnvSpec:

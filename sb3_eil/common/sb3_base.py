@@ -13,8 +13,8 @@ from __future__ import annotations
 import inspect
 import io
 import os
+import warnings
 from collections.abc import Iterable
-from difflib import get_close_matches
 from pathlib import Path
 from typing import Any, ClassVar, TypeVar, cast
 
@@ -32,10 +32,11 @@ from stable_baselines3.common.utils import should_collect_more_steps
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_eil.common.buffers import ClosedEpisode, InterventionBuffer, IterationStats
-from sb3_eil.common.checks import check_env_to_learn_on, check_saved_class
+from sb3_eil.common.checks import check_env_to_learn_on, check_saved_class, describe_unknown
 from sb3_eil.common.data_dir import DataDir, describe_space
 from sb3_eil.common.env_util import intervention_env, rebuild_spec
 from sb3_eil.common.files import atomic_pickle, atomic_write
+from sb3_eil.common.labeling import LABEL_NAMES
 from sb3_eil.common.policies import ActionFeaturePolicy, CnnPolicy, LinearPolicy, MlpPolicy, MultiInputPolicy, QPolicy
 from sb3_eil.safe_load import unpickling
 
@@ -73,6 +74,8 @@ class SB3Base(OffPolicyAlgorithm):
     n_refits: int
     n_demo_episodes: int
     iteration_offset: int
+    #: the label bits this class trains on: rows read back keep only these (the class's own attribute)
+    kept_labels: ClassVar[int]
     closed_episodes: list[ClosedEpisode]
     _step_budget: int | None
     _demonstration_target: int
@@ -90,12 +93,9 @@ class SB3Base(OffPolicyAlgorithm):
     @classmethod
     def reject_unknown(cls, unknown: dict[str, Any]) -> None:
         """Refuse unknown keyword arguments, suggesting the hyperparameters they resemble."""
-        valid = cls.hyperparameters()
-        hints = []
-        for name in unknown:
-            close = get_close_matches(name, valid, n=2)
-            hints.append(f"{name!r}" + (f" (did you mean {' or '.join(map(repr, close))}?)" if close else ""))
-        raise TypeError(f"unknown hyperparameter(s) for {cls.__name__}: {', '.join(hints)}; valid: {', '.join(valid)}")
+        raise TypeError(
+            f"unknown hyperparameter(s) for {cls.__name__}: {describe_unknown(unknown, cls.hyperparameters())}"
+        )
 
     # -- weights, data, budgets --------------------------------------------------------------------
     def _setup_model(self) -> None:
@@ -148,13 +148,25 @@ class SB3Base(OffPolicyAlgorithm):
         data = DataDir(
             path, self.observation_space, self.action_space, type(self).__name__, skip_corrupt, self._env_spec()
         )
+        self.replay_buffer.kept_labels = self.kept_labels
         resumed = self.replay_buffer.attach(data)
+        self._warn_relabelled(self.replay_buffer.relabelled, str(path))
         # the first refit of a fresh model fits the newest resumed rows (aggregate=False)
         self.iteration_offset = max(self.iteration_offset, self.replay_buffer.max_iteration() - self.n_refits)
         if resumed and self.verbose:
             print(f"resumed {resumed} labelled rows from {path}")
         if data.skipped:
             print(f"skipped {len(data.skipped)} corrupt chunk(s) in {path}")
+
+    def _warn_relabelled(self, n_rows: int, source: str) -> None:
+        """Say that rows read back lost the labels this class does not train on (an EIL run's GOOD and BAD)."""
+        if n_rows:
+            kept = "/".join(name for name, bit in LABEL_NAMES.items() if bit & self.kept_labels)
+            warnings.warn(
+                f"{source}: {n_rows} rows hold labels {type(self).__name__} does not train on (it keeps {kept}): "
+                "those labels are left out here (the files keep them); EIL trains on all of them",
+                stacklevel=3,
+            )
 
     def _env_spec(self) -> EnvSpec | None:
         """The training env's spec before the wrapper (a dataset exported from ``data_dir`` names
@@ -358,7 +370,9 @@ class SB3Base(OffPolicyAlgorithm):
         self, path: str | Path, truncate_last_traj: bool = True, trust: bool = False
     ) -> None:
         """Load aggregated data saved by ``save_replay_buffer``. It never writes into the saving
-        model's ``data_dir``; with a ``data_dir`` of this model's, new episodes go there.
+        model's ``data_dir``; with a ``data_dir`` of this model's, new episodes go there. The
+        rows keep only the labels this class trains on (:attr:`kept_labels`; warned): another
+        class's buffer is relabelled, e.g. HG-DAgger leaves out an EIL buffer's GOOD and BAD labels.
 
         The pickle is read through the allow-list of :mod:`sb3_eil.safe_load` unless ``trust``.
 
@@ -366,7 +380,7 @@ class SB3Base(OffPolicyAlgorithm):
         :param truncate_last_traj: unused (episodes are stored closed)
         :param trust: unpickle with plain pickle (only for files you made or trust)
         """
-        data = self.replay_buffer.data
+        data, unwritten = self.replay_buffer.data, self.replay_buffer.unwritten
         with unpickling(path, trust):
             super().load_replay_buffer(path, truncate_last_traj)
         loaded = self.replay_buffer
@@ -378,7 +392,8 @@ class SB3Base(OffPolicyAlgorithm):
                 raise ValueError(
                     f"{path} holds rows of another env: its {name} space is {space}, this model's is {ours}"
                 )
-        loaded.data = data
+        self._warn_relabelled(loaded.keep_labels(self.kept_labels), str(path))
+        loaded.data, loaded.unwritten = data, unwritten
 
     def close(self) -> None:
         """Release the ``data_dir`` writer lock (``learn()`` does when it returns or raises)."""
