@@ -1,36 +1,26 @@
 """rl-baselines3-zoo integration: ``python -m sb3_eil.zoo train|enjoy ...`` is rl_zoo3's own entry.
 
-``main`` registers EIL, HG-DAgger, DAgger and BC in rl_zoo3's ``ALGOS`` (keys ``eil``,
-``hg_dagger``, ``dagger``, ``bc``), their Optuna samplers in ``HYPERPARAMS_SAMPLER`` (and
-``HYPERPARAMS_CONVERTER``), and then runs ``rl_zoo3.train.train()`` or ``rl_zoo3.enjoy.enjoy()``
-with the remaining arguments: every zoo flag works as in the zoo (``-optimize``, ``--storage``,
-``--n-jobs``, ``--max-total-trials``, ``-tb``, ...). For these four algorithms only:
+``main`` adds EIL, HG-DAgger, DAgger and BC to rl_zoo3's ``ALGOS`` (keys ``eil``,
+``hg_dagger``, ``dagger``, ``bc``) and their Optuna samplers to its tables. Then it runs
+``rl_zoo3.train.train()`` or ``rl_zoo3.enjoy.enjoy()`` with the remaining arguments, so every
+zoo flag works as in the zoo. For these four algorithms only:
 
-- ``-conf`` defaults to the shipped ``sb3_eil/zoo_configs/<algo>.yml`` and ``enjoy``'s
+- ``-conf`` defaults to the shipped ``sb3_eil/zoo_configs/<algo>.yml``, and ``enjoy``'s
   ``--folder`` to ``logs``;
-- the zoo's ``EvalCallback`` / ``TrialEvalCallback`` are replaced by
-  :class:`~sb3_eil.common.callbacks.InterventionEvalCallback` variants: the eval env runs in
-  monitor mode (the learner alone, would-be takeovers counted, ``eval/takeover_rate``), and
-  ``--objective takeover_rate`` makes minus the would-be takeover rate what the best model and
-  Optuna follow instead of the mean return (``--objective reward``, the default).
+- the zoo's eval callbacks become :class:`~sb3_eil.common.callbacks.InterventionEvalCallback`
+  variants, whose eval env runs in monitor mode (the learner alone);
+- ``--objective takeover_rate`` makes the best model and Optuna follow minus the would-be
+  takeover rate, not the mean return (``--objective reward``, the default).
 
-In the YAML, each env's InterventionWrapper comes from
-:func:`sb3_eil.wrappers.intervention_wrapper` as the zoo's ``env_wrapper`` (also importable as
-``sb3_eil.zoo.intervention_wrapper``, its former name). rl_zoo3 is the ``zoo`` extra
-(``pip install 'sb3-eil[zoo]'``), imported only when :func:`main` runs, which says so when it is
-missing.
+The YAML names :func:`sb3_eil.wrappers.intervention_wrapper` as the zoo's ``env_wrapper``.
+rl_zoo3 is the ``zoo`` extra (``pip install 'sb3-eil[zoo]'``), imported only when :func:`main`
+runs.
 
-rl_zoo3 evaluates strings of the files it reads (``policy_kwargs``, ``replay_buffer_*``,
-``monitor_kwargs``, ``normalize``), runs a ``-conf x.py``, imports and calls ``env_wrapper`` and
-``callback`` names as written, and ``enjoy`` reads the run's saved ``config.yml`` and ``args.yml``
-with PyYAML's ``UnsafeLoader``; no check beforehand can make that safe. So ``train`` runs the
-hyperparameter files shipped in ``sb3_eil/zoo_configs`` as they are (and rl_zoo3's own defaults
-for its algorithms), and refuses any other ``-conf`` unless ``--trust-config`` is given; ``enjoy``
-needs ``--trust-config`` for the run folder it reads. Values typed on the command line
-(``-params``, ``--env-kwargs``) are evaluated too: they are the user's own. ``sb3-eil train`` and
-``sb3-eil enjoy`` read files safely. The names handed to ``intervention_wrapper`` (``expert``,
-``gate``, ``expert_obs``) are checked for their kind here too, and refused with a one-line error
-(exit status 2).
+rl_zoo3 evaluates strings of the files it reads, and ``enjoy`` reads a run's saved records with
+PyYAML's ``UnsafeLoader``. No check beforehand can make that safe. So ``train`` runs the shipped
+files as they are, and refuses any other ``-conf`` without ``--trust-config``. ``enjoy`` always
+needs ``--trust-config``. Values typed on the command line are evaluated too: they are the
+user's own. The names handed to ``intervention_wrapper`` are checked for their kind here too.
 """
 
 from __future__ import annotations
@@ -55,9 +45,6 @@ from sb3_eil.extras import (
     refuse_untrusted_config,
     require_zoo,
 )
-
-# The YAML env factory's first home: files and saved config.yml records name it here too.
-from sb3_eil.wrappers import intervention_wrapper  # noqa: F401
 
 
 # -- Optuna samplers (rl_zoo3's signature: trial, n_actions, n_envs, additional_args) -------------
@@ -195,8 +182,9 @@ def _zoo_evaluation(objective: str) -> contextlib.AbstractContextManager[Any]:
 
 
 def check_env_flag(argv: Sequence[str]) -> None:
-    """The zoo's ``--env`` is a registered id once its ``--gym-packages`` are imported (the zoo
-    itself would end in a traceback); said in one line with the closest ids.
+    """Refuse a zoo ``--env`` that is not registered once its ``--gym-packages`` are imported.
+
+    The zoo itself would end in a traceback. The refusal is one line, with the closest ids.
 
     :param argv: the zoo's arguments
     :raises ConfigError: naming the id, or the package that does not import
@@ -227,8 +215,9 @@ def _flag_values(argv: Sequence[str], *flags: str) -> list[str]:
 
 
 def check_trusted(prog: str, command: str, rest: Sequence[str]) -> None:
-    """Without ``--trust-config``: refuse a ``-conf`` the package does not ship, and ``enjoy`` (it
-    reads the run folder's records unsafely); exit with status 2, saying why.
+    """Without ``--trust-config``, refuse a ``-conf`` the package does not ship, and ``enjoy``.
+
+    ``enjoy`` reads the run folder's records unsafely. The refusal exits with status 2, saying why.
 
     :param prog: the command, as its messages start
     :param command: ``train`` or ``enjoy``

@@ -20,7 +20,8 @@ FOUNDATION = (
     "sb3_eil.envs",
     "sb3_eil.experts",
     "sb3_eil.wrappers",
-    "sb3_eil.names",
+    "sb3_eil.config.names",
+    "sb3_eil.config.factory",
     "sb3_eil.lazy",
     "sb3_eil.safe_load",
 )

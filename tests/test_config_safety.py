@@ -7,8 +7,8 @@ import pytest
 import torch as th
 from stable_baselines3.common.torch_layers import FlattenExtractor
 
-from sb3_eil import EIL, cli, names
-from sb3_eil.config import CONFIG_DIR, ConfigError, parse_overrides, prepare, read_entry
+from sb3_eil import EIL, cli
+from sb3_eil.config import CONFIG_DIR, ConfigError, names, parse_overrides, prepare, read_entry
 from sb3_eil.envs.highway import kinematics_observation
 from sb3_eil.wrappers import DelayedGate, ThresholdGate, intervention_wrapper
 
@@ -64,7 +64,7 @@ ATTACKS = {
         "sb3_eil/Hallway-v0:\n  env_wrapper:\n    - subprocess.call: {{args: [touch, {marker}]}}\n",
         "bad.yml:3:7: env_wrapper 'subprocess.call' is the function subprocess.call, not a Gymnasium wrapper: "
         "env_wrapper takes a subclass of gymnasium.Wrapper or a factory registered for it "
-        "(sb3_eil.wrappers.factory:intervention_wrapper)",
+        "(sb3_eil.config.factory:intervention_wrapper)",
     ),
 }
 

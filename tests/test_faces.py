@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import runpy
+import subprocess
 import sys
 from pathlib import Path
 
@@ -11,14 +12,15 @@ import gymnasium as gym
 import pytest
 
 import sb3_eil
-from sb3_eil import cli, config, names
+from sb3_eil import cli, config
 from sb3_eil.cli import experiment
 from sb3_eil.common.seeds import EVALUATION_SEED
+from sb3_eil.config import names, reader
 from sb3_eil.envs.figures import scene_axes
 
 PACKAGE = Path(sb3_eil.__file__).resolve().parent
-#: The faces: the command line, the zoo hook, the config reader (and its checks).
-FACES = ("sb3_eil.cli", "sb3_eil.zoo", "sb3_eil.config", "sb3_eil.config_checks", "sb3_eil.benchmark")
+#: The faces: the command line, the zoo hook, the config reader (and its value rules).
+FACES = ("sb3_eil.cli", "sb3_eil.zoo", "sb3_eil.config.reader", "sb3_eil.config.rules", "sb3_eil.benchmark")
 
 
 def module_name(path: Path) -> str:
@@ -49,9 +51,19 @@ def inside(name: str, packages: tuple[str, ...] | str) -> bool:
 
 
 def test_the_env_factory_and_the_name_rules_import_no_face():
-    assert not {m for m in imports("sb3_eil.wrappers.factory") if inside(m, FACES)}
+    assert not {m for m in imports("sb3_eil.config.factory") if inside(m, FACES)}
     # names.py: the standard library only (the kinds' base classes are named as strings)
-    assert {m.partition(".")[0] for m in imports("sb3_eil.names")} <= set(sys.stdlib_module_names) | {"__future__"}
+    stdlib = set(sys.stdlib_module_names) | {"__future__"}
+    assert {m.partition(".")[0] for m in imports("sb3_eil.config.names")} <= stdlib
+
+
+@pytest.mark.slow  # a fresh interpreter
+def test_the_allow_list_imports_without_the_reader():
+    # the tasks import sb3_eil.config.names: the package's other names load on first access
+    heavy = ("sb3_eil.config.reader", "sb3_eil.config.rules", "sb3_eil.config.factory", "yaml", "stable_baselines3")
+    code = f"import sys, sb3_eil.config.names; print([m for m in {heavy!r} if m in sys.modules])"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=False)
+    assert (result.returncode, result.stdout.strip()) == (0, "[]"), result.stderr[-2000:]
 
 
 def test_the_scene_drawing_knows_the_map_but_not_the_core():
@@ -99,10 +111,13 @@ def test_no_module_uses_another_modules_private_names():
     assert used == []
 
 
-def test_the_name_rules_are_importable_from_their_former_home():
+def test_the_config_packages_names_are_its_modules_objects():
     # docs and user code name sb3_eil.config.register_factory / FACTORIES / ConfigError
     for name in ("ConfigError", "FACTORIES", "KINDS", "NESTED", "register_factory", "import_object", "resolve_name"):
         assert getattr(config, name) is getattr(names, name), name
+    for name in ("CONFIG_DIR", "load_yaml", "parse_yaml", "prepare", "read_entry", "valid_keys", "wrapper_chain"):
+        assert getattr(config, name) is getattr(reader, name), name
+    assert set(config.__all__) <= set(dir(config))
 
 
 # run in this process, where the CLI has imported the module already (a fresh `python -m` warns not)

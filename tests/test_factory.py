@@ -9,21 +9,19 @@ from stable_baselines3.common.env_util import make_vec_env
 
 from sb3_eil import EIL
 from sb3_eil.config import named_objects, wrapper_chain
+from sb3_eil.config.names import ConfigError, import_object
 from sb3_eil.envs.counter_example import counter_example_expert
 from sb3_eil.experts import DQNExpert, LinearExpert, registry
-from sb3_eil.names import ConfigError, import_object
 from sb3_eil.wrappers import InterventionWrapper, MinTakeoverGate, ThresholdGate, intervention_wrapper
 
 HALLWAY = "sb3_eil/Hallway-v0"
 COUNTER = "sb3_eil/CounterExample-v0"
 
 
-def test_the_former_name_in_sb3_eil_zoo_still_resolves():
-    # existing YAML files and saved config.yml records name it sb3_eil.zoo.intervention_wrapper
-    for name in ("sb3_eil.zoo.intervention_wrapper", "sb3_eil.zoo:intervention_wrapper"):
+def test_the_name_the_configs_use_resolves_to_the_factory():
+    for name in ("sb3_eil.wrappers.intervention_wrapper", "sb3_eil.wrappers:intervention_wrapper"):
         assert import_object(name, dotted=True) is intervention_wrapper
-    assert import_object("sb3_eil.wrappers.intervention_wrapper", dotted=True) is intervention_wrapper
-    wrap = wrapper_chain(named_objects([{"sb3_eil.zoo.intervention_wrapper": {"threshold": 2.5}}], "env_wrapper"))
+    wrap = wrapper_chain(named_objects([{"sb3_eil.wrappers.intervention_wrapper": {"threshold": 2.5}}], "env_wrapper"))
     env = wrap(gym.make(HALLWAY))
     assert isinstance(env, InterventionWrapper) and env.gate.threshold == 2.5
 

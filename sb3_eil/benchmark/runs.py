@@ -34,9 +34,9 @@ from sb3_eil.benchmark.presets import Settings, b_e_scale, merged, parts, resolv
 from sb3_eil.common.base import InterventionAlgorithm
 from sb3_eil.common.evaluation import Episode, model_policy, run_episodes
 from sb3_eil.common.seeds import EVALUATION_SEED
+from sb3_eil.config.names import resolve_name
 from sb3_eil.experts import Expert, HumanLikeExpert, human_like_gate
 from sb3_eil.experts.registry import expert_view, make_env, make_expert
-from sb3_eil.names import resolve_name
 from sb3_eil.wrappers import InterventionWrapper
 from sb3_eil.wrappers.gates import Gate, NoisyGate, ThresholdGate
 

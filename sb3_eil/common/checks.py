@@ -1,14 +1,13 @@
 """Checks of what users hand the algorithms: hyperparameters, budgets, saved files, policy names.
 
-Each refuses bad input with an error that names the value, the rule and the fix; the loop in
+Each refuses bad input with an error that names the value, the rule and the fix. The loop in
 ``base.py`` calls them, so it stays free of input handling.
 
-The hyperparameters' rules (:data:`RULES`) are stated once, here: the constructors call them
-(:func:`check_hyperparameters`) and so does the YAML reader (:mod:`sb3_eil.config_checks`, which
-adds where a value was written and how to write it in YAML). A rule takes ``(name, value)`` and
-returns the value as the algorithm takes it (``64.0`` becomes ``64``), or raises ``TypeError``
-(a value of the wrong kind) or ``ValueError`` (out of range), one line:
-``<name> must be <the rule>, got <value>[: <the fix>]``.
+The hyperparameters' rules (:data:`RULES`) live here alone. The constructors call them through
+:func:`check_hyperparameters`, and the YAML reader through :mod:`sb3_eil.config.rules`. A rule
+takes ``(name, value)`` and returns the value as the algorithm takes it (``64.0`` becomes
+``64``). It raises ``TypeError`` for a value of the wrong kind, ``ValueError`` for one out of
+range. The message is one line: ``<name> must be <the rule>, got <value>[: <the fix>]``.
 """
 
 from __future__ import annotations
@@ -44,7 +43,10 @@ MAX_EPISODES = 1_000_000
 
 
 def is_real(value: Any) -> bool:
-    """A real number, not a bool (``True`` would pass ``numbers.Real`` as 1)."""
+    """A real number, not a bool (``True`` would pass ``numbers.Real`` as 1).
+
+    :param value: the value
+    """
     return isinstance(value, Real) and not isinstance(value, bool)
 
 
@@ -89,8 +91,14 @@ def number(
     optional: bool = False,
     above: bool = False,
 ) -> Rule:
-    """A number in ``[minimum, maximum]`` (``(minimum, ...`` if ``above``), within float32's range,
-    finite unless ``finite=False`` (then ``+-inf`` too), never NaN (``None`` too if ``optional``)."""
+    """A number in ``[minimum, maximum]`` within float32's range, never NaN.
+
+    :param minimum: the least value (``None``: no bound)
+    :param finite: refuse ``+-inf``
+    :param maximum: the largest value (``None``: no bound)
+    :param optional: ``None`` is accepted
+    :param above: ``minimum`` itself is refused
+    """
     bounds = [f"{'>' if above else '>='} {minimum}"] if minimum is not None else []
     bounds += [f"<= {maximum}"] if maximum is not None else []
     expected = ("a finite number" if finite else "a number (.inf and -.inf allowed)") + (
@@ -122,7 +130,11 @@ ALPHA = "an integer >= 0 (steps) or a float in [0, 1] (a fraction of the segment
 
 
 def alpha(name: str, value: Any) -> Any:
-    """``alpha_l`` / ``alpha_e``: an integer ``>= 0`` counts steps, a float in ``[0, 1]`` is a fraction."""
+    """``alpha_l`` / ``alpha_e``: an integer ``>= 0`` counts steps, a float in ``[0, 1]`` is a fraction.
+
+    :param name: the setting, for the message
+    :param value: its value
+    """
     if not is_real(value):
         raise _refuse(name, ALPHA, value, TypeError)
     if not math.isfinite(value):
@@ -138,7 +150,11 @@ def alpha(name: str, value: Any) -> Any:
 
 
 def train_freq(name: str, value: Any) -> Any:
-    """``train_freq``: closed episodes per iteration (``>= 1``), or ``(n, "episode")`` / ``(n, "step")``."""
+    """``train_freq``: closed episodes per iteration (``>= 1``), or ``(n, "episode")`` / ``(n, "step")``.
+
+    :param name: the setting, for the message
+    :param value: its value
+    """
     count = integer(1)
     if isinstance(value, list | tuple):
         if len(value) != 2 or value[1] not in ("episode", "step"):
@@ -148,21 +164,33 @@ def train_freq(name: str, value: Any) -> Any:
 
 
 def learning_rate(name: str, value: Any) -> Any:
-    """A finite number ``> 0`` within float32's range, or a schedule (a callable of the progress)."""
+    """A finite number ``> 0`` within float32's range, or a schedule (a callable of the progress).
+
+    :param name: the setting, for the message
+    :param value: its value
+    """
     if callable(value):
         return value
     return number(0, above=True)(name, value)
 
 
 def boolean(name: str, value: Any) -> bool:
-    """``True`` or ``False`` (a string such as ``'false'`` would count as true)."""
+    """``True`` or ``False`` (a string such as ``'false'`` would count as true).
+
+    :param name: the setting, for the message
+    :param value: its value
+    """
     if not isinstance(value, bool | np.bool_):
         raise _refuse(name, "true or false", value, TypeError)
     return bool(value)
 
 
 def folder(name: str, value: Any) -> Any:
-    """A folder path (a non-empty string or path), or ``None``."""
+    """A folder path (a non-empty string or path), or ``None``.
+
+    :param name: the setting, for the message
+    :param value: its value
+    """
     if value is None:
         return None
     if not isinstance(value, str | os.PathLike):
@@ -201,7 +229,9 @@ RULES: dict[str, Rule] = {
 
 
 def check_hyperparameters(**values: Any) -> dict[str, Any]:
-    """The values by their :data:`RULES`, as the algorithm takes them (names without a rule pass as they are).
+    """The values by their :data:`RULES`, as the algorithm takes them; names without a rule pass.
+
+    :param values: the settings by name
 
     :raises TypeError: a value of the wrong kind
     :raises ValueError: a value out of range
@@ -210,9 +240,12 @@ def check_hyperparameters(**values: Any) -> dict[str, Any]:
 
 
 def check_policy_kwargs(policy_kwargs: Any) -> None:
-    """``policy_kwargs`` is a mapping whose ``net_arch`` (hidden layer sizes) and ``activation_fn``
-    (an activation class: built with no argument, it maps a tensor to one of the same shape) the
-    policies can build.
+    """``policy_kwargs`` is a mapping whose ``net_arch`` and ``activation_fn`` the policies can build.
+
+    ``net_arch`` lists hidden layer sizes. ``activation_fn`` is an activation class: built with
+    no argument, it maps a tensor to one of the same shape.
+
+    :param policy_kwargs: the policy's keyword arguments, or ``None``
 
     :raises TypeError: or ``ValueError``, naming the key, the value and what it must be
     """
@@ -252,6 +285,8 @@ def check_policy_kwargs(policy_kwargs: Any) -> None:
 def check_device(device: Any) -> None:
     """A torch device: ``"auto"``, a ``torch.device`` or a name torch reads (``"cpu"``, ``"cuda:0"``).
 
+    :param device: the device
+
     :raises ValueError: naming the device and the kinds torch knows
     """
     import torch as th
@@ -284,13 +319,24 @@ def check_finite(array: Any, what: str, fix: str) -> None:
 
 
 def check_choice(value: Any, name: str, choices: tuple[str, ...]) -> None:
-    """A string option is one of its choices."""
+    """A string option is one of its choices.
+
+    :param value: the option's value
+    :param name: the option, for the message
+    :param choices: the values accepted
+    """
     if value not in choices:
         raise ValueError(f"{name}={value!r} is unknown: use one of {', '.join(map(repr, choices))}")
 
 
 def check_refit(refit: Any, gradient_steps: Any, n_epochs: Any, tolerance: Any) -> None:
-    """The refit's settings agree: ``-1`` steps and ``n_epochs`` count minibatches of a fixed refit."""
+    """The refit's settings agree: ``-1`` steps and ``n_epochs`` count minibatches of a fixed refit.
+
+    :param refit: the refit's name
+    :param gradient_steps: the most updates of a refit (``-1``: one per env step collected)
+    :param n_epochs: the passes of ``refit="minibatch"``, or ``None``
+    :param tolerance: the refit's stopping tolerance, or ``None``
+    """
     check_choice(refit, "refit", ("auto", "lbfgs", "epochs", "minibatch", "exact"))
     if refit != "minibatch" and n_epochs is not None:
         raise ValueError(
@@ -307,7 +353,13 @@ def check_refit(refit: Any, gradient_steps: Any, n_epochs: Any, tolerance: Any) 
 
 
 def check_refit_head(refit: str, policy: Any, l2: float, classification_loss: str) -> None:
-    """``"lbfgs"`` and ``"exact"`` need a head linear in its weights; ``"exact"`` an LP (hinges, no L2)."""
+    """``"lbfgs"`` and ``"exact"`` need a head linear in its weights; ``"exact"`` an LP (hinges, no L2).
+
+    :param refit: the refit's name
+    :param policy: the policy
+    :param l2: the L2 penalty
+    :param classification_loss: the loss of the INTERVENTION rows
+    """
     if refit in ("lbfgs", "exact") and not policy.linear_head:
         raise ValueError(
             f"refit={refit!r} is for heads linear in their trainable parameters (LinearPolicy, "
@@ -328,7 +380,11 @@ def check_refit_head(refit: str, policy: Any, l2: float, classification_loss: st
 
 
 def check_env_to_learn_on(env: VecEnv | None, algorithm: str) -> VecEnv:
-    """A model loaded without an env predicts; ``learn`` needs one. Returns the env."""
+    """A model loaded without an env predicts; ``learn`` needs one. Returns the env.
+
+    :param env: the model's env, or ``None``
+    :param algorithm: the algorithm's name, for the message
+    """
     if env is None:
         raise ValueError(
             f"this {algorithm} has no env to learn on (it was loaded without one): "
@@ -338,9 +394,10 @@ def check_env_to_learn_on(env: VecEnv | None, algorithm: str) -> VecEnv:
 
 
 def check_budget(total_timesteps: Any, n_iterations: Any) -> tuple[int | None, int | None]:
-    """``learn``'s budgets: at most one of them, whole numbers; ``total_timesteps >= 1``,
-    ``n_iterations >= 0`` (0: only the demonstration, or the fit of resumed data).
+    """``learn``'s budgets: at most one of them, each a whole number.
 
+    :param total_timesteps: env steps, at least 1
+    :param n_iterations: iterations, at least 0 (0: only the demonstration, or the fit of resumed data)
     :return: the budgets as ints (``1e4`` is read as ``10000``)
     """
     if total_timesteps is not None and n_iterations is not None:
@@ -355,7 +412,7 @@ def check_budget(total_timesteps: Any, n_iterations: Any) -> tuple[int | None, i
 def _whole(value: Any, name: str, unit: str, least: int) -> int | None:
     if value is None:
         return None
-    # the real numbers np.isfinite takes (it refused a Fraction or Decimal with a TypeError too)
+    # the real numbers np.isfinite takes (a Fraction or a Decimal raises a TypeError there)
     real = isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
     if not real or not np.isfinite(value) or value != int(value):
         raise TypeError(f"{name}={value!r} is not a whole number of {unit}: pass an int, e.g. {name}=20")
@@ -368,6 +425,8 @@ def saved_class(path: str | os.PathLike | io.BufferedIOBase) -> tuple[str | None
     """Which class saved an SB3 zip: ``(sb3_eil algorithm name or None, a description)``.
 
     Reads the zip's ``data`` entry only (no weights, nothing unpickled).
+
+    :param path: the zip, or an open file
     """
     try:
         if isinstance(path, io.BufferedIOBase):
@@ -398,7 +457,11 @@ def saved_class(path: str | os.PathLike | io.BufferedIOBase) -> tuple[str | None
 
 
 def check_saved_class(path: str | os.PathLike | io.BufferedIOBase, cls: type) -> None:
-    """Refuse to load a zip saved by another class, naming the class and the ``load`` to use."""
+    """Refuse to load a zip saved by another class, naming the class and the ``load`` to use.
+
+    :param path: the zip, or an open file
+    :param cls: the class that loads it
+    """
     ours, described = saved_class(path)
     if ours == cls.__name__:
         return
@@ -423,7 +486,12 @@ def describe_unknown(names: Any, valid: list[str]) -> str:
 
 
 def check_policy_name(name: str, aliases: dict[str, Any], registry: Any) -> None:
-    """A string that is neither a policy alias nor a registered env id, but looks like an alias, is a typo."""
+    """Refuse a typo: a string close to a policy alias that is neither an alias nor an env id.
+
+    :param name: the string given for the policy or the env
+    :param aliases: the policy aliases
+    :param registry: the registered env ids
+    """
     if name in aliases or name in registry:
         return
     close = get_close_matches(name, list(aliases), n=1, cutoff=0.8)

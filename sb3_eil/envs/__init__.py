@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import gymnasium as gym
 
-from sb3_eil.names import ConfigError
+from sb3_eil.config.names import ConfigError
 
 #: The motion-primitive driving tasks: env id -> entry point.
 DRIVING_ENVS = {

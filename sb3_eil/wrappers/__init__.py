@@ -7,7 +7,7 @@ from sb3_eil.wrappers.gates import DelayedGate, Gate, GateWrapper, HumanGate, Mi
 from sb3_eil.wrappers.intervention import MODES, InterventionWrapper, ReportedExpert, ReportedInterventionWrapper
 
 if TYPE_CHECKING:
-    from sb3_eil.wrappers.factory import intervention_wrapper
+    from sb3_eil.config.factory import intervention_wrapper
 
 __all__ = [
     "MODES",
@@ -27,4 +27,4 @@ __all__ = [
 # The YAML env factory resolves names and may load a DQN zip (torch, SB3), so it is imported on
 # first access of intervention_wrapper (PEP 562): the wrapper and the gates need numpy and
 # gymnasium only (tests/test_imports.py).
-__getattr__, __dir__ = lazy_attributes(__name__, {"intervention_wrapper": "sb3_eil.wrappers.factory"})
+__getattr__, __dir__ = lazy_attributes(__name__, {"intervention_wrapper": "sb3_eil.config.factory"})

@@ -1,12 +1,12 @@
-"""The numbers of a config entry, checked before ``sb3-eil train`` creates anything.
+"""The value rules of a config entry, applied to values as YAML read them.
 
-The rules are the algorithms' own (:data:`sb3_eil.common.checks.RULES`, which the constructors
-call too); this module applies them to values as YAML read them, and adds the keys only a
-config has (``n_timesteps``, ``n_envs``) and the gate's numbers. Each rule returns the value as
-the algorithm takes it (``64.0`` becomes ``64``), or raises ``ValueError`` saying what is wrong
-and what to write, with how to write it in YAML when the value is a string YAML did not read
-as meant (``1e-3``, ``'64'``, ``'false'``); the config reader (:mod:`sb3_eil.config`) adds where
-the value was written.
+The rules themselves are the algorithms' own (:data:`sb3_eil.common.checks.RULES`), which the
+constructors call too. This module adds what only a file needs. It names the keys only a config
+has (``n_timesteps``, ``n_envs``) and the gate's numbers. It reads ``lin_<number>`` learning
+rates. And it says how to write a string that YAML did not read as meant (``1e-3``, ``'64'``,
+``'false'``). Each rule returns the value as the algorithm takes it (``64.0`` becomes ``64``),
+or raises ``ValueError``. The reader (:mod:`sb3_eil.config.reader`) adds where the value was
+written.
 """
 
 from __future__ import annotations
@@ -15,23 +15,29 @@ import math
 from typing import Any
 
 from sb3_eil.common import checks
-from sb3_eil.common.checks import Rule, alpha, integer, number, train_freq  # noqa: F401  (named here too)
+from sb3_eil.common.checks import Rule, integer, number
 
-__all__ = ["GATE_NUMBERS", "RULES", "Rule", "alpha", "find_nan", "integer", "learning_rate", "not_a_number", "number"]
+__all__ = ["GATE_NUMBERS", "RULES", "find_nan", "learning_rate", "not_a_number", "yaml_rule"]
 
 #: What YAML 1.1 reads as a boolean, and as which (a string of one of these was quoted).
 _BOOLEANS = {word: True for word in ("true", "yes", "on", "y")} | {word: False for word in ("false", "no", "off", "n")}
 
 
 def not_a_number(key: str, value: Any, expected: str) -> ValueError:
-    """The error for ``value`` where ``expected`` belongs. A string that reads as a number gets how
-    to write it: PyYAML (YAML 1.1) reads ``1e-3`` as a string, a float needs a dot and a signed
-    exponent (``1.0e-3``); any other such string was quoted."""
+    """The error for ``value`` where ``expected`` belongs, with how to write a string that reads as a number.
+
+    PyYAML (YAML 1.1) reads ``1e-3`` as a string: a float needs a dot and a signed exponent
+    (``1.0e-3``). Any other such string was quoted.
+
+    :param key: the key, for the message
+    :param value: the value as YAML read it
+    :param expected: what the key takes
+    """
     return ValueError(f"{key} must be {expected}, got {value!r}{_how_to_write(value)}")
 
 
 def _how_to_write(value: Any) -> str:
-    """For a string that YAML did not read as the number or boolean it looks like: how to write it."""
+    """How to write a string that YAML did not read as the number or boolean it looks like."""
     if not isinstance(value, str):
         return ""
     if value.strip().lower() in _BOOLEANS:
@@ -53,7 +59,10 @@ def _how_to_write(value: Any) -> str:
 
 
 def yaml_rule(rule: Rule) -> Rule:
-    """``rule`` on a value as YAML read it: its refusal as one ``ValueError``, with how to write a string."""
+    """``rule`` on a value as YAML read it, its refusal one ``ValueError`` with how to write a string.
+
+    :param rule: a rule of :data:`sb3_eil.common.checks.RULES`
+    """
 
     def check(key: str, value: Any) -> Any:
         try:
@@ -68,7 +77,11 @@ def yaml_rule(rule: Rule) -> Rule:
 
 
 def learning_rate(key: str, value: Any) -> Any:
-    """A finite number ``> 0``, or ``lin_<number>`` (linear decay from it to 0), returned as written."""
+    """A finite number ``> 0``, or ``lin_<number>`` (linear decay from it to 0), returned as written.
+
+    :param key: the key, for the message
+    :param value: the value as YAML read it
+    """
     expected = "a finite number > 0 or lin_<number> (linear decay to 0)"
     start = value
     if isinstance(value, str) and value.startswith("lin_"):
@@ -86,8 +99,8 @@ def learning_rate(key: str, value: Any) -> Any:
     return value
 
 
-#: The rules by key: the algorithms' hyperparameters (an entry's top level), the run's numbers,
-#: and the gate's (:data:`GATE_NUMBERS`, keyword arguments of a wrapper, where +-inf means never / always).
+#: The rules by key: the algorithms' hyperparameters, the run's numbers, and the gate's
+#: (:data:`GATE_NUMBERS`, where +-inf means never / always).
 RULES: dict[str, Rule] = {
     **{key: yaml_rule(rule) for key, rule in checks.RULES.items()},
     "learning_rate": learning_rate,
@@ -103,7 +116,11 @@ GATE_NUMBERS = ("threshold", "release")
 
 
 def find_nan(value: Any, path: tuple[Any, ...] = ()) -> tuple[Any, ...] | None:
-    """The path of the first NaN in ``value`` (mappings and lists are searched), or ``None``."""
+    """The path of the first NaN in ``value`` (mappings and lists are searched), or ``None``.
+
+    :param value: a value of an entry
+    :param path: where ``value`` sits in the entry
+    """
     if isinstance(value, float) and math.isnan(value):
         return path
     items = value.items() if isinstance(value, dict) else enumerate(value) if isinstance(value, list | tuple) else ()

@@ -1,22 +1,12 @@
-"""Object names in configs: what a name may resolve to, checked before anything is called.
+"""The allow-list of object names: what a name in a config may resolve to.
 
-The low-level half of the config rules, shared by the YAML reader (:mod:`sb3_eil.config`, a
-face) and the YAML env factory (:func:`sb3_eil.wrappers.intervention_wrapper`, which the zoo's
-reader calls with the file's strings as written). It imports only the standard library: the base
-classes of the kinds are named as strings and imported when a name is checked.
+Names are ``package.module:attr`` or rl-zoo's ``package.module.attr``. A name resolves only to
+the kind its key expects (:data:`KINDS`). That is a subclass of the kind's base class, or a
+factory registered for the kind (:data:`FACTORIES`). The check runs before anything is called.
+Every refusal is a :class:`ConfigError`.
 
-- names are ``package.module:attr`` (``attr`` may be dotted, ``DQNExpert.load``) or rl-zoo's
-  ``package.module.attr``; :func:`import_object` imports one (never calls or evaluates it);
-- a name resolves only to the kind its key expects (:data:`KINDS`): a subclass of the kind's
-  base class, or a factory registered as building one (:data:`FACTORIES`,
-  :func:`register_factory`); :func:`resolve_name` checks it;
-- inside an entry, names are read at the keys of :data:`NESTED` at any depth, and a
-  ``package.module:attr`` string anywhere else is refused (:func:`resolve_nested`);
-- every refusal is a :class:`ConfigError`; :class:`Located` prefixes it with where the value was
-  written (the file's line and column, or the command-line flag).
-
-``sb3_eil.config`` re-exports these names (``from sb3_eil.config import register_factory``, as
-written before this module existed, keeps working).
+This module imports only the standard library, so the tasks and the env factory may use it.
+The kinds' base classes are named as strings and imported when a name is checked.
 """
 
 from __future__ import annotations
@@ -68,10 +58,10 @@ KINDS: dict[str, Kind] = {
         "an SB3 features extractor class", "stable_baselines3.common.torch_layers:BaseFeaturesExtractor"
     ),
 }
-#: The functions registered as building an object of a kind (names resolving to them are accepted
-#: too, e.g. the former ``sb3_eil.zoo.intervention_wrapper``); :func:`register_factory` adds one.
+#: The functions registered as building an object of a kind; :func:`register_factory` adds one.
+#: Any name of the same object is accepted (``sb3_eil.wrappers.intervention_wrapper``).
 FACTORIES: dict[str, list[str]] = {
-    "env_wrapper": ["sb3_eil.wrappers.factory:intervention_wrapper"],
+    "env_wrapper": ["sb3_eil.config.factory:intervention_wrapper"],
     "expert": [
         "sb3_eil.experts:make_expert",
         "sb3_eil.experts:DQNExpert.load",
@@ -87,8 +77,7 @@ NESTED = ("expert", "gate", "expert_obs", "activation_fn", "optimizer_class", "f
 def register_factory(kind: str, name: str) -> None:
     """Accept ``name``, a function building an object of ``kind``, where a config names that kind.
 
-    For your own factories (e.g. a composed gate): call it in a module that ``sb3-eil train
-    --gym-packages`` imports.
+    Call it in a module that ``sb3-eil train --gym-packages`` imports.
 
     :param kind: a key of :data:`KINDS` (``expert``, ``gate``, ``env_wrapper``, ``callback``, ...)
     :param name: the factory as ``package.module:attr``
@@ -103,8 +92,8 @@ def register_factory(kind: str, name: str) -> None:
 def import_object(name: str, dotted: bool = False) -> Any:
     """The object named ``package.module:attr``, imported (never called, never evaluated).
 
-    Importing runs the module's top-level code: use :func:`resolve_name` for a name from a file,
-    which also checks the object's kind.
+    Importing runs the module's top-level code. For a name from a file, use
+    :func:`resolve_name`, which also checks the object's kind.
 
     :param name: the name; ``attr`` may be dotted (``sb3_eil.experts:DQNExpert.load``)
     :param dotted: also accept rl-zoo's ``package.module.attr``
@@ -132,7 +121,7 @@ def import_object(name: str, dotted: bool = False) -> Any:
 
 
 def _off_path(module: str) -> str:
-    """A hint when the module lies in the working folder, which the ``sb3-eil`` command leaves off ``sys.path``."""
+    """A hint when the module lies in the working folder, which ``sb3-eil`` leaves off ``sys.path``."""
     top = module.partition(".")[0]
     here = os.path.realpath(os.getcwd())
     on_path = any(os.path.realpath(entry or os.curdir) == here for entry in sys.path)
@@ -172,7 +161,7 @@ def expected(kind: str) -> str:
 
 
 def resolve_name(name: str, kind: str) -> Any:
-    """The object ``name`` names, if it is of ``kind`` (:data:`KINDS`); checked before it is ever called.
+    """The object ``name`` names, checked to be of ``kind`` (:data:`KINDS`) before it is ever called.
 
     :param name: ``package.module:attr`` or ``package.module.attr``
     :param kind: a key of :data:`KINDS`
@@ -199,8 +188,9 @@ def resolve_name(name: str, kind: str) -> Any:
 # -- names inside an entry ---------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Located:
-    """Where an entry's values were written, for messages: the origin of a path is that of its
-    longest prefix in ``origins``, else ``where``.
+    """Where an entry's values were written, for messages.
+
+    A path's origin is that of its longest prefix in ``origins``, else ``where``.
 
     :param where: the entry as a whole (``file [env id]``)
     :param origins: paths of values -> ``file:line:column`` or a command-line flag
@@ -237,8 +227,9 @@ def key_path(path: tuple[Any, ...]) -> str:
 
 
 def resolve_nested(value: Any, path: tuple[Any, ...], located: Located) -> Any:
-    """``value`` with the names at the keys of :data:`NESTED` resolved, at any depth; a
-    ``package.module:attr`` string at any other key is refused.
+    """``value`` with the names at the keys of :data:`NESTED` resolved, at any depth.
+
+    A ``package.module:attr`` string at any other key is refused.
 
     :param value: a mapping, list or scalar of an entry (e.g. ``policy_kwargs``, a wrapper's arguments)
     :param path: where ``value`` sits in the entry (keys and list indices), for messages

@@ -1,13 +1,10 @@
 """The env factory of the YAML configs: an env in an :class:`InterventionWrapper`, built from names.
 
-Both readers of the shipped configs use it as an ``env_wrapper`` (rl-zoo's hook, a callable
-``env -> env`` with keyword arguments from the file): ``sb3-eil train`` and
-``python -m sb3_eil.zoo``. It needs neither rl_zoo3 nor any other optional dependency; the old
-name ``sb3_eil.zoo.intervention_wrapper`` stays valid for existing files and saved
-``config.yml`` records. A name given for ``expert``, ``gate`` or ``expert_obs`` resolves only to
-its kind (:func:`sb3_eil.names.resolve_name`: an ``Expert`` or ``Gate`` subclass, a registered
-factory, a function of ``sb3_eil``), checked before it is called, so the zoo's reader, which
-hands these strings over as written, gets the same refusal as ``sb3-eil train``.
+Both readers of the shipped configs call it as rl-zoo's ``env_wrapper``: ``sb3-eil train`` and
+``python -m sb3_eil.zoo``. It needs neither rl_zoo3 nor any other optional dependency. The zoo's
+reader hands over the file's strings as written. So each name for ``expert``, ``gate`` or
+``expert_obs`` is checked here for its kind (:func:`sb3_eil.config.names.resolve_name`) before
+it is called.
 """
 
 from __future__ import annotations
@@ -17,9 +14,9 @@ from typing import Any, TypeVar
 
 import gymnasium as gym
 
+from sb3_eil.config.names import resolve_name
 from sb3_eil.experts import DQNExpert, Expert, make_expert
 from sb3_eil.experts.registry import expert_view
-from sb3_eil.names import resolve_name
 from sb3_eil.wrappers.gates import Gate, ThresholdGate
 from sb3_eil.wrappers.intervention import InterventionWrapper
 
@@ -41,8 +38,8 @@ def intervention_wrapper(
     """Wrap ``env`` in an :class:`InterventionWrapper`: the ``env_wrapper`` of our algorithms' configs.
 
     In YAML: ``env_wrapper: [{sb3_eil.wrappers.intervention_wrapper: {threshold: 0.0}}]``. The
-    env starts in monitor mode: the algorithms switch their training env to their own mode when
-    learning starts, and an eval env stays in monitor mode (the learner alone is evaluated).
+    env starts in monitor mode, so an eval env scores the learner alone. The algorithms switch
+    their training env to their own mode when learning starts.
 
     :param env: the env (as the zoo passes it)
     :param expert: the default expert of the env's id when omitted; a ``.zip`` path (a DQN,
@@ -56,9 +53,10 @@ def intervention_wrapper(
     :param gate: another gate instead: a ``package.module:attr`` name of a ``Gate`` subclass or
         a registered gate factory, or a callable, built with ``gate_kwargs``; or a ``Gate``
     :param gate_kwargs: arguments of the gate's factory
-    :param expert_obs: ``env -> observation`` for the expert (a ``package.module:attr`` name of a
-        function defined in ``sb3_eil``, or a callable), where it differs from the learner's; default: with the default expert, its
-        registered view (as ``EIL(env_id)`` wraps the env), else the learner's observation
+    :param expert_obs: ``env -> observation`` for the expert, where it differs from the
+        learner's: a ``package.module:attr`` name of a function defined in ``sb3_eil``, or a
+        callable; default: with the default expert, its registered view (as ``EIL(env_id)``
+        wraps the env), else the learner's observation
     :param mode: the starting mode
     :param project_every: a continuous expert's longest segment before it is projected (default:
         the primitives' horizon; see :class:`InterventionWrapper`)

@@ -1,4 +1,4 @@
-"""Safe reading of rl-zoo style hyperparameter files for ``sb3-eil train``.
+"""The safe reader of rl-zoo style hyperparameter files, for ``sb3-eil train``.
 
 A file maps env ids to entries (rl-baselines3-zoo's format)::
 
@@ -11,28 +11,19 @@ A file maps env ids to entries (rl-baselines3-zoo's format)::
             threshold: 0.0
       alpha_l: 15
 
-The rules, unlike rl_zoo3's own reader (which ``eval``s some strings):
+Unlike rl_zoo3's own reader, it evaluates nothing:
 
-- the file is read with PyYAML's safe loader: no Python tags; the document is composed first
-  and refused, before any Python object is built, when its aliases expand it beyond
-  :data:`MAX_NODES` nodes or nest deeper than :data:`MAX_ALIAS_DEPTH` (a "billion laughs" file),
-  or when a mapping gives a key twice (YAML would keep the last without a word); a file that is
-  not UTF-8 text is refused as such;
-  anchors and ``<<`` merge keys work, so entries that repeat another write ``<<: *name`` and
-  their differences; a file that does not parse is reported with its line and column;
-- objects are named, never evaluated, and a name resolves only to the kind its key expects
-  (:data:`sb3_eil.names.KINDS`): a subclass of the kind's base class, or a factory the package
-  registers as building one (:data:`sb3_eil.names.FACTORIES`), checked before anything is called
-  (:mod:`sb3_eil.names`, re-exported here). Names are
-  ``package.module:attr`` (``attr`` may be dotted, ``DQNExpert.load``) or rl-zoo's
-  ``package.module.attr``; they are read at the top-level keys ``env_wrapper``, ``callback`` and
-  ``policy``, and, at any depth, at the keys of :data:`~sb3_eil.names.NESTED` (``expert``, ``gate``,
-  ``expert_obs``, ``activation_fn``, ``optimizer_class``, ``features_extractor_class``); a
-  ``package.module:attr`` string anywhere else is refused;
-- every key must be a run key (:data:`RUN_KEYS`) or a keyword argument of the algorithm's
-  constructor; unknown keys are rejected with the list of valid ones; numbers are checked
-  (:mod:`sb3_eil.config_checks`), and NaN is refused anywhere;
-- every refusal names the key and where it was written: the file's line and column, or the
+- YAML is read with PyYAML's safe loader: no Python tags. Anchors and ``<<`` merge keys work.
+- The document is composed first and checked before any Python object is built. It is refused
+  when its aliases expand it beyond :data:`MAX_NODES` nodes or :data:`MAX_ALIAS_DEPTH` levels
+  (a "billion laughs" file), or when a mapping gives a key twice.
+- Objects are named, never evaluated (:mod:`sb3_eil.config.names`). Names are read at
+  ``env_wrapper``, ``callback`` and ``policy``, and at the keys of
+  :data:`~sb3_eil.config.names.NESTED` at any depth. A ``package.module:attr`` string elsewhere
+  is refused.
+- Every key is a run key (:data:`RUN_KEYS`) or a keyword argument of the algorithm. Numbers
+  follow their rules (:mod:`sb3_eil.config.rules`), and NaN is refused anywhere.
+- Every refusal names the key and where it was written: the file's line and column, or the
   command-line flag.
 """
 
@@ -53,27 +44,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import LinearSchedule
 
 from sb3_eil.common.checks import check_policy_kwargs, describe_unknown
-from sb3_eil.config_checks import GATE_NUMBERS, RULES, find_nan
-
-# The name rules live in sb3_eil.names (the YAML env factory uses them too); their former home
-# re-exports them, as the docs and user code name them here (``sb3_eil.config.register_factory``,
-# ``sb3_eil.config.FACTORIES``, ``sb3_eil.config.ConfigError``).
-from sb3_eil.names import (  # noqa: F401
-    DOTTED_NAME,
-    FACTORIES,
-    KINDS,
-    NESTED,
-    OBJECT_NAME,
-    ConfigError,
-    Kind,
-    Located,
-    expected,
-    import_object,
-    key_path,
-    register_factory,
-    resolve_name,
-    resolve_nested,
-)
+from sb3_eil.config.names import DOTTED_NAME, OBJECT_NAME, ConfigError, Located, key_path, resolve_nested
+from sb3_eil.config.rules import GATE_NUMBERS, RULES, find_nan
 
 if TYPE_CHECKING:
     from sb3_eil.common.base import InterventionAlgorithm
@@ -107,11 +79,10 @@ def _position(name: str, mark: yaml.Mark | None) -> str:
 
 
 def check_expansion(root: yaml.Node, name: str) -> None:
-    """Refuse a composed document whose aliases expand it beyond :data:`MAX_NODES` nodes, nest
-    deeper than :data:`MAX_ALIAS_DEPTH`, or refer to themselves.
+    """Refuse a document whose aliases expand it too far, nest too deep, or refer to themselves.
 
-    Each node is visited once (an alias is the node it names, met again), so this takes time in
-    the size of the file, not of its expansion.
+    The limits are :data:`MAX_NODES` and :data:`MAX_ALIAS_DEPTH`. Each node is visited once (an
+    alias is its node met again), so the time grows with the file, not with its expansion.
 
     :param root: the composed document
     :param name: the file (or flag), for messages
@@ -157,7 +128,7 @@ def check_expansion(root: yaml.Node, name: str) -> None:
 def check_duplicate_keys(root: yaml.Node, name: str) -> None:
     """Refuse a mapping that gives one key twice (YAML keeps the last without a word).
 
-    A ``<<`` merge key's values may be overridden by the mapping's own keys, as YAML means them to.
+    The mapping's own keys may override a ``<<`` merge key's values, as YAML means them to.
 
     :param root: the composed document
     :param name: the file (or flag), for messages
@@ -375,8 +346,7 @@ def named_objects(spec: Any, key: str, located: Located | None = None) -> list[N
 def _numbers(
     values: dict[str, Any], path: tuple[Any, ...], located: Located, keys: Iterable[str] = tuple(RULES)
 ) -> None:
-    """Check (and convert, ``64.0`` to ``64``) the values of ``values`` under ``keys`` by their rules
-    (:data:`~sb3_eil.config_checks.RULES`), in place."""
+    """Check the values under ``keys`` by their :data:`~sb3_eil.config.rules.RULES`, converted in place."""
     for key in [key for key in values if key in keys]:
         try:
             values[key] = RULES[key](key, values[key])
@@ -417,7 +387,10 @@ def _check_arguments(
 
 
 def wrapper_chain(wrappers: list[Named]) -> Callable[[gym.Env], gym.Env] | None:
-    """One callable applying the ``env_wrapper`` objects in order (``None`` without wrappers)."""
+    """One callable applying the ``env_wrapper`` objects in order (``None`` without wrappers).
+
+    :param wrappers: the objects of :func:`named_objects`
+    """
     if not wrappers:
         return None
 
@@ -432,6 +405,7 @@ def wrapper_chain(wrappers: list[Named]) -> Callable[[gym.Env], gym.Env] | None:
 def make_callbacks(callbacks: list[Named]) -> list[BaseCallback]:
     """The ``callback`` objects, constructed with their arguments (checked to be callbacks).
 
+    :param callbacks: the objects of :func:`named_objects`
     :raises ConfigError: when one refuses its arguments, naming where it was written
     """
     built = []
@@ -470,7 +444,10 @@ class RunConfig:
 
 
 def valid_keys(algorithm: type[InterventionAlgorithm]) -> list[str]:
-    """The keys an entry may have for ``algorithm``: its constructor's and :data:`RUN_KEYS`."""
+    """The keys an entry may have for ``algorithm``: its constructor's and :data:`RUN_KEYS`.
+
+    :param algorithm: the algorithm class
+    """
     names = set(algorithm.hyperparameters()) - set(RESERVED)
     return sorted(names | set(RUN_KEYS))
 
