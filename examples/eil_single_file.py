@@ -1,7 +1,7 @@
 """EIL in one file: Algorithm 1 of Spencer et al. (2021), "Expert Intervention Learning".
 
-CleanRL style: the settings are the ``Args`` dataclass (``--help`` lists them with their
-docstrings) and ``train`` reads top to bottom as Algorithm 1::
+CleanRL style: the settings are the ``Args`` dataclass, which ``--help`` lists. ``train``
+reads top to bottom as Algorithm 1::
 
     iteration 0: demonstrate n_demo_episodes expert episodes, refit  (section 5.1: one example)
     for n = 1 .. N:
@@ -11,16 +11,20 @@ docstrings) and ``train`` reads top to bottom as Algorithm 1::
         minimise l_B + lam * l_C on all data so far (eq. 14: Follow-the-Leader)
     return the best iterate on validation                            (Algorithm 1, last line)
 
-Only gymnasium, numpy, torch, the env under test (the paper's Appendix B counter-example and its
-expert) and two pure modules of sb3_eil, ``labeling`` and ``losses``; no Stable-Baselines3. The
-gate is inline in ``run_episode`` (three lines, not ``sb3_eil.wrappers.InterventionWrapper``):
-it is what a robot replaces, with the takeover button or e-stop that sets ``in_control``.
-On your own task replace the env, the expert (``act``, and ``cost`` for the simulated gate and
-the validation; a human has none: return the last iterate) and ``q_values`` (any differentiable
-function with one cost per action). Its refit is a fixed number of Adam steps on the exact loss:
-with the same settings it reproduces ``sb3_eil.EIL(refit="minibatch")``, the same rows, weights
-and final loss (tests/test_single_file.py). The library's default refit runs until the loss
-stops improving (docs/algorithms.md, "The refit").
+It needs only gymnasium, numpy, torch, the env under test and two pure modules of sb3_eil,
+``labeling`` and ``losses``; no Stable-Baselines3. The env is the paper's Appendix B
+counter-example, with its expert. The gate is inline in ``run_episode``, three lines, not
+``sb3_eil.wrappers.InterventionWrapper``. A robot replaces it with the takeover button or e-stop
+that sets ``in_control``.
+
+On your own task, replace the env, the expert and ``q_values``. The expert needs ``act``, and
+``cost`` for the simulated gate and the validation (a human has none: return the last iterate).
+``q_values`` may be any differentiable function with one cost per action.
+
+Its refit is a fixed number of Adam steps on the exact loss. With the same settings it
+reproduces ``sb3_eil.EIL(refit="minibatch")``: the same rows, weights and final loss
+(tests/test_single_file.py). The library's default refit runs until the loss stops improving
+(docs/algorithms.md, "The refit").
 
 Run: ``python examples/eil_single_file.py`` (``--help`` for the options).
 """
@@ -95,9 +99,10 @@ def greedy(theta: th.Tensor, obs: Any) -> np.ndarray:
 def run_episode(
     env: gym.Env, expert: Any, theta: th.Tensor, demonstrate: bool, seed: int | None
 ) -> tuple[list[tuple[np.ndarray, int, int, bool]], bool, int]:
-    """One episode: the learner drives and the expert takes over while the gate fires (in a
-    demonstration the expert drives throughout). Returns its steps, whether it failed and the
-    number of takeovers."""
+    """One episode: the learner drives, and the expert takes over while the gate fires.
+
+    In a demonstration the expert drives throughout. Returns the steps, whether the episode
+    failed, and the number of takeovers."""
     obs, _ = env.reset(seed=seed)
     steps, in_control, takeovers = [], False, 0
     while True:
@@ -116,8 +121,10 @@ def run_episode(
 
 
 def loss_on(theta: th.Tensor, rows: dict[str, th.Tensor], args: Args) -> EILLoss:
-    """Eq. (14) on all aggregated rows, exactly: one mean of l_B over the GOOD and BAD rows plus
-    lam times one mean of l_C over the INTERVENTION rows (an empty set counts 0)."""
+    """Eq. (14) on all aggregated rows, exactly.
+
+    It is one mean of l_B over the GOOD and BAD rows, plus lam times one mean of l_C over the
+    INTERVENTION rows. An empty set counts 0."""
     labels = rows["labels"]
     return eil_loss(
         q_values(theta, rows["obs"]),
@@ -155,8 +162,10 @@ def suboptimality(theta: th.Tensor, validation: tuple[np.ndarray, np.ndarray, np
 
 
 class Result(NamedTuple):
-    """The returned (best on validation) weights, their eq. (14) on all rows, the per-iteration
-    record (expert samples so far, takeovers, loss, suboptimality) and the aggregated rows."""
+    """What ``train`` returns: the weights best on validation, their loss, the record, the rows.
+
+    The loss is eq. (14) on all rows. The record holds, per iteration, the expert samples so far,
+    the takeovers, the loss and the suboptimality."""
 
     theta: th.Tensor
     loss: float
