@@ -3,8 +3,8 @@
 Both readers of the shipped configs call it as rl-zoo's ``env_wrapper``: ``sb3-eil train`` and
 ``python -m sb3_eil.zoo``. It needs neither rl_zoo3 nor any other optional dependency. The zoo's
 reader hands over the file's strings as written. So each name for ``expert``, ``gate`` or
-``expert_obs`` is checked here for its kind (:func:`sb3_eil.config.names.resolve_name`) before
-it is called.
+``expert_obs`` is checked here for its kind before it is called
+(:func:`~sb3_eil.config.names.resolve_name`).
 """
 
 from __future__ import annotations
@@ -110,7 +110,7 @@ def _gate(gate: Any, kwargs: dict[str, Any] | None, threshold: float | None, rel
 
 
 def _built(kind: str, given: Any, kwargs: dict[str, Any], cls: type[T], class_name: str) -> T:
-    """``given`` if it is a ``cls`` already, else what its factory (a callable, or its name) builds from ``kwargs``."""
+    """``given`` if it is a ``cls`` already, else what its factory builds from ``kwargs``."""
     if isinstance(given, cls):
         return given
     factory = resolve_name(given, kind) if isinstance(given, str) else given

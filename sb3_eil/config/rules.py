@@ -3,10 +3,10 @@
 The rules themselves are the algorithms' own (:data:`sb3_eil.common.checks.RULES`), which the
 constructors call too. This module adds what only a file needs. It names the keys only a config
 has (``n_timesteps``, ``n_envs``) and the gate's numbers. It reads ``lin_<number>`` learning
-rates. And it says how to write a string that YAML did not read as meant (``1e-3``, ``'64'``,
-``'false'``). Each rule returns the value as the algorithm takes it (``64.0`` becomes ``64``),
-or raises ``ValueError``. The reader (:mod:`sb3_eil.config.reader`) adds where the value was
-written.
+rates. And it says how to write a string YAML misread (``1e-3``, ``'64'``, ``'false'``).
+
+Each rule returns the value as the algorithm takes it (``64.0`` becomes ``64``), or raises
+``ValueError``. The reader (:mod:`sb3_eil.config.reader`) adds where the value was written.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ _BOOLEANS = {word: True for word in ("true", "yes", "on", "y")} | {word: False f
 
 
 def not_a_number(key: str, value: Any, expected: str) -> ValueError:
-    """The error for ``value`` where ``expected`` belongs, with how to write a string that reads as a number.
+    """The error for ``value`` where ``expected`` belongs, with how to write a number-like string.
 
     PyYAML (YAML 1.1) reads ``1e-3`` as a string: a float needs a dot and a signed exponent
     (``1.0e-3``). Any other such string was quoted.
@@ -37,7 +37,7 @@ def not_a_number(key: str, value: Any, expected: str) -> ValueError:
 
 
 def _how_to_write(value: Any) -> str:
-    """How to write a string that YAML did not read as the number or boolean it looks like."""
+    """How to write a string that looks like a number or a boolean."""
     if not isinstance(value, str):
         return ""
     if value.strip().lower() in _BOOLEANS:
@@ -59,7 +59,7 @@ def _how_to_write(value: Any) -> str:
 
 
 def yaml_rule(rule: Rule) -> Rule:
-    """``rule`` on a value as YAML read it, its refusal one ``ValueError`` with how to write a string.
+    """``rule`` on a value as YAML read it: a refusal is one ``ValueError``, with how to write it.
 
     :param rule: a rule of :data:`sb3_eil.common.checks.RULES`
     """
