@@ -1,7 +1,7 @@
 """sb3-eil: learning from expert interventions (EIL, HG-DAgger, DAgger, BC) for Stable-Baselines3.
 
-``import sb3_eil`` registers the ``sb3_eil/...`` env ids (string entry points: no task module is
-imported); the algorithms, and torch with them, are imported on first access (PEP 562).
+``import sb3_eil`` registers the ``sb3_eil/...`` env ids by string entry points, importing no
+task module. The algorithms, and torch with them, are imported on first access (PEP 562).
 """
 
 from typing import TYPE_CHECKING

@@ -1,10 +1,10 @@
-"""The optional dependencies (pyproject extras) and what a command says when one is missing.
+"""The optional dependencies (pyproject extras), and what a command says when one is missing.
 
 The core (the algorithms, ``sb3-eil demo | train | enjoy``) needs none of them. The ``zoo`` extra
-(rl_zoo3, which brings Optuna and the Hugging Face integration ``huggingface_sb3``) serves
-``python -m sb3_eil.zoo`` and ``sb3-eil train-expert``; rl_zoo3 is imported only inside those.
-Both hand files to rl_zoo3, which evaluates strings in them: they run the files the package
-ships as they are, and any other only with ``--trust-config`` (:func:`is_shipped_config`).
+(rl_zoo3, with Optuna and ``huggingface_sb3``) serves ``python -m sb3_eil.zoo`` and
+``sb3-eil train-expert``. Only these import rl_zoo3. It evaluates strings in the files it reads.
+So they hand it only the files the package ships, unless given ``--trust-config``
+(:func:`is_shipped_config`).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ ZOO_MODULES = ("rl_zoo3.train", "huggingface_sb3")
 
 
 def require_zoo(prog: str) -> None:
-    """Exit with status 2 and a one-line message naming the install command when the zoo extra is missing.
+    """Exit with status 2 when the zoo extra is missing, naming the install command.
 
     :param prog: the command, as its messages start (e.g. ``sb3-eil train-expert``)
     """
@@ -50,7 +50,7 @@ def is_shipped_config(path: str | os.PathLike) -> bool:
 
 
 def refuse_untrusted_config(prog: str, what: str, instead: str) -> NoReturn:
-    """Exit with status 2: rl_zoo3 would evaluate strings of a file that the package does not ship.
+    """Exit with status 2 for a file the package does not ship: rl_zoo3 would evaluate its strings.
 
     :param prog: the command, as its messages start
     :param what: the file and what rl_zoo3 does with it

@@ -1,8 +1,7 @@
-"""Lazy module attributes (PEP 562): a package names what it offers, imports it when first used.
+"""Lazy module attributes (PEP 562): a package names what it offers, and imports it when first used.
 
-So ``import sb3_eil`` and ``import sb3_eil.wrappers`` cost what they use: the algorithms (torch,
-SB3) and the DQN experts are imported on first access of ``sb3_eil.EIL`` or
-``sb3_eil.experts.DQNExpert``, not by every import of the package. It imports nothing itself, so
+So ``import sb3_eil`` costs only what it uses. The algorithms (torch, SB3), for example, are
+imported on the first access of ``sb3_eil.EIL``. This module imports nothing of the package, so
 any module of the package may use it.
 """
 
@@ -19,9 +18,9 @@ def lazy_attributes(
 ) -> tuple[Callable[[str], Any], Callable[[], list[str]]]:
     """The ``__getattr__`` and ``__dir__`` of ``package``, each of ``attributes`` imported on first access.
 
-    Use as ``__getattr__, __dir__ = lazy_attributes(__name__, {"EIL": "sb3_eil.eil"})``, with the
-    names in ``__all__`` and under ``if TYPE_CHECKING:`` imports for type checkers. A name, once
-    imported, is set on the package, so later accesses are plain lookups.
+    Use as ``__getattr__, __dir__ = lazy_attributes(__name__, {"EIL": "sb3_eil.eil"})``. List the
+    names in ``__all__``, and import them under ``if TYPE_CHECKING:`` for type checkers. A name,
+    once imported, is set on the package, so later accesses are plain lookups.
 
     :param package: the module's ``__name__``
     :param attributes: attribute name -> the module that defines it

@@ -1,42 +1,34 @@
 """Unpickling through an allow-list: what Stable-Baselines3 and sb3_eil save, and nothing that runs code.
 
-A model zip, a replay buffer ``.pkl`` and a policy ``.pth`` hold pickles, and a pickle can call
-any importable function when it is loaded: a crafted file runs a shell command as soon as it is
-loaded. Everything this package loads goes through :class:`RestrictedUnpickler`, whose
-``find_class`` hands out only the objects on the allow-list:
+A model zip, a replay buffer ``.pkl`` and a policy ``.pth`` hold pickles. A pickle can call any
+importable function when it is loaded, so a crafted file can run a shell command. Every load of
+this package goes through :class:`RestrictedUnpickler`, whose ``find_class`` hands out only these:
 
-- data types of the standard library (``int``, ``dict``, ``collections.OrderedDict``, ``deque``,
-  ...) and the helpers pickle itself uses (``copyreg``'s reconstructors, ``_codecs.encode``);
+- data types of the standard library (``int``, ``dict``, ``collections.OrderedDict``, ...) and
+  the helpers pickle itself uses (``copyreg``'s reconstructors, ``_codecs.encode``);
 - numpy arrays, dtypes and scalars, and numpy's random generators (a space's ``np_random``);
-- torch tensors (their rebuild functions), devices and dtypes; and the classes of these families
-  (a family is a base class, and the packages its subclasses may come from):
-  :data:`FAMILIES`: torch's layers and activations (``torch.nn.modules``), torch's optimizers,
-  Gymnasium's spaces, and the policies, features extractors and replay buffers of
-  Stable-Baselines3, sb3-contrib and sb3_eil;
+- torch tensors, devices and dtypes;
+- the classes of the :data:`FAMILIES`: torch's layers and optimizers, Gymnasium's spaces, and
+  the policies, features extractors and replay buffers of SB3, sb3-contrib and sb3_eil;
 - SB3's schedules and ``TrainFreq``, and the sb3_eil records a buffer holds (:data:`ALLOWED`).
 
-A module is imported only when it belongs to one of :data:`PACKAGES` (installed libraries), so
-a pickle naming a module in the working folder imports nothing. ``getattr``, which pickle's
-protocol 2 uses for a method of a class, returns only attributes that are on the allow-list
-themselves. Anything else raises :class:`UnsafePickleError`, naming the object and the fix.
+A module is imported only from one of :data:`PACKAGES`, so a pickle that names a module in the
+working folder imports nothing. ``getattr``, which protocol 2 uses for a method of a class,
+returns only attributes on the allow-list. Anything else raises :class:`UnsafePickleError`,
+naming the object and the fix.
 
-Where the loads happen:
+SB3's ``load`` and ``load_replay_buffer`` unpickle in ``stable_baselines3.common.save_util``.
+Its ``cloudpickle`` and ``pickle`` are replaced there, once, by stand-ins that use the allow-list
+only inside :func:`unpickling`. So a user's ``PPO.load`` behaves as SB3's own. ``QPolicy.load``
+gives this module to ``th.load`` as its ``pickle_module``.
 
-- SB3's ``load`` reads a zip's objects with ``cloudpickle.loads`` (``json_to_data``) and
-  ``load_replay_buffer`` with ``pickle.load`` (``load_from_pkl``), both in
-  ``stable_baselines3.common.save_util``. Those two module names are replaced there, once, by
-  stand-ins that call the originals unless a load of ours runs in the current context
-  (:func:`unpickling`): code outside it (a user's ``PPO.load``) behaves as SB3's own;
-- ``th.load(path, weights_only=False)`` in ``BasePolicy.load`` is given this module as its
-  ``pickle_module`` (``QPolicy.load``).
+``trust=True`` (``--trust`` on the command line) loads a file with plain pickle, as SB3 does. It
+is for files you made, or got from someone you trust. A load inside a trusted one is trusted too
+(an expert zip that a model names). The DQN experts shipped with the package are pinned by their
+SHA-256 and need no flag (:mod:`sb3_eil.experts.shipped`).
 
-``trust=True`` (``--trust`` on the command line) loads a file as SB3 does, with plain pickle:
-for files you made, or got from someone you trust. The DQN experts shipped with the package are
-pinned by their SHA-256 and need no flag (:mod:`sb3_eil.experts.shipped`). A trusted load trusts
-the loads it makes in turn (an expert zip a model names).
-
-It imports only the standard library; the base classes of the families are named as strings
-and imported when an object of their packages is checked.
+This module imports only the standard library. It names the families' base classes as strings,
+and imports them when it checks an object of their packages.
 """
 
 from __future__ import annotations
@@ -254,9 +246,13 @@ def loads(data: bytes, **kwargs: Any) -> Any:
 
 
 class _Loader:
-    """Stands in for a pickle module (``pickle``, ``cloudpickle``) inside SB3's ``save_util``:
-    its loads go through the allow-list while :func:`unpickling` is active and untrusted, its
-    other attributes (``dumps``, ``dump``) are the original's."""
+    """A stand-in for a pickle module (``pickle``, ``cloudpickle``) inside SB3's ``save_util``.
+
+    Its loads go through the allow-list inside an untrusted :func:`unpickling`. Its other
+    attributes (``dumps``, ``dump``) are the original's.
+
+    :param original: the module it stands in for
+    """
 
     def __init__(self, original: Any) -> None:
         self.original = original
@@ -274,6 +270,7 @@ class _Loader:
 
 
 def _install() -> None:
+    """Put the stand-ins into SB3's ``save_util``, once."""
     from stable_baselines3.common import save_util
 
     for name in ("cloudpickle", "pickle"):
@@ -282,7 +279,10 @@ def _install() -> None:
 
 
 def describe(source: Source) -> str:
-    """How a message names a file: its path, or a file object's name."""
+    """How a message names a file: its path, or a file object's name.
+
+    :param source: the file being loaded
+    """
     if source is None:
         return "the file"
     if isinstance(source, str | os.PathLike):

@@ -1,25 +1,22 @@
-"""Data that travels: a ``data_dir`` exported as a Minari dataset, and a Minari dataset (or plain
-arrays of observations and expert actions) read back as expert demonstrations.
+"""Data that travels: a ``data_dir`` as a Minari dataset, and demonstrations read from one.
 
-Export (:func:`export_minari`, ``sb3-eil export --format minari DATA_DIR``): one Minari episode
-per episode of the folder, its steps in order (those an algorithm did not train on too), the
-executed actions as Minari's ``actions``, the env's rewards and end flags, the final observation;
-the step infos hold what the learning used, as Minari's convention has it (one entry more than
-steps: entry 0 is the reset, entry ``t + 1`` the info of step ``t``):
+Export (:func:`export_minari`) writes one Minari episode per episode of the folder, with every
+step, trained on or not. Minari's ``actions`` are the executed actions. The step infos hold what
+the learning used (:data:`INFO_FIELDS`):
 
 - ``label``: the step's label bits (GOOD=1, BAD=2, INTERVENTION=4; 0: not trained on);
 - ``learner_action``, ``expert_action``: the learner's proposal and the expert's action (label);
-- ``intervened`` (the expert drove), ``takeover`` (a takeover started), ``rejected`` (the
-  learner's proposal was also kept as a BAD row), ``iteration`` (the refit the row first fed);
+- ``intervened``: the expert drove; ``takeover``: a takeover started;
+- ``rejected``: the learner's proposal was also kept as a BAD row;
+- ``iteration``: the refit the row first fed;
 - ``action_mask``, when the env has masks.
 
-The reset entry holds no step: label 0, actions -1, flags false, iteration -1, mask all false.
-Minari writes HDF5 through h5py (the ``minari`` extra, ``minari[hdf5]``); images are stored
-losslessly. Minari's ``DataCollector`` is not used: filling its buffers step by step needs jax.
+As Minari has it, the infos have one entry more than the steps. Entry 0 is the reset: it holds
+no step, only the defaults of :data:`INFO_FIELDS` and a mask all false. Minari's
+``DataCollector`` is not used: filling its buffers step by step needs jax.
 
-Import (:func:`demonstrations_of`): what ``demonstrations=`` accepts, checked against the
-model's spaces: a Minari dataset, its id, a :class:`Demonstration`, a tuple
-``(observations, expert_actions)`` of arrays (one episode), or a list of those.
+Import (:func:`demonstrations_of`) reads what ``demonstrations=`` accepts, checked against the
+model's spaces. docs/data.md describes both.
 """
 
 from __future__ import annotations
@@ -111,14 +108,14 @@ def require_minari() -> Any:
 
 # -- import: demonstrations ---------------------------------------------------------------------------
 def demonstrations_of(source: Any, observation_space: spaces.Space, action_space: spaces.Space) -> list[Demonstration]:
-    """Expert demonstration episodes from a Minari dataset (or its id), :class:`Demonstration`\\ s
-    or ``(observations, expert_actions)`` arrays, checked against a model's spaces.
+    """Expert demonstration episodes, checked against a model's spaces.
 
     :param source: a ``minari.MinariDataset``, a Minari dataset id (loaded with
         ``minari.load_dataset``), a ``Demonstration``, a tuple ``(observations, expert_actions)``
         (one episode), or a list of ``Demonstration`` s or tuples
     :param observation_space: the model's observation space
     :param action_space: the model's (``Discrete``) action space
+    :raises TypeError: a non-discrete action space, or an item that is no demonstration
     :raises ValueError: another env's spaces, observations of another shape, actions outside the space
     """
     if not isinstance(action_space, spaces.Discrete):
@@ -143,10 +140,10 @@ def demonstrations_of(source: Any, observation_space: spaces.Space, action_space
 
 
 def check_demonstration_masks(demonstrations: list[Demonstration], masked: bool) -> None:
-    """Demonstrations come with action masks exactly when the env has them (sb3-contrib's ``action_masks()``).
+    """Check that demonstrations have action masks exactly when the env has them.
 
     :param demonstrations: the episodes (:func:`demonstrations_of`)
-    :param masked: the env has action masks
+    :param masked: the env has action masks (sb3-contrib's ``action_masks()``)
     :raises ValueError: masks missing on a masked env, or given for an env without masks
     """
     for k, demo in enumerate(demonstrations):
@@ -255,7 +252,11 @@ def export_minari(
     description: str | None = None,
     code_permalink: str | None = None,
 ) -> MinariDataset:
-    """Write a data folder's episodes as a Minari dataset (see the module docstring for its contents).
+    """Write a data folder's episodes as a Minari dataset (``sb3-eil export --format minari``).
+
+    Its contents are those of the module docstring. It is built in a temporary folder beside
+    Minari's, then renamed into place. So an export killed half way leaves no partial dataset
+    under the id, and the next export removes its folder.
 
     :param data_dir: the folder (a run's ``data_dir``)
     :param dataset_id: the Minari id (default ``<folder name>-v0``)
@@ -268,10 +269,6 @@ def export_minari(
         metadata (``sb3-eil export`` gives ``sb3-eil==<version>``)
     :return: the dataset, as ``minari.load_dataset(dataset_id)`` also gives it
     :raises ValueError: the id is taken (a dataset that does not load there is named so)
-
-    The dataset is written in a temporary folder beside Minari's datasets folder and renamed
-    into place when complete, so an export killed half way never leaves a partial dataset under
-    the id; the next export removes the killed one's folder.
     """
     minari = require_minari()
     from minari.data_collector import EpisodeBuffer
@@ -299,8 +296,7 @@ def export_minari(
     final = minari_root() / dataset_id
     if final.exists():
         raise ValueError(_taken(minari, dataset_id))
-    # built in a folder of its own beside Minari's, then renamed into place: an export killed
-    # half way leaves no partial dataset under the id (the next export removes its folder)
+    # built beside Minari's folder and renamed into place when complete (see the docstring)
     staging = temporary_folder(minari_root().parent)
     try:
         with _datasets_path(staging):
@@ -341,7 +337,10 @@ def minari_root() -> Path:
 
 @contextmanager
 def _datasets_path(folder: Path) -> Iterator[None]:
-    """Minari writes its datasets under ``folder`` while in the block."""
+    """Minari writes its datasets under ``folder`` while in the block.
+
+    :param folder: the datasets folder to use
+    """
     before = os.environ.get("MINARI_DATASETS_PATH")
     os.environ["MINARI_DATASETS_PATH"] = str(folder)
     try:
@@ -354,7 +353,10 @@ def _datasets_path(folder: Path) -> Iterator[None]:
 
 
 def _taken(minari: Any, dataset_id: str) -> str:
-    """Minari's refusal of a taken id, saying whether the dataset there loads (a partial one does not)."""
+    """Minari's refusal of a taken id, saying whether the dataset there loads.
+
+    A partial dataset does not load.
+    """
     try:
         minari.load_dataset(dataset_id)
     except Exception as error:  # Minari raises what its files' readers raise

@@ -21,10 +21,14 @@ from sb3_eil.wrappers.intervention import InterventionWrapper
 
 
 def split_policy_and_env(policy: Any, env: Any, policy_aliases: dict[str, type]) -> tuple[Any, Any]:
-    """``EIL(env)``, ``EIL("env-id")`` and ``EIL("MlpPolicy", env)`` all work.
+    """The policy and the env, so that ``EIL(env)``, ``EIL("env-id")`` and ``EIL("MlpPolicy", env)`` all work.
 
-    The first argument is the env when it is a ``gym.Env`` / ``VecEnv``, or a string that is not
-    a policy alias (an env id); otherwise it is the policy.
+    The first argument is the env when it is a ``gym.Env``, a ``VecEnv``, or a string that is not a
+    policy alias. Otherwise it is the policy.
+
+    :param policy: the first argument
+    :param env: the second argument
+    :param policy_aliases: the algorithm's policy aliases
     """
     if isinstance(policy, str):
         check_policy_name(policy, policy_aliases, gym.registry)
@@ -39,8 +43,10 @@ def split_policy_and_env(policy: Any, env: Any, policy_aliases: dict[str, type])
 def policy_and_env(
     policy: Any, env: Any, policy_aliases: dict[str, type], algorithm: str
 ) -> tuple[str | type[BasePolicy], gym.Env | VecEnv | None]:
-    """The constructor's first two arguments read (:func:`split_policy_and_env`), the env wrapped
-    (:func:`intervention_env`) and checked, and the default policy for it when none is given.
+    """The constructor's policy and env: the env wrapped and checked, the policy defaulted.
+
+    :func:`split_policy_and_env` reads the arguments, and :func:`intervention_env` wraps the env.
+    :func:`default_policy` gives the policy when none is given.
 
     :param policy: the first argument (a policy, or the env)
     :param env: the second argument
@@ -64,7 +70,10 @@ def intervention_env(env: str) -> InterventionWrapper: ...
 @overload
 def intervention_env(env: Any) -> gym.Env | VecEnv: ...
 def intervention_env(env: Any) -> gym.Env | VecEnv:
-    """The env to learn on: an env id gets its default expert; a bare env is checked for a wrapper.
+    """The env to learn on, with an ``InterventionWrapper``.
+
+    A wrapped env, or a ``VecEnv`` of wrapped envs, is returned as it is. An env id, or a bare env
+    made by ``gym.make``, gets its default expert.
 
     :param env: an env id, a ``gym.Env`` or a ``VecEnv``
     """
@@ -86,9 +95,11 @@ def intervention_env(env: Any) -> gym.Env | VecEnv:
 
 
 def rebuild_spec(env: gym.Env | VecEnv, index: int = 0) -> EnvSpec:
-    """The spec of ``env`` as it was before the ``InterventionWrapper``: its wrappers up to the
-    first ``InterventionWrapper``, less SB3's ``Monitor`` (it changes no observation, and cannot
-    be rebuilt from a spec: rl_zoo3 and ``make_vec_env`` put it under the wrapper).
+    """The spec of ``env`` as it was before the ``InterventionWrapper``.
+
+    It keeps the wrappers up to the first ``InterventionWrapper``, less SB3's ``Monitor``. rl_zoo3
+    and ``make_vec_env`` put a ``Monitor`` under the wrapper, but it changes no observation and
+    cannot be rebuilt from a spec.
 
     :param env: a ``gym.Env`` or a ``VecEnv`` (e.g. a model's training env)
     :param index: which of a ``VecEnv``'s envs
@@ -104,9 +115,10 @@ def rebuild_spec(env: gym.Env | VecEnv, index: int = 0) -> EnvSpec:
 
 
 def rebuild_env(env: gym.Env | VecEnv, index: int = 0) -> gym.Env:
-    """A fresh copy of ``env`` rebuilt from its spec (:func:`rebuild_spec`): the env as it was
-    before the ``InterventionWrapper``. Serves the validation set (the expert's rollouts) and
-    :class:`~sb3_eil.common.callbacks.PolicyRolloutCallback` (the learner's).
+    """A fresh copy of ``env`` as it was before the ``InterventionWrapper``, rebuilt from its spec.
+
+    The validation set rolls out the expert on it, and
+    :class:`~sb3_eil.common.callbacks.PolicyRolloutCallback` the learner.
 
     :param env: a ``gym.Env`` or a ``VecEnv`` (e.g. a model's training env)
     :param index: which of a ``VecEnv``'s envs to copy
@@ -124,7 +136,10 @@ def rebuild_env(env: gym.Env | VecEnv, index: int = 0) -> gym.Env:
 
 
 def _is_wrapper(wrapper: WrapperSpec, cls: type) -> bool:
-    """Whether a spec's wrapper is ``cls`` or a subclass (one that cannot be imported is not)."""
+    """Whether a spec's wrapper is ``cls`` or a subclass of it.
+
+    A wrapper that cannot be imported is not.
+    """
     try:
         loaded = load_env_creator(wrapper.entry_point)
     except (ImportError, AttributeError, ValueError):
@@ -133,7 +148,11 @@ def _is_wrapper(wrapper: WrapperSpec, cls: type) -> bool:
 
 
 def check_action_space(action_space: spaces.Space, algorithm: str) -> None:
-    """These algorithms rank a finite set of actions."""
+    """Raise unless the action space is ``Discrete``: these algorithms rank a finite set of actions.
+
+    :param action_space: the env's action space
+    :param algorithm: the algorithm's name, for messages
+    """
     if not isinstance(action_space, spaces.Discrete):
         raise ValueError(
             f"{algorithm} needs a discrete action space (Discrete(n)), got {action_space}: the policy is "
@@ -144,8 +163,14 @@ def check_action_space(action_space: spaces.Space, algorithm: str) -> None:
 
 
 def default_policy(observation_space: spaces.Space, metadata: dict[str, Any]) -> str:
-    """``ActionFeaturePolicy`` where the env declares per-action features, ``CnnPolicy`` for images,
-    ``MultiInputPolicy`` for dicts, else ``MlpPolicy``."""
+    """The policy alias for an env's observations.
+
+    It is ``ActionFeaturePolicy`` where the env declares per-action features, ``MultiInputPolicy``
+    for dicts, ``CnnPolicy`` for images, else ``MlpPolicy``.
+
+    :param observation_space: the env's observation space
+    :param metadata: the env's metadata (``"action_features": True`` declares per-action features)
+    """
     if metadata.get("action_features"):
         return "ActionFeaturePolicy"
     if isinstance(observation_space, spaces.Dict):

@@ -1,11 +1,10 @@
-"""Running seeded episodes, validation suboptimality (the paper's section 5.1), intervention metrics.
+"""Seeded episodes, the validation suboptimality of the paper's section 5.1, and intervention metrics.
 
-:func:`run_episodes` is the one episode runner: a policy or an expert, for seeded episodes,
-with the env's action masks (sb3-contrib's ``action_masks()`` convention) where it has them.
+:func:`run_episodes` is the package's one episode runner, for a policy or an expert. It hands the
+policy the env's action masks where it has them (sb3-contrib's ``action_masks()``).
 
-``D_T`` is a fixed set of states visited by the expert, collected once from seeded expert
-rollouts and not counted as samples. The suboptimality of a learner is
-``mean over D_T of Q_E(s, pi(s)) - Q_E(s, pi_E(s))``, with ``Q_E`` the expert's cost.
+``D_T`` is a fixed set of states from seeded expert rollouts, not counted as samples. A learner's
+suboptimality is ``mean over D_T of Q_E(s, pi(s)) - Q_E(s, pi_E(s))``, with ``Q_E`` the expert's cost.
 """
 
 from __future__ import annotations
@@ -49,7 +48,10 @@ class ValidationSet:
         return len(self.observations)
 
     def suboptimality(self, actions: np.ndarray) -> float:
-        """``mean_i Q_E(s_i, a_i) - Q_E(s_i, pi_E(s_i))`` for the learner's ``actions``."""
+        """``mean_i Q_E(s_i, a_i) - Q_E(s_i, pi_E(s_i))`` for the learner's ``actions``.
+
+        :param actions: the learner's action in each state, shape ``(N,)``
+        """
         rows = np.arange(len(self))
         return float(np.mean(self.costs[rows, actions] - self.costs[rows, self.expert_actions]))
 
@@ -59,6 +61,12 @@ class Episode:
     """One episode: each step's observation (the one acted on), mask, action, reward and info.
 
     :param reset_info: the ``info`` of the reset
+    :param observations: the observation of each step
+    :param masks: the action mask of each step (empty when the env has none)
+    :param actions: the action of each step
+    :param rewards: the reward of each step
+    :param infos: the ``info`` of each step
+    :param terminated: the episode terminated (rather than being truncated)
     """
 
     reset_info: dict[str, Any]
@@ -71,6 +79,7 @@ class Episode:
 
     @property
     def total_reward(self) -> float:
+        """The sum of the rewards."""
         return float(sum(self.rewards))
 
     @property
@@ -86,6 +95,7 @@ def run_episodes(env: gym.Env, policy: Policy, seeds: Iterable[int | None]) -> l
     :param policy: ``(obs, action_mask) -> action``; the mask is ``None`` when the env has no
         ``action_masks()``
     :param seeds: one episode per seed (``None``: an unseeded reset)
+    :return: the episodes, in the order of the seeds
     """
     masked = is_masking_supported(env)
     episodes = []
@@ -110,7 +120,10 @@ def run_episodes(env: gym.Env, policy: Policy, seeds: Iterable[int | None]) -> l
 
 
 def model_policy(model: Any) -> Policy:
-    """A model's greedy action (anything with ``predict(obs, deterministic=True, action_masks=...)``)."""
+    """A model's greedy action, as a :data:`Policy`.
+
+    :param model: anything with ``predict(obs, deterministic=True, action_masks=...)``
+    """
     return lambda obs, mask: model.predict(obs, deterministic=True, action_masks=mask)[0]
 
 
@@ -152,15 +165,17 @@ def collect_validation_set(
 def validation_set_of(
     env: VecEnv, n_episodes: Any, seed: int = VALIDATION_SEED, reference: Expert | None = None
 ) -> ValidationSet | None:
-    """``D_T`` for a model's training env: seeded expert episodes on a fresh copy of it (rebuilt
-    from its spec, not counted as samples); ``None`` without a cost, or with a warning when the
-    env cannot be rebuilt.
+    """``D_T`` for a model's training env: seeded expert episodes on a copy rebuilt from its spec.
+
+    The copy's steps are not counted as samples. There is no ``D_T`` when the expert has no cost.
+    There is none either, with a warning, when the expert cannot be read or the env cannot be rebuilt.
 
     :param env: the VecEnv of ``InterventionWrapper`` envs
     :param n_episodes: expert episodes (an int > 0; anything else: no validation set)
     :param seed: seed of the first episode
     :param reference: the expert whose rollouts and cost make ``D_T`` (default: the env's), e.g.
         the task's default expert when the acting expert's action is not the argmin of its cost
+    :return: the validation set, or ``None``
     """
     if not isinstance(n_episodes, int) or n_episodes <= 0:
         return None

@@ -1,18 +1,13 @@
 """The exact refit: the minimiser of eq. (14) on a linear head, as a linear program (HiGHS).
 
-The loss is a weighted sum of hinges (:mod:`~sb3_eil.common.hinges`). Its dual has one bounded
-variable per hinge and one equality row per weight, ``max d . mu  s.t.  C^T mu = 0,
-0 <= mu <= w``, which HiGHS solves far faster than the primal with one slack per hinge; the
-weights are the equality rows' multipliers. Among the minimisers (a separable data set has a
-whole region of them) the one of least L1 norm is taken: the dual of ``L(theta) + eps |theta|_1``,
-whose solution for a small enough ``eps`` minimises ``L`` exactly (an exact penalty of linear
-programs; Mangasarian and Meyer, 1979), checked against the first solve's value. Equal hinges
-are merged (their weights add) and sorted, so the result does not depend on the order of the rows.
+The loss is a weighted sum of hinges (:mod:`~sb3_eil.common.hinges`). HiGHS solves its dual, one
+bounded variable per hinge and one equality row per weight::
 
-From a starting point, :func:`solve` generates constraints: it solves the program on the hinges
-near their kink there, then adds every hinge that is active at the solution, until none outside
-is. The result is the same: the hinges left out are inactive at the solution, so it minimises
-the whole loss, and the least-L1 minimiser of the part is that of the whole.
+    max d . mu  s.t.  C^T mu = 0,  0 <= mu <= w
+
+The weights are the multipliers of the equality rows. A separable data set has a whole region of
+minimisers, and the one of least L1 norm is returned. So the result depends neither on the order
+of the rows nor on the starting weights. docs/algorithms.md ("The exact refit's argument") says why.
 """
 
 from __future__ import annotations
@@ -34,8 +29,14 @@ TIE_BREAK_EPS, TIE_BREAK_TRIES = 1e-3, 4
 
 
 class ExactSolution(NamedTuple):
-    """The optimum of eq. (14): its value, the weights (least L1 norm among the minimisers), the
-    hinges of the last program solved, the rounds of constraint generation and the time (s)."""
+    """The optimum of eq. (14), and how it was found.
+
+    :param value: the optimal value
+    :param theta: the weights (least L1 norm among the minimisers)
+    :param n_hinges: the hinges of the last program solved
+    :param rounds: the rounds of constraint generation
+    :param seconds: the time taken
+    """
 
     value: float
     theta: np.ndarray
@@ -45,11 +46,15 @@ class ExactSolution(NamedTuple):
 
 
 def _dual(hinges: Hinges, n_params: int, eps: float | None) -> tuple[float, np.ndarray] | None:
-    """Solve the dual of ``min L(theta)`` (``eps=None``) or of ``min L(theta) + eps |theta|_1``:
-    the optimal value and ``theta``, or ``None`` if HiGHS does not solve it.
+    """Solve the dual of ``min L(theta)``, or of ``min L(theta) + eps |theta|_1``.
 
-    The weights are scaled to a mean of 1 (the minimiser does not change), so that ``eps`` and the
-    row activities sit well above HiGHS's absolute tolerances (1e-7).
+    The weights are scaled to a mean of 1, which leaves the minimiser as it is. ``eps`` and the row
+    activities then sit well above HiGHS's absolute tolerances (1e-7).
+
+    :param hinges: the loss
+    :param n_params: the number of weights
+    :param eps: the weight of the L1 term (``None``: none)
+    :return: the optimal value and ``theta``, or ``None`` if HiGHS does not solve it
     """
     c, d, w = hinges
     scale = len(w) / float(w.sum())
@@ -71,7 +76,15 @@ def _dual(hinges: Hinges, n_params: int, eps: float | None) -> tuple[float, np.n
 
 
 def least_l1_minimiser(hinges: Hinges, n_params: int) -> tuple[float, np.ndarray]:
-    """The optimal value of ``L`` and its minimiser of least L1 norm (hinges merged first)."""
+    """The optimal value of ``L`` and its minimiser of least L1 norm.
+
+    Equal hinges are merged and sorted first, so the rows' order does not matter. The tie-break minimises ``L(theta) + eps |theta|_1``, and
+    ``eps`` shrinks until the value is the first solve's. After :data:`TIE_BREAK_TRIES` tries the
+    plain minimiser is returned.
+
+    :param hinges: the loss
+    :param n_params: the number of weights
+    """
     hinges = hinges.merged()
     if len(hinges.w) == 0:  # every theta is optimal: the least L1 norm is 0
         return 0.0, np.zeros(n_params)
@@ -89,12 +102,16 @@ def least_l1_minimiser(hinges: Hinges, n_params: int) -> tuple[float, np.ndarray
 
 
 def solve(hinges: Hinges, n_params: int, start: np.ndarray | None = None, near: float = 1.0) -> ExactSolution:
-    """The minimiser of least L1 norm of ``L``: in one program (``start=None``), or by
-    constraint generation from ``start`` (see the module docstring).
+    """The minimiser of least L1 norm of ``L``, in one program or by constraint generation.
+
+    From ``start``, it solves the program on the hinges near their kink. It then adds every hinge
+    active at the solution, until none outside is. The hinges left out are inactive at the
+    solution, so it minimises the whole loss.
 
     :param hinges: the loss
     :param n_params: the number of weights
-    :param start: the weights whose near-active hinges (``c . theta + d > -near``) start the working set
+    :param start: the weights whose near-active hinges (``c . theta + d > -near``) start the working
+        set (``None``: one program on every hinge)
     :param near: how far below its kink a hinge still joins the working set
     """
     started = time.perf_counter()

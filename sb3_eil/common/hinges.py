@@ -1,17 +1,13 @@
 """Eq. (14) on a head linear in its parameters, as a weighted sum of hinges.
 
-With ``Q(s, a) = g(s, a) . theta`` every hinge of eq. (14) is ``max(0, c . theta + d)``, so the
-loss is ``L(theta) = sum_j w_j max(0, c_j . theta + d_j)``:
+With ``Q(s, a) = g(s, a) . theta``, the loss is ``L(theta) = sum_j w_j max(0, c_j . theta + d_j)``:
 
 - GOOD: ``c = g(s, a)``, ``d = m - B``; BAD: ``c = -g(s, a)``, ``d = m + B``;
 - INTERVENTION, one hinge per other available action ``a'``: ``c = g(s, a_E) - g(s, a')``, ``d = m``;
-- ``w``: ``1 / n_B`` or ``lam / n_C`` (eq. 14's means; divided by the other actions with
-  ``ranking_reduction="mean"``; by ``n_B + n_C`` with ``loss_mean="pooled"``).
+- ``w``: eq. (14)'s means, ``1 / n_B`` or ``lam / n_C`` (:meth:`RowHinges.weighted`).
 
 The refits of linear heads work on this form, in float64: the L-BFGS refit
 (:func:`~sb3_eil.common.refit.lbfgs_refit`) and the linear program (:mod:`~sb3_eil.common.exact`).
-A row's hinges never change (the features are fixed, the rows are never overwritten), so
-:class:`HingeCache` builds them once per row; the weights and offsets follow the settings.
 """
 
 from __future__ import annotations
@@ -40,7 +36,14 @@ Matrix: TypeAlias = "np.ndarray | sparse.csr_matrix"
 
 
 class Objective(NamedTuple):
-    """The settings of eq. (14) that shape its hinges (the algorithm's)."""
+    """The settings of eq. (14) that shape the hinges.
+
+    :param lam: weight of the classification term
+    :param bound: the level set ``B``
+    :param margin: the hinge margin ``m``
+    :param ranking_reduction: ``l_C`` summed over the other actions (eq. 13) or averaged
+    :param loss_mean: one mean per set (eq. 14), or one mean over both sets
+    """
 
     lam: float
     bound: float
@@ -50,23 +53,36 @@ class Objective(NamedTuple):
 
 
 class Hinges(NamedTuple):
-    """``L(theta) = sum_j w_j max(0, c_j . theta + d_j)``."""
+    """``L(theta) = sum_j w_j max(0, c_j . theta + d_j)``.
+
+    :param c: one row ``c_j`` per hinge
+    :param d: the offsets ``d_j``
+    :param w: the weights ``w_j``
+    """
 
     c: Matrix
     d: np.ndarray
     w: np.ndarray
 
     def value(self, theta: np.ndarray) -> float:
-        """``L(theta)``, in float64."""
+        """``L(theta)``, in float64.
+
+        :param theta: the weights
+        """
         return float(self.w @ np.maximum(0.0, self.c @ np.asarray(theta, dtype=np.float64) + self.d))
 
     def select(self, kept: np.ndarray) -> Hinges:
-        """The hinges where ``kept`` is true."""
+        """The hinges where ``kept`` is true.
+
+        :param kept: one bool per hinge
+        """
         return Hinges(self.c[kept], self.d[kept], self.w[kept])
 
     def merged(self) -> Hinges:
-        """Equal hinges as one (their weights add), in sorted order; zero-weight ones dropped.
-        Sparse hinges (many weights) are only filtered."""
+        """Equal hinges merged (their weights add) and sorted, those of weight 0 dropped.
+
+        Sparse hinges (over many weights) are only filtered.
+        """
         kept = self.select(self.w > 0)
         if sparse.issparse(kept.c):
             return kept
@@ -77,9 +93,13 @@ class Hinges(NamedTuple):
 
 
 class RowHinges(NamedTuple):
-    """The hinges of some rows, before the settings give them offsets and weights:
-    ``c``, the linear map's own offset ``q0`` (0 for the package's heads), the kind
-    (``KIND_*``) and, for a ranking hinge, the number of other actions of its row."""
+    """The hinges of some rows, before the settings give them offsets and weights.
+
+    :param c: one row ``c`` per hinge
+    :param q0: the linear map's own offset (0 for the package's heads)
+    :param kind: the kind of each hinge (``KIND_*``)
+    :param others: for a ranking hinge, the number of other actions of its row (else 1)
+    """
 
     c: Matrix
     q0: np.ndarray
@@ -87,7 +107,15 @@ class RowHinges(NamedTuple):
     others: np.ndarray
 
     def weighted(self, counts: dict[str, int], objective: Objective) -> Hinges:
-        """The loss of these rows with label counts ``counts`` (of all the rows of the loss)."""
+        """The loss of these rows, with eq. (14)'s weights.
+
+        The weight of a GOOD or BAD hinge is ``1 / n_B``, that of a ranking hinge ``lam / n_C``.
+        ``ranking_reduction="mean"`` divides a ranking hinge's weight by its row's other actions.
+        ``loss_mean="pooled"`` uses ``n_B + n_C`` for both.
+
+        :param counts: the label counts (``"good"``, ``"bad"``, ``"intervention"``) of all the rows of the loss
+        :param objective: the settings of eq. (14)
+        """
         n_bounds = counts["good"] + counts["bad"]
         n_intervention = counts["intervention"]
         pooled = n_bounds + n_intervention if objective.loss_mean == "pooled" else None
@@ -102,6 +130,11 @@ class RowHinges(NamedTuple):
 
     @classmethod
     def concatenate(cls, parts: list[RowHinges], n_params: int) -> RowHinges:
+        """The hinges of ``parts``, in order, as one.
+
+        :param parts: the hinges of some rows each
+        :param n_params: the number of weights (the width of an empty result)
+        """
         if not parts:
             empty: Matrix = sparse.csr_matrix((0, n_params)) if n_params > SPARSE_ABOVE else np.zeros((0, n_params))
             return cls(empty, np.zeros(0), np.zeros(0, dtype=np.int64), np.ones(0))
@@ -114,12 +147,15 @@ class RowHinges(NamedTuple):
 
 
 def linear_map(policy: QPolicy, observations: PyTorchObs) -> tuple[np.ndarray, np.ndarray]:
-    """``G, q0`` with ``Q(s, a) = G[s, a] . theta + q0[s, a]`` for a head linear in its trainable
-    parameters ``theta`` (in ``parameters_to_vector`` order): shapes ``(n, A, P)`` and ``(n, A)``.
+    """``G, q0`` with ``Q(s, a) = G[s, a] . theta + q0[s, a]``, for a head linear in ``theta``.
 
-    The features are computed once; the head is then evaluated at ``theta = 0`` and at each
-    basis vector (a loop of plain forward passes: forward-mode autodiff keeps global state,
-    which two threads refitting at once, as Optuna's ``n_jobs`` does, would share).
+    ``theta`` is the trainable parameters, in ``parameters_to_vector`` order. The head is
+    evaluated at ``theta = 0`` and at each basis vector, by plain forward passes. Forward-mode
+    autodiff would keep global state, shared by two threads that refit at once (Optuna's ``n_jobs``).
+
+    :param policy: a policy with a linear head
+    :param observations: the rows' observations
+    :return: ``G`` of shape ``(n, A, P)`` and ``q0`` of shape ``(n, A)``
     """
     with th.no_grad():
         features = policy.extract_features(observations, policy.features_extractor)
@@ -138,7 +174,11 @@ def linear_map(policy: QPolicy, observations: PyTorchObs) -> tuple[np.ndarray, n
 
 
 def row_hinges(policy: QPolicy, part: InterventionSamples) -> RowHinges:
-    """The hinges of a part's rows (GOOD, BAD, then each INTERVENTION row's other available actions)."""
+    """The hinges of some rows: GOOD, BAD, then one per other available action of each INTERVENTION row.
+
+    :param policy: a policy with a linear head
+    :param part: the rows
+    """
     g, q0 = linear_map(policy, part.observations)
     labels = part.labels.cpu().numpy().astype(np.int64)
     actions = part.actions.long().cpu().numpy()
@@ -171,15 +211,19 @@ def row_hinges(policy: QPolicy, part: InterventionSamples) -> RowHinges:
 
 
 def rows_per_part(policy: QPolicy) -> int:
-    """Rows whose ``G`` stays within :data:`DENSE_ENTRIES`."""
+    """Rows whose ``G`` stays within :data:`DENSE_ENTRIES`.
+
+    :param policy: a policy with a linear head
+    """
     n_params = sum(p.numel() for p in policy.parameters() if p.requires_grad)
     return max(1, DENSE_ENTRIES // (int(policy.action_space.n) * n_params))
 
 
 class HingeCache:
-    """The hinges of a buffer's rows, built once per row: rows are only ever appended.
+    """The hinges of a buffer's rows, each built once.
 
-    Rebuilt from the start when the buffer or the policy is another object, or has fewer rows.
+    Rows are only appended and the features are fixed, so only new rows need hinges. It starts
+    again when the buffer or the policy is another object, or the buffer has fewer rows.
     """
 
     def __init__(self) -> None:
@@ -189,7 +233,12 @@ class HingeCache:
         self._all: RowHinges | None = None
 
     def rows(self, policy: QPolicy, buffer: InterventionBuffer, iteration: int | None = None) -> RowHinges:
-        """The hinges of all rows of ``buffer`` (or of one iteration's, built afresh)."""
+        """The hinges of all rows of ``buffer``, or of one iteration's.
+
+        :param policy: a policy with a linear head
+        :param buffer: the aggregated rows
+        :param iteration: only this iteration's rows, built afresh and not cached
+        """
         n_params = sum(p.numel() for p in policy.parameters() if p.requires_grad)
         if iteration is not None:
             parts = [row_hinges(policy, part) for part in buffer.chunks(iteration, rows_per_part(policy))]

@@ -1,12 +1,15 @@
 """The relaxed losses of the paper's section 4.2, and the training loss of eq. (14).
 
-Each constraint of section 4.1 becomes a hinge with margin ``m`` (the paper's hinges have none;
-with ``m = 0`` a zero-initialised ``Q`` gets no gradient from the strict inequalities):
+Each constraint of section 4.1 becomes a hinge with margin ``m``:
 
 - GOOD, ``Q(s, a) <= B``:  ``max(0, Q(s, a) - B + m)``  (eq. 11)
 - BAD,  ``Q(s, a) > B``:   ``max(0, B - Q(s, a) + m)``  (eq. 12)
 - INTERVENTION, ``Q(s, a_E) < Q(s, a')``: ``sum_{a' != a_E} max(0, Q(s, a_E) - Q(s, a') + m)``
-  over the available actions (eq. 13), or cross-entropy over ``-Q`` as an alternative.
+  over the available actions (eq. 13)
+
+The paper's hinges have no margin. With ``m = 0``, a zero-initialised ``Q`` gets no gradient
+from the strict inequalities. ``classification_loss="cross_entropy"`` replaces eq. (13) by a
+cross-entropy over ``-Q``.
 """
 
 from __future__ import annotations
@@ -72,7 +75,12 @@ def ranking_loss(
 def cross_entropy_loss(
     q_values: th.Tensor, expert_actions: th.Tensor, action_masks: th.Tensor | None = None
 ) -> th.Tensor:
-    """Per-sample cross-entropy of ``a_E`` under ``softmax(-Q)`` over the available actions."""
+    """Per-sample cross-entropy of ``a_E`` under ``softmax(-Q)`` over the available actions.
+
+    :param q_values: ``Q(s, .)``, shape ``(batch, n_actions)``
+    :param expert_actions: ``a_E``, shape ``(batch,)``
+    :param action_masks: ``True`` where an action is available, shape ``(batch, n_actions)``
+    """
     logits = -q_values
     if action_masks is not None:
         logits = logits.masked_fill(~action_masks, float("-inf"))
@@ -80,8 +88,14 @@ def cross_entropy_loss(
 
 
 class EILLoss(NamedTuple):
-    """The training loss of eq. (14) on a batch, and its parts (not the evaluation objective of
-    ``--objective``, which the zoo maximises)."""
+    """The training loss of eq. (14) on a batch, and its two terms.
+
+    It is not the evaluation objective that the zoo maximises (``--objective``).
+
+    :param loss: ``l_B + lam * l_C``
+    :param bounds: the bounds term ``l_B``
+    :param classification: the classification term ``l_C``, before ``lam``
+    """
 
     loss: th.Tensor
     bounds: th.Tensor
@@ -104,13 +118,12 @@ def eil_loss(
     ranking_reduction: RankingReduction = "sum",
     loss_mean: LossMean = "per_set",
 ) -> EILLoss:
-    """Eq. (14): one mean of ``l_B`` over GOOD and BAD rows plus ``lam`` times one mean of ``l_C``
-    over INTERVENTION rows.
+    """Eq. (14), ``mean l_B + lam * mean l_C``: ``l_B`` over GOOD and BAD rows, ``l_C`` over INTERVENTION rows.
 
-    Each sample is weighted by 1/|its set| (``n_bounds``, ``n_intervention``: the sizes of the
-    sets in the whole training data), so a minibatch drawn uniformly from ``N`` rows with
-    ``scale = N / batch_size`` is an unbiased estimate of the full loss; with the whole
-    data as one batch and ``scale = 1`` it is exact. An empty set contributes 0.
+    Each row is weighted by 1 / (the size of its set in the whole training data). A uniform
+    minibatch of the ``N`` rows, with ``scale = N / batch_size``, is then an unbiased estimate of
+    the full loss. With all rows in one batch and ``scale = 1``, it is exact. An empty set
+    contributes 0.
 
     :param q_values: ``Q(s, .)``, shape ``(batch, n_actions)``
     :param actions: executed actions (the ``a`` of GOOD and BAD rows)

@@ -1,8 +1,8 @@
 """Greedy cost-minimising policies: ``pi(s) = argmin_a Q(s, a)`` over the unmasked actions.
 
-``Q`` is a learned cost, not a Bellman value (the paper's section 4.1), so there is no target
-network and no exploration: the learner always executes its greedy action and the expert's
-takeovers provide the off-policy states.
+``Q`` is a learned cost, not a Bellman value (the paper's section 4.1). So there is no target
+network and no exploration. The learner executes its greedy action, and the expert's takeovers
+provide the off-policy states.
 """
 
 from __future__ import annotations
@@ -30,15 +30,20 @@ SelfQPolicy = TypeVar("SelfQPolicy", bound="QPolicy")
 
 
 def greedy(q_values: th.Tensor, action_masks: th.Tensor | None = None) -> th.Tensor:
-    """``argmin_a Q(s, a)`` per row, leaving out masked (unavailable) actions."""
+    """``argmin_a Q(s, a)`` per row, leaving out masked (unavailable) actions.
+
+    :param q_values: ``Q(s, .)``, shape ``(batch, n_actions)``
+    :param action_masks: ``True`` where an action is available, shape ``(batch, n_actions)``
+    """
     if action_masks is not None:
         q_values = q_values.masked_fill(~action_masks, float("inf"))
     return q_values.argmin(dim=1)
 
 
 def check_action_masks(action_masks: Any, n_actions: int, n_rows: int) -> np.ndarray:
-    """``predict``'s masks as a ``(n_rows, n_actions)`` bool array: one mask per observation, each with
-    an available action (the argmin of none would be action 0, which the env marks unavailable).
+    """``predict``'s masks as a ``(n_rows, n_actions)`` bool array, one mask per observation.
+
+    Each mask needs an available action: the argmin of none would be action 0, which the env refuses.
 
     :param action_masks: ``True`` where an action is available: ``(n_actions,)`` for one observation,
         ``(n_rows, n_actions)`` for a batch
@@ -113,14 +118,19 @@ class QPolicy(BasePolicy):
         self.optimizer = self.make_optimizer(lr_schedule(1))
 
     def make_optimizer(self, learning_rate: float) -> th.optim.Optimizer:
-        """A fresh optimizer over the policy's parameters (built again by ``reinit`` refits)."""
+        """A fresh optimizer over the policy's parameters (built again by ``reinit`` refits).
+
+        :param learning_rate: the initial learning rate
+        """
         # SB3 types optimizer_class as type[Optimizer] (no lr argument) and ignores it as here
         return self.optimizer_class(self.parameters(), lr=learning_rate, **self.optimizer_kwargs)  # type: ignore[call-arg]
 
     @property
     def linear_head(self) -> bool:
-        """``Q`` is linear in the trainable parameters: no hidden layers, and a features extractor
-        with nothing to train (none, or frozen). The refit's loss is then convex in them."""
+        """Whether ``Q`` is linear in the trainable parameters, which makes the refit's loss convex.
+
+        That holds with no hidden layers and a features extractor with nothing to train (none, or frozen).
+        """
         return not self.net_arch and not any(p.requires_grad for p in self.features_extractor.parameters())
 
     def make_q_net(self) -> nn.Module:
@@ -131,7 +141,10 @@ class QPolicy(BasePolicy):
         return nn.Sequential(*layers)
 
     def forward(self, obs: PyTorchObs) -> th.Tensor:
-        """``Q(s, .)``, shape ``(batch, n_actions)``."""
+        """``Q(s, .)``, shape ``(batch, n_actions)``.
+
+        :param obs: the observations
+        """
         return self.q_net(self.extract_features(obs, self.features_extractor))
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
@@ -147,7 +160,13 @@ class QPolicy(BasePolicy):
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
         """SB3's ``predict``, plus ``action_masks`` (sb3-contrib's convention: True = available).
 
-        The policy is greedy whatever ``deterministic`` says.
+        :param observation: the observation, or a batch of them
+        :param state: returned as given (the policy has no recurrent state)
+        :param episode_start: unused
+        :param deterministic: unused: the policy is always greedy
+        :param action_masks: ``True`` where an action is available, one mask per observation
+            (:func:`check_action_masks`)
+        :return: the greedy actions, and ``state``
         """
         if action_masks is None:
             return super().predict(observation, state, episode_start, deterministic)
@@ -172,8 +191,8 @@ class QPolicy(BasePolicy):
     def load(cls: type[SelfQPolicy], path: str, device: th.device | str = "auto", trust: bool = False) -> SelfQPolicy:
         """SB3's ``BasePolicy.load``: a policy saved by ``policy.save(path)``.
 
-        The saved constructor arguments (a pickle) are read through the allow-list of
-        :mod:`sb3_eil.safe_load`, refusing anything else unless ``trust``.
+        The saved constructor arguments are a pickle, read through the allow-list of
+        :mod:`sb3_eil.safe_load` unless ``trust``.
 
         :param path: the file ``policy.save`` wrote
         :param device: torch device
@@ -266,7 +285,11 @@ class ActionFeaturesExtractor(BaseFeaturesExtractor):
 
 
 def check_action_features(observation_space: spaces.Space, action_space: spaces.Space) -> None:
-    """Raise unless observations are ``(n_actions, d)`` per-action feature matrices."""
+    """Raise unless observations are ``(n_actions, d)`` per-action feature matrices.
+
+    :param observation_space: the env's observation space
+    :param action_space: the env's action space
+    """
     n = getattr(action_space, "n", None)
     shape = getattr(observation_space, "shape", None)
     if not isinstance(observation_space, spaces.Box) or shape is None or len(shape) != 2 or shape[0] != n:
@@ -279,9 +302,9 @@ def check_action_features(observation_space: spaces.Space, action_space: spaces.
 class ActionFeaturePolicy(QPolicy):
     """The paper's function class: ``Q(s, a) = theta . f(s, a)`` on per-action features.
 
-    The observation is the matrix ``f`` of shape ``(n_actions, d)``. There is no separate bias
-    (as in the paper, a bias is a constant feature); with ``net_arch`` non-empty a small MLP
-    (also without biases) maps each ``f(s, a)`` to its cost. With one-hot features it is tabular.
+    The observation is the matrix ``f`` of shape ``(n_actions, d)``. As in the paper, there is no
+    separate bias: a bias is a constant feature. With ``net_arch`` non-empty, a small MLP without
+    biases maps each ``f(s, a)`` to its cost. With one-hot features it is tabular.
 
     :param net_arch: hidden layers of the MLP over ``f(s, a)`` (default ``[]``: linear)
     :param features_extractor_kwargs: ``{"columns": [...]}`` to learn on some feature columns only

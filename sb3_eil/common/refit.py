@@ -1,12 +1,11 @@
 """The refit of Algorithm 1 (Follow-the-Leader): minimise eq. (14) on the aggregated rows.
 
-- :func:`lbfgs_refit`: L-BFGS on the hinges of a linear head (:mod:`~sb3_eil.common.hinges`),
-  smoothed and then less and less, until the loss stalls: the loss is convex;
-- :func:`epoch_refit`: passes of shuffled minibatches until the full-data loss stops improving,
-  for any head; the best pass's weights are kept;
+- :func:`lbfgs_refit`: L-BFGS on the smoothed hinges of a linear head (:mod:`~sb3_eil.common.hinges`);
+- :func:`epoch_refit`: passes of minibatches until the full-data loss stops improving, for any head;
 - :func:`minibatch_refit`: a fixed number of optimizer steps on minibatches.
 
-The exact refit, a linear program, is :mod:`~sb3_eil.common.exact`.
+The exact refit, a linear program, is in :mod:`~sb3_eil.common.exact`. docs/algorithms.md ("The
+refit") says which refit runs when, and why.
 """
 
 from __future__ import annotations
@@ -41,8 +40,16 @@ BatchLoss = Callable[[InterventionSamples, float], th.Tensor]
 
 
 def smoothed_loss(theta: np.ndarray, hinges: Hinges, width: float, l2: float = 0.0) -> tuple[float, np.ndarray]:
-    """The hinges smoothed over ``width`` (Huber: ``z^2 / 2 width`` up to ``width``, then
-    ``z - width / 2``) plus ``l2 |theta|^2``, and its gradient."""
+    """The hinges smoothed over ``width``, plus ``l2 |theta|^2``, and its gradient.
+
+    A smoothed hinge is Huber's function of the hinge's argument ``z``: ``z^2 / 2 width`` up to
+    ``width``, then ``z - width / 2``.
+
+    :param theta: the weights
+    :param hinges: the loss
+    :param width: the width of the quadratic part
+    :param l2: the L2 penalty's weight
+    """
     z = hinges.c @ theta + hinges.d
     inside = np.clip(z, 0.0, width)
     value = (hinges.w @ (inside * inside)) / (2 * width) + hinges.w @ np.maximum(z - width, 0.0)
@@ -61,16 +68,12 @@ def lbfgs_refit(
     l2: float = 0.0,
     tolerance: float = LBFGS_TOLERANCE,
 ) -> tuple[np.ndarray, int]:
-    """Minimise ``L`` (plus ``l2 |theta|^2``) from ``theta``; returns the weights and the loss
-    evaluations.
+    """Minimise ``L`` plus ``l2 |theta|^2`` from ``theta``, with scipy's L-BFGS-B.
 
-    The hinge is piecewise linear, and a quasi-Newton method stalls at its kinks (its model of
-    the loss has no curvature, its line search no point that meets the Wolfe conditions). So
-    each hinge is smoothed (:func:`smoothed_loss`) over a width that shrinks (:data:`SMOOTHING`),
-    each stage starting from the last (scipy's L-BFGS-B). Only the hinges within a margin of their
-    kink take part; when the solution activates any other, they join and the stages run again,
-    so the result minimises the whole smoothed loss. The last width is a millionth of the
-    margin: the hinge loss there is within that per hinge at its kink of the smoothed one.
+    A quasi-Newton method stalls at the kinks of a hinge. So the stages smooth the hinges
+    (:func:`smoothed_loss`) over the widths of :data:`SMOOTHING`, from wide to narrow. Each stage
+    starts where the last ended. Only the hinges within a margin of their kink take part. When
+    the solution activates any other, it joins and the stages run again.
 
     :param hinges: the loss
     :param theta: the starting weights
@@ -78,6 +81,7 @@ def lbfgs_refit(
     :param margin: the hinge margin (the unit of the widths; 1 when it is 0)
     :param l2: the L2 penalty's weight
     :param tolerance: scipy's ``ftol``: the relative decrease of the loss at which a stage stops
+    :return: the weights and the number of loss evaluations
     """
     unit = margin if margin > 0 else 1.0
     theta = np.asarray(theta, dtype=np.float64)
@@ -108,7 +112,13 @@ def lbfgs_refit(
 def minibatch_refit(
     optimizer: th.optim.Optimizer, batches: Iterable[tuple[InterventionSamples, float]], batch_loss: BatchLoss
 ) -> int:
-    """One optimizer step per minibatch of ``batches``; returns the steps taken."""
+    """One optimizer step per minibatch of ``batches``.
+
+    :param optimizer: the policy's optimizer
+    :param batches: ``(batch, scale)`` pairs
+    :param batch_loss: the loss of a minibatch
+    :return: the number of steps taken
+    """
     steps = 0
     for batch, scale in batches:
         loss = batch_loss(batch, scale)
@@ -129,13 +139,12 @@ def epoch_refit(
     max_steps: int,
     tolerance: float = EPOCH_TOLERANCE,
 ) -> tuple[int, int]:
-    """Passes of shuffled minibatches until the full-data loss stops improving; the weights of the
-    pass with the lowest loss (or the starting ones) are kept. Returns the steps and the passes.
+    """Passes of shuffled minibatches until the full-data loss stops improving.
 
-    Minibatch steps are noisy, so "stops improving" is judged as the learning rate falls
-    (torch's ``ReduceLROnPlateau``): after two passes in a row that do not lower the best loss by
-    ``tolerance`` (relative), the rate is divided by 5; at the second cut the refit ends. The
-    optimizer's rate is put back afterwards.
+    Minibatch steps are noisy, so a plateau cuts the learning rate (torch's ``ReduceLROnPlateau``).
+    Two passes in a row that do not lower the best loss by ``tolerance`` divide the rate by 5. The
+    refit ends at the second cut. The weights of the best pass (or the starting ones) are kept, and
+    the rate is put back.
 
     :param module: the policy whose ``state_dict`` is kept at the best pass
     :param optimizer: the policy's optimizer
@@ -144,6 +153,7 @@ def epoch_refit(
     :param full_loss: the objective on all rows (the regulariser included)
     :param max_steps: the most optimizer steps of the refit
     :param tolerance: the relative improvement of the best loss that counts
+    :return: the optimizer steps and the passes
     """
     rates = [group["lr"] for group in optimizer.param_groups]
     plateau = th.optim.lr_scheduler.ReduceLROnPlateau(

@@ -1,8 +1,7 @@
-"""The seed streams, one place: each use of seeded episodes starts in its own range.
+"""The seed streams: each use of seeded episodes starts in its own range.
 
-Training envs are seeded by the model's ``seed`` (SB3 gives env ``i`` the seed ``seed + i``;
-keep model seeds below :data:`EVALUATION_SEED`), so the episodes a model learns from, the ones
-it is scored on, the ones drawn in figures and the validation states never coincide.
+Training envs use the model's ``seed``: env ``i`` gets ``seed + i`` (SB3's rule). Model seeds
+below :data:`EVALUATION_SEED` keep the training episodes apart from every other stream.
 """
 
 #: the learner scored alone after training (``sb3-eil train``'s summary, ``enjoy``, ``demo``)

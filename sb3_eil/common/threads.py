@@ -1,18 +1,17 @@
-"""Torch threads while ``learn()`` runs: one for small policies, which run several times faster so.
+"""Torch threads while ``learn()`` runs: one for small policies, which then run several times faster.
 
-torch runs a thread per core by default. The policies here are small (a linear head on a few
-features, an MLP of a few thousand weights), and for them the threads cost more than they give:
-README's CartPole example takes 19 s on one thread and 106-130 s on torch's default on 2 cores.
-``torch.set_num_threads`` applies to the whole process, so ``learn()`` sets it for its own
-duration and restores the caller's count when it returns or raises (:func:`use_threads`).
+torch runs a thread per core by default. For the small policies here, the threads cost more than
+they give (docs/algorithms.md, "Threads and progress"). ``torch.set_num_threads`` applies to the
+whole process. So ``learn()`` sets it for its own duration, and restores the caller's count
+when it returns or raises (:func:`use_threads`).
 
 ``num_threads`` (the algorithms' constructor argument):
 
 - ``"auto"`` (default): one thread for a policy of at most :data:`SMALL_POLICY` parameters on
-  the CPU; torch's setting, untouched, for larger policies or a GPU;
+  the CPU, else torch's setting;
 - an ``int >= 1``: that many threads while learning;
-- ``None``: torch's setting, untouched (a process that sets its threads itself; the ``sb3-eil``
-  commands, which set them from ``--num-threads``).
+- ``None``: torch's setting, for a process that sets its threads itself (the ``sb3-eil``
+  commands, from ``--num-threads``).
 """
 
 from __future__ import annotations
@@ -28,7 +27,10 @@ NumThreads = int | Literal["auto"] | None
 
 
 def check_num_threads(num_threads: Any) -> None:
-    """``num_threads`` is ``"auto"``, ``None`` or an integer ``>= 1``."""
+    """Raise unless ``num_threads`` is ``"auto"``, ``None`` or an integer ``>= 1``.
+
+    :param num_threads: the algorithm's setting
+    """
     whole = isinstance(num_threads, int) and not isinstance(num_threads, bool)
     if not (num_threads in ("auto", None) or (whole and num_threads >= 1)):
         raise ValueError(
