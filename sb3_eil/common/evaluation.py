@@ -1,10 +1,11 @@
 """Seeded episodes, the validation suboptimality of the paper's section 5.1, and intervention metrics.
 
-:func:`run_episodes` is the package's one episode runner, for a policy or an expert. It hands the
-policy the env's action masks where it has them (sb3-contrib's ``action_masks()``).
+:func:`run_episodes` is the package's one episode runner, for a policy or an expert. It hands
+the policy the env's action masks where it has them (sb3-contrib's ``action_masks()``).
 
-``D_T`` is a fixed set of states from seeded expert rollouts, not counted as samples. A learner's
-suboptimality is ``mean over D_T of Q_E(s, pi(s)) - Q_E(s, pi_E(s))``, with ``Q_E`` the expert's cost.
+``D_T`` is a fixed set of states from seeded expert rollouts, not counted as samples. A
+learner's suboptimality is ``mean over D_T of Q_E(s, pi(s)) - Q_E(s, pi_E(s))``, with ``Q_E``
+the expert's cost.
 """
 
 from __future__ import annotations
@@ -167,8 +168,9 @@ def validation_set_of(
 ) -> ValidationSet | None:
     """``D_T`` for a model's training env: seeded expert episodes on a copy rebuilt from its spec.
 
-    The copy's steps are not counted as samples. There is no ``D_T`` when the expert has no cost.
-    There is none either, with a warning, when the expert cannot be read or the env cannot be rebuilt.
+    The copy's steps are not counted as samples. There is no ``D_T`` when the expert has no
+    cost. There is none either, with a warning, when the expert cannot be read or the env cannot
+    be rebuilt.
 
     :param env: the VecEnv of ``InterventionWrapper`` envs
     :param n_episodes: expert episodes (an int > 0; anything else: no validation set)

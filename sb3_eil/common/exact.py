@@ -78,9 +78,9 @@ def _dual(hinges: Hinges, n_params: int, eps: float | None) -> tuple[float, np.n
 def least_l1_minimiser(hinges: Hinges, n_params: int) -> tuple[float, np.ndarray]:
     """The optimal value of ``L`` and its minimiser of least L1 norm.
 
-    Equal hinges are merged and sorted first, so the rows' order does not matter. The tie-break minimises ``L(theta) + eps |theta|_1``, and
-    ``eps`` shrinks until the value is the first solve's. After :data:`TIE_BREAK_TRIES` tries the
-    plain minimiser is returned.
+    Equal hinges are merged and sorted first, so the rows' order does not matter. The tie-break
+    minimises ``L(theta) + eps |theta|_1``, and ``eps`` shrinks until the value is the first
+    solve's. After :data:`TIE_BREAK_TRIES` tries the plain minimiser is returned.
 
     :param hinges: the loss
     :param n_params: the number of weights

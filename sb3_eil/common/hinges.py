@@ -113,7 +113,8 @@ class RowHinges(NamedTuple):
         ``ranking_reduction="mean"`` divides a ranking hinge's weight by its row's other actions.
         ``loss_mean="pooled"`` uses ``n_B + n_C`` for both.
 
-        :param counts: the label counts (``"good"``, ``"bad"``, ``"intervention"``) of all the rows of the loss
+        :param counts: the label counts (``"good"``, ``"bad"``, ``"intervention"``) of all the
+            rows of the loss
         :param objective: the settings of eq. (14)
         """
         n_bounds = counts["good"] + counts["bad"]
@@ -151,7 +152,8 @@ def linear_map(policy: QPolicy, observations: PyTorchObs) -> tuple[np.ndarray, n
 
     ``theta`` is the trainable parameters, in ``parameters_to_vector`` order. The head is
     evaluated at ``theta = 0`` and at each basis vector, by plain forward passes. Forward-mode
-    autodiff would keep global state, shared by two threads that refit at once (Optuna's ``n_jobs``).
+    autodiff would keep global state, shared by two threads that refit at once (Optuna's
+    ``n_jobs``).
 
     :param policy: a policy with a linear head
     :param observations: the rows' observations

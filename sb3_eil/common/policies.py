@@ -43,7 +43,8 @@ def greedy(q_values: th.Tensor, action_masks: th.Tensor | None = None) -> th.Ten
 def check_action_masks(action_masks: Any, n_actions: int, n_rows: int) -> np.ndarray:
     """``predict``'s masks as a ``(n_rows, n_actions)`` bool array, one mask per observation.
 
-    Each mask needs an available action: the argmin of none would be action 0, which the env refuses.
+    Each mask needs an available action: the argmin of none would be action 0, which the env
+    refuses.
 
     :param action_masks: ``True`` where an action is available: ``(n_actions,)`` for one observation,
         ``(n_rows, n_actions)`` for a batch
@@ -129,7 +130,8 @@ class QPolicy(BasePolicy):
     def linear_head(self) -> bool:
         """Whether ``Q`` is linear in the trainable parameters, which makes the refit's loss convex.
 
-        That holds with no hidden layers and a features extractor with nothing to train (none, or frozen).
+        That holds with no hidden layers and a features extractor with nothing to train (none, or
+        frozen).
         """
         return not self.net_arch and not any(p.requires_grad for p in self.features_extractor.parameters())
 
