@@ -47,3 +47,12 @@ def test_the_threshold_fails_a_long_file(tmp_path: Path) -> None:
     long.write_text('"""' + " ".join(["word"] * 20) + '."""\n\ndef f():\n    """Short one."""\n')
     assert sentence_length.main([str(long), "--max-mean", "10"]) == 1  # (20 + 2) / 2 = 11 words
     assert sentence_length.main([str(long), "--max-mean", "11"]) == 0
+
+
+def test_one_sentence_or_none_is_measured(tmp_path: Path) -> None:
+    one = tmp_path / "one.py"
+    one.write_text('"""One short sentence."""\n')
+    empty = tmp_path / "empty.py"
+    empty.write_text("x = 1\n")
+    assert sentence_length.main([str(one), "--max-mean", "3"]) == 0
+    assert sentence_length.main([str(empty), "--max-mean", "3"]) == 0

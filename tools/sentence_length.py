@@ -102,8 +102,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     found = [item for root in args.roots for item in measure(root)]
     lengths = [words(s) for _, s in found]
+    if not lengths:
+        print("no docstring sentences")
+        return 0
     mean = statistics.fmean(lengths)
-    p90 = statistics.quantiles(lengths, n=10)[-1]
+    p90 = statistics.quantiles(lengths, n=10)[-1] if len(lengths) > 1 else mean
     print(f"{len(lengths)} sentences: {mean:.1f} words a sentence on average, {p90:.0f} at the 90th percentile")
     for path, sentence in sorted(found, key=lambda item: -words(item[1]))[: args.longest]:
         print(f"{words(sentence):4d}  {path}: {sentence}")
