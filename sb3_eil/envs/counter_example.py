@@ -32,13 +32,16 @@ be intervened on forever; EIL's ``l_B`` of 2 pushes it to go right at ``s0``.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sb3_eil.experts.base import CallableExpert
+from sb3_eil.lazy import lazy_attributes
+
+if TYPE_CHECKING:
+    from sb3_eil.experts.registry import counter_example_expert  # noqa: F401  (made lazily below)
 
 S0, S1, S2, S3 = range(4)
 LEFT, RIGHT = 0, 1
@@ -96,12 +99,5 @@ def state_of(obs: np.ndarray) -> int:
     return int(np.argmax(obs[LEFT]) // 2)
 
 
-def counter_example_expert() -> CallableExpert:
-    """Takes over on entering ``s1`` (state-based cost ``-V(s)``, threshold 9), demonstrates ``(s1, L)``."""
-    return CallableExpert(
-        act_fn=lambda obs: int(EXPERT_POLICY[state_of(obs)]),
-        cost_fn=lambda obs, action: float(-EXPERT_VALUE[state_of(obs)]),
-        default_threshold=EXPERT_THRESHOLD,
-        n_actions=2,
-        name="counter_example_expert",
-    )
+# the expert is built on the experts' side, so importing the task loads no expert
+__getattr__, __dir__ = lazy_attributes(__name__, {"counter_example_expert": "sb3_eil.experts.registry"})

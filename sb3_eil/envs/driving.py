@@ -7,7 +7,7 @@ default expert, a :class:`~sb3_eil.experts.LinearExpert` over the same features 
 from __future__ import annotations
 
 import math
-from typing import Any, SupportsFloat, cast
+from typing import TYPE_CHECKING, Any, SupportsFloat, cast
 
 import gymnasium as gym
 import numpy as np
@@ -17,7 +17,9 @@ from sb3_eil.envs import DRIVING_ENVS  # noqa: F401  (the ids, registered by the
 from sb3_eil.envs.primitives import bicycle_step, build_library
 from sb3_eil.envs.projection import hold_distances, nearest_primitive
 from sb3_eil.envs.scenarios import HALLWAY, HALLWAY_HARD, RIGHT_TURN, TRACK, DrivingMap
-from sb3_eil.experts.base import LinearExpert
+
+if TYPE_CHECKING:
+    from sb3_eil.experts.registry import driving_expert as default_expert  # noqa: F401  (made lazily below)
 
 #: Column names of the feature matrix, in order.
 FEATURE_NAMES = ("boundary", "curvature", "proximity", "path_distance", "bias")
@@ -448,11 +450,6 @@ class TrackEnv(PrimitiveDrivingEnv):
         return {**super().default_config(), **TRACK, "max_steps": 120}
 
 
-def default_expert() -> LinearExpert:
-    """The simulated expert of the driving tasks: ``LinearExpert(EXPERT_THETA, EXPERT_THRESHOLD)``."""
-    return LinearExpert(EXPERT_THETA, default_threshold=EXPERT_THRESHOLD)
-
-
 def action_features(env: gym.Env) -> np.ndarray:
     """The feature matrix of a (wrapped) driving env: the expert's view for a ``pose`` learner.
 
@@ -470,3 +467,12 @@ def driving_view(env: gym.Env) -> dict[str, np.ndarray]:
     """
     driving = cast(PrimitiveDrivingEnv, env.unwrapped)
     return {"features": driving.action_features(), "pose": driving.pose.copy()}
+
+
+def __getattr__(name: str) -> Any:
+    # default_expert is built on the experts' side, so importing a task loads no expert
+    if name == "default_expert":
+        from sb3_eil.experts.registry import driving_expert
+
+        return driving_expert
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

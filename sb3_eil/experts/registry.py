@@ -16,7 +16,7 @@ from typing import Any
 import gymnasium as gym
 from gymnasium.envs.registration import load_env_creator
 
-from sb3_eil.experts.base import Expert
+from sb3_eil.experts.base import CallableExpert, Expert, LinearExpert
 
 
 @dataclass(frozen=True)
@@ -38,12 +38,35 @@ class DefaultExpert:
     gym_package: str | None = None
 
 
+def driving_expert() -> LinearExpert:
+    """The simulated expert of the driving tasks: a linear cost over their features (section 5.1)."""
+    from sb3_eil.envs.driving import EXPERT_THETA, EXPERT_THRESHOLD
+
+    return LinearExpert(EXPERT_THETA, default_threshold=EXPERT_THRESHOLD)
+
+
+def counter_example_expert() -> CallableExpert:
+    """The expert of Appendix B's MDP: it takes over on entering ``s1`` and demonstrates ``(s1, L)``.
+
+    Its cost is ``-V(s)`` whatever the action, with threshold 9.
+    """
+    from sb3_eil.envs.counter_example import EXPERT_POLICY, EXPERT_THRESHOLD, EXPERT_VALUE, state_of
+
+    return CallableExpert(
+        act_fn=lambda obs: int(EXPERT_POLICY[state_of(obs)]),
+        cost_fn=lambda obs, action: float(-EXPERT_VALUE[state_of(obs)]),
+        default_threshold=EXPERT_THRESHOLD,
+        n_actions=2,
+        name="counter_example_expert",
+    )
+
+
 def _shipped(env_id: str, **options: Any) -> DefaultExpert:
     """The DQN expert shipped for ``env_id`` (:mod:`sb3_eil.experts.shipped`)."""
     return DefaultExpert("sb3_eil.experts.shipped:load_shipped_expert", {"env_id": env_id}, **options)
 
 
-_DRIVING = DefaultExpert("sb3_eil.envs.driving:default_expert")
+_DRIVING = DefaultExpert(driving_expert)
 #: The pixel learner's expert, and highway-env's own id's, reads the presets' Kinematics observation.
 _KINEMATICS_VIEW = "sb3_eil.envs.highway:kinematics_observation"
 
@@ -54,7 +77,7 @@ _EXPERTS: dict[str, DefaultExpert] = {
     "sb3_eil/HallwayHard-v0": _DRIVING,
     "sb3_eil/RightTurn-v0": _DRIVING,
     "sb3_eil/Track-v0": _DRIVING,
-    "sb3_eil/CounterExample-v0": DefaultExpert("sb3_eil.envs.counter_example:counter_example_expert"),
+    "sb3_eil/CounterExample-v0": DefaultExpert(counter_example_expert),
     "sb3_eil/CarRacingSteer-v0": _shipped("sb3_eil/CarRacingSteer-v0"),
     "sb3_eil/HighwayKinematics-v0": _shipped("sb3_eil/HighwayKinematics-v0"),
     "sb3_eil/HighwayPixels-v0": _shipped("sb3_eil/HighwayPixels-v0", expert_obs=_KINEMATICS_VIEW),

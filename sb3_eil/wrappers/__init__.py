@@ -1,13 +1,17 @@
-"""Wrappers: the expert gate, the observation/action wrappers of the tasks, and the YAML env factory."""
+"""Wrappers: the expert gates, the ``InterventionWrapper`` and the YAML env factory.
+
+The gates need only numpy, so an expert can import them without loading the wrapper, which
+imports the experts. The wrapper and the factory are imported on first access (PEP 562).
+"""
 
 from typing import TYPE_CHECKING
 
 from sb3_eil.lazy import lazy_attributes
 from sb3_eil.wrappers.gates import DelayedGate, Gate, GateWrapper, HumanGate, MinTakeoverGate, NoisyGate, ThresholdGate
-from sb3_eil.wrappers.intervention import MODES, InterventionWrapper, ReportedExpert, ReportedInterventionWrapper
 
 if TYPE_CHECKING:
     from sb3_eil.wrappers.factory import intervention_wrapper
+    from sb3_eil.wrappers.intervention import MODES, InterventionWrapper, ReportedExpert, ReportedInterventionWrapper
 
 __all__ = [
     "MODES",
@@ -24,7 +28,13 @@ __all__ = [
     "intervention_wrapper",
 ]
 
-# The YAML env factory resolves names and may load a DQN zip (torch, SB3), so it is imported on
-# first access of intervention_wrapper (PEP 562): the wrapper and the gates need numpy and
-# gymnasium only (tests/test_imports.py).
-__getattr__, __dir__ = lazy_attributes(__name__, {"intervention_wrapper": "sb3_eil.wrappers.factory"})
+__getattr__, __dir__ = lazy_attributes(
+    __name__,
+    {
+        **dict.fromkeys(
+            ("MODES", "InterventionWrapper", "ReportedExpert", "ReportedInterventionWrapper"),
+            "sb3_eil.wrappers.intervention",
+        ),
+        "intervention_wrapper": "sb3_eil.wrappers.factory",
+    },
+)
