@@ -1,9 +1,8 @@
 """The built-in tasks, registered with Gymnasium under ``sb3_eil/...`` (on ``import sb3_eil``).
 
-The entry points are ``"module:attr"`` strings, as highway-env registers its own ids, so
-registering imports no task module (no OpenCV, Box2D, scipy or highway-env): ``gym.make``
-imports the one it makes. Their default experts are in the table of
-:mod:`sb3_eil.experts.registry`.
+The entry points are ``"module:attr"`` strings, as highway-env registers its own ids. So
+registering imports no task module, and ``gym.make`` imports the one it makes. Their default
+experts are in the table of :mod:`sb3_eil.experts.registry`.
 """
 
 import difflib
@@ -33,8 +32,9 @@ gym.register(id="sb3_eil/HighwayPixels-v0", entry_point="sb3_eil.envs.highway:hi
 
 
 def ensure_registered(env_id: str, packages: Sequence[str] = ()) -> None:
-    """Import ``packages`` (and highway-env, for its ids) until ``env_id`` is a registered env id
-    (``sb3-eil train`` and ``enjoy``'s ``--env`` and ``--gym-packages``, and the zoo's).
+    """Import ``packages`` (and highway-env, for its ids) until ``env_id`` is registered.
+
+    ``sb3-eil train`` and ``enjoy`` call it for ``--env`` and ``--gym-packages``, as the zoo does.
 
     :param env_id: the env id
     :param packages: modules that register env ids when imported

@@ -1,17 +1,11 @@
 """CarRacing as in the paper (section 5.3, footnote 3): three steering actions, an 8x8 road mask.
 
-Composable wrappers over Gymnasium's ``CarRacing-v3`` (continuous actions) and the registered
-``sb3_eil/CarRacingSteer-v0`` that stacks them:
+Wrappers over Gymnasium's ``CarRacing-v3``, stacked by ``sb3_eil/CarRacingSteer-v0``:
 
-- :class:`LapSuccess`: ``info["is_success"]`` is true when the lap is finished, so a finished lap
-  ends the episode as a success, not as a failure;
-- :class:`SkipZoomFrames`: on reset, steps through the camera's zoom-in (the first second, 50
-  frames) with a no-op action, so the first observation is the steady view;
-- :class:`SteeringActions`: ``Discrete(3)`` steering ``[-1, 0, 1]`` at a low constant gas and no
-  brake;
-- :class:`GrassMaskObservation`: the RGB frame, dashboard cropped, converted to LAB, its A and B
-  channels thresholded to one binary grass image, downscaled to 8x8 floats and flattened to 64
-  values (:func:`grass_mask`).
+- :class:`LapSuccess`: a finished lap is a success, not a failure;
+- :class:`SkipZoomFrames`: the episode starts after the camera's zoom-in;
+- :class:`SteeringActions`: ``Discrete(3)`` steering at a low constant gas and no brake;
+- :class:`GrassMaskObservation`: the frame as 64 grass fractions (:func:`grass_mask`).
 """
 
 from __future__ import annotations
@@ -32,12 +26,10 @@ def grass_mask(
 ) -> np.ndarray:
     """The paper's preprocessing: an RGB frame to a flat ``size * size`` grass mask in ``[0, 1]``.
 
-    The bottom ``crop_bottom`` rows (the dashboard) are dropped; the rest is converted to LAB
-    (OpenCV's 8-bit scale, 128 = neutral); a pixel is grass when its A channel is below
-    ``a_max`` *and* its B channel above ``b_min`` (green: CarRacing's grass is A ~ 68-78,
-    B ~ 170-179, while the grey road, the white and red kerbs and the red car are not); the
-    binary image is averaged down to ``size x size`` (``INTER_AREA``: each value is the
-    fraction of grass in its block) and flattened.
+    The dashboard rows are dropped and the rest is converted to LAB (OpenCV's 8-bit scale). A
+    pixel is grass when its A channel is below ``a_max`` and its B channel above ``b_min``.
+    CarRacing's grass is about A 68-78, B 170-179; the road, the kerbs and the car are not. The
+    binary image is averaged down to ``size x size`` blocks and flattened.
 
     :param frame: an RGB image ``(H, W, 3)``, uint8
     :param crop_bottom: dashboard rows to drop at the bottom
@@ -93,9 +85,8 @@ class SteeringActions(gym.ActionWrapper):
 class LapSuccess(gym.Wrapper):
     """Every step's ``info["is_success"]``: CarRacing's ``info["lap_finished"]`` (false when absent).
 
-    CarRacing terminates on a finished lap and on leaving the playfield alike; the loop counts a
-    termination without ``is_success`` as a failure (its last ``alpha_l`` steps BAD), so the lap
-    must say it succeeded.
+    CarRacing terminates both on a finished lap and on leaving the playfield. The loop counts a
+    termination without ``is_success`` as a failure, so the lap must say it succeeded.
 
     :param env: a CarRacing env (or any env that reports ``lap_finished``)
     """
@@ -140,10 +131,9 @@ def make_car_racing_steer(
 ) -> gym.Env:
     """``sb3_eil/CarRacingSteer-v0``: ``CarRacing-v3`` with the paper's actions and observations.
 
-    Three steering actions ``[-1, 0, 1]`` at constant ``gas`` with no brake; the observation is
-    the 64-value grass mask; the zoom-in frames are skipped. ``CarRacing-v3``'s limit of 1000
-    steps includes the skipped frames (a truncation). A finished lap terminates with
-    ``info["is_success"]`` true; leaving the playfield terminates without it (a failure).
+    Three steering actions ``[-1, 0, 1]`` at constant ``gas``, no brake. The observation is the
+    64-value grass mask, and the zoom-in frames are skipped. The limit of 1000 steps counts the
+    skipped frames. A finished lap is a success; leaving the playfield is a failure.
 
     :param gas: the constant gas
     :param skip_frames: zoom-in frames skipped on reset

@@ -1,33 +1,29 @@
 """The MDP of the paper's Appendix B, on which HG-DAgger never stops being intervened on.
 
-The appendix's Fig. 9 is missing from the text, so the MDP is rebuilt from what the appendix
-says. The learner chooses Left (0) or Right (1) at ``s0`` and ``s1``; ``s2`` and ``s3`` have a
-single edge (any action) to the end::
+The appendix's Fig. 9 is missing from the text, so the MDP is rebuilt from its words. The learner
+chooses Left (0) or Right (1) at ``s0`` and ``s1``. ``s2`` and ``s3`` lead to the end whatever
+the action::
 
     s0 --L--> s1 --L (cost 10)--> s3 --> end        the expert's recovery
      |         \\--R (cost 20)--> end (crash)
      \\--R--> s2 --> end
 
-The expert's value is 0 everywhere but ``V(s1) = -10``; it deems a state good enough when its
-value is at least -9, so its cost (``-V(s)``, whatever the action) is 10 in ``s1`` and 0
-elsewhere, with threshold 9: it takes over on entering ``s1``, whatever the learner proposes,
-demonstrates ``(s1, L)`` and hands back in ``s3``. Observations are one-hot per-action features
-``f(s, a) = e_{2s + a}`` (shape ``(2, 8)``), so ``ActionFeaturePolicy`` is tabular.
+The expert's value is 0 everywhere but ``V(s1) = -10``. Its cost is ``-V(s)`` whatever the
+action, with threshold 9. So it takes over on entering ``s1``, demonstrates ``(s1, L)`` and hands
+back in ``s3``. Observations are one-hot features ``f(s, a) = e_{2s + a}`` of shape ``(2, 8)``,
+so ``ActionFeaturePolicy`` is tabular.
 
-Counting a penalty of 1 per BAD step (``alpha_l = 1``, ``alpha_e = 1``) and per misclassified
-expert step, the four tabular policies score exactly the appendix's losses:
+Count a penalty of 1 per BAD step (``alpha_l = alpha_e = 1``) and per misclassified expert
+step. Then the four tabular policies score the appendix's losses::
 
-========================  ======  ======
-policy                    ``l_B``  ``l_C``
-========================  ======  ======
-(s0, L), (s1, L)             2       0
-(s0, L), (s1, R)             2       1
-(s0, R), (s1, L)             0       0
-(s0, R), (s1, R)             0       0
-========================  ======  ======
+    policy              l_B  l_C
+    (s0, L), (s1, L)     2    0
+    (s0, L), (s1, R)     2    1
+    (s0, R), (s1, L)     0    0
+    (s0, R), (s1, R)     0    0
 
-``l_C`` is 0 for the first policy, so HG-DAgger, which fits ``l_C`` alone, can settle on it and
-be intervened on forever; EIL's ``l_B`` of 2 pushes it to go right at ``s0``.
+HG-DAgger fits ``l_C`` alone, which is 0 for the first policy. So it can settle there and be
+intervened on forever. EIL's ``l_B`` of 2 pushes it to go right at ``s0``.
 """
 
 from __future__ import annotations

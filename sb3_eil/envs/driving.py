@@ -1,7 +1,7 @@
 """Motion-primitive driving (the paper's MuSHR setup, section 5.1): Hallway, HallwayHard, RightTurn, Track.
 
-``gymnasium.make("sb3_eil/RightTurn-v0", config={...})`` builds a task; ``make_expert`` gives its
-default expert, a :class:`~sb3_eil.experts.LinearExpert` over the same features as the learner.
+``gymnasium.make("sb3_eil/RightTurn-v0", config={...})`` builds a task. Its default expert,
+``make_expert(env_id)``, is a linear cost over the same features as the learner's.
 """
 
 from __future__ import annotations
@@ -31,12 +31,8 @@ EXPERT_THETA = (10.0, 0.2, 2.0, 1.0, -2.0)
 EXPERT_THRESHOLD = 0.0
 
 #: The paper's "very bad initial parameters, the same for every algorithm" (section 5.1):
-#: ``-theta_E / |theta_E|``, which prefers everything the expert avoids (walls and obstacles,
-#: their proximity, curvature, leaving the path), so the learner alone drives into a wall within
-#: 4-8 steps on every seed of every driving task. Unit norm, because the greedy action does not
-#: depend on the scale while the refit moves each weight by about ``learning_rate`` per gradient
-#: step (about 1.0 per default refit): at the expert's norm (10.4) the first nine refits would
-#: go to undoing the start whatever the data says (docs/tasks.md has the measurements).
+#: ``-theta_E / |theta_E|``, which drives into a wall within 4-8 steps. Unit norm, so that the
+#: first refits learn from the data instead of undoing the start (docs/tasks.md).
 BAD_THETA: tuple[float, ...] = tuple(-w / math.hypot(*EXPERT_THETA) for w in EXPERT_THETA)
 
 
@@ -44,58 +40,41 @@ class PrimitiveDrivingEnv(gym.Env):
     """A 1/10-scale car choosing one of 64 motion primitives each step, on a map with a reference path.
 
     **Action**: ``Discrete(n_primitives)``, an index into the primitive library
-    (:func:`sb3_eil.envs.primitives.build_library`: index 0 is the hardest right turn, the last
-    the hardest left). The first steering control of the chosen primitive is executed for one
-    step of ``dt`` at constant ``speed`` (receding horizon).
+    (:func:`~sb3_eil.envs.primitives.build_library`). Index 0 is the hardest right turn, the last
+    the hardest left. The step executes the first steering control of the chosen primitive for
+    one ``dt`` at constant ``speed`` (receding horizon).
 
     **Observation** (``config["observation"] == "features"``, the default): the matrix
-    ``f(s, a)`` of shape ``(n_primitives, 5)``, float32, row ``a`` for primitive ``a``, each
-    column a mean over the primitive's ``H`` predicted states (``metadata["action_features"]``
-    is true, so ``ActionFeaturePolicy`` reads it directly):
+    ``f(s, a)`` of shape ``(n_primitives, 5)``, float32, row ``a`` for primitive ``a``. Each
+    column is a mean over the primitive's ``H`` predicted states, and higher is worse
+    (docs/tasks.md defines them):
 
-    ====  ===============  ========  ===========================================================
-    col   name             range     definition
-    ====  ===============  ========  ===========================================================
-    0     boundary         [0, 1]    fraction of predicted states whose disc of ``car_radius``
-                                     overlaps a wall or obstacle (the paper's 0-1 violation)
-    1     curvature        [0, 1]    mean ``|tan(phi_k)| / tan(max_steering)``: absolute
-                                     curvature from each state to the next, 1 = full lock
-    2     proximity        [0, 1]    mean ``clip(1 - clearance / proximity_range, 0, 1)``, with
-                                     clearance the distance from the disc to the nearest
-                                     obstacle: the paper's obstacle distance, as a proximity so
-                                     that higher is worse (1 at contact, 0 beyond the range)
-    3     path_distance    [0, 1]    mean ``min(d / path_range, 1)``, ``d`` the distance to the
-                                     reference path (continued past an open path's end)
-    4     bias             1         the unity bias
-    ====  ===============  ========  ===========================================================
+    - ``boundary``: the fraction of states whose disc overlaps a wall or obstacle;
+    - ``curvature``: the absolute curvature, 1 at full lock;
+    - ``proximity``: 1 at contact with an obstacle, 0 beyond ``proximity_range``;
+    - ``path_distance``: the distance to the reference path, saturating at ``path_range``;
+    - ``bias``: 1.
 
-    With ``config["observation"] == "pose"``: ``[x, y, cos(heading), sin(heading), speed,
-    steering]`` (float32; metres, m/s, rad) for MLP learners; :meth:`action_features` still gives
-    the feature matrix, the expert's view:
-    ``InterventionWrapper(env, expert, expert_obs=sb3_eil.envs.driving.action_features)``.
+    ``metadata["action_features"]`` is true, so ``ActionFeaturePolicy`` reads it directly.
+    With ``config["observation"] == "pose"``, the observation is ``[x, y, cos(heading),
+    sin(heading), speed, steering]`` for MLP learners. The expert then reads the features
+    through ``expert_obs=sb3_eil.envs.driving.action_features``.
 
-    **Episode**: starts at the path's start, offset sideways by up to ``start_lateral_noise``
-    and turned by up to ``start_heading_noise`` (uniform, from the reset seed). It terminates on
-    a collision (the car's disc overlaps a wall; a failure) or on reaching the end of the path
-    (``info["is_success"]``), and is truncated after ``max_steps`` steps.
+    **Episode**: it starts at the path's start, offset by up to ``start_lateral_noise`` and
+    turned by up to ``start_heading_noise``. A collision terminates it as a failure; reaching the
+    end of the path, as a success (``info["is_success"]``). It is truncated after ``max_steps``.
 
-    **Reward** (only for SB3's and the zoo's evaluation tools; the algorithms never read it): the
-    fraction of the path gained this step (a full run sums to 1), minus ``collision_penalty`` on
-    a collision.
+    **Reward**: the fraction of the path gained this step, minus ``collision_penalty`` on a
+    collision. It serves SB3's and the zoo's evaluation tools; the algorithms never read it.
 
-    **Continuous steering** (an expert with continuous controls, the paper's section 5.1):
-    :meth:`override_steering` makes the next ``step(action)`` execute that steering angle for one
-    ``dt`` (clipped to ``max_steering``) instead of primitive ``action``'s first control; the
-    action still passes through every wrapper (time limits, observation wrappers) as usual.
-    :meth:`nearest_primitive` gives a steering angle's provisional primitive
-    (:meth:`hold_distances` every primitive's distance to holding it) and
-    :meth:`primitive_paths` every primitive's predicted positions from a pose, for the
-    projection (:func:`sb3_eil.envs.projection.project_to_primitive`).
+    **Continuous steering** (the paper's section 5.1): :meth:`override_steering` makes the next
+    step execute a steering angle instead of the primitive's first control. The projection of a
+    continuous expert's controls reads :meth:`nearest_primitive`, :meth:`hold_distances` and
+    :meth:`primitive_paths`.
 
-    **Info**: ``pose`` (x, y, heading), ``steering`` (executed, rad), ``steering_override``
-    (whether it was an :meth:`override_steering`), ``collision``, ``obstacle_distance`` (m from
-    the car's centre to the nearest obstacle), ``path_distance`` (m to the reference path),
-    ``progress`` (fraction of the path done, 0..1), ``is_success``.
+    **Info**: ``pose`` (x, y, heading), ``steering`` (executed, rad), ``steering_override``,
+    ``collision``, ``obstacle_distance`` (m, from the car's centre), ``path_distance`` (m),
+    ``progress`` (fraction of the path done) and ``is_success``.
 
     :param config: overrides of :meth:`default_config` (a plain dict; unknown keys are errors)
     :param render_mode: ``"rgb_array"`` or ``"human"`` (a pygame window)
@@ -186,16 +165,15 @@ class PrimitiveDrivingEnv(gym.Env):
 
         - ``observation``: ``"features"`` (the ``(64, 5)`` matrix) or ``"pose"``
         - ``max_steps``: episode length limit (truncation), 70
-        - ``speed`` (1.0 m/s), ``dt`` (0.2 s): 0.2 m per step, so a 15-step primitive spans 3 m
+        - ``speed`` (1.0 m/s), ``dt`` (0.2 s): 0.2 m per step
         - ``wheelbase`` (0.33 m), ``max_steering`` (0.34 rad): MuSHR's car
         - ``n_primitives`` (64), ``horizon`` (15), ``switch_step`` (5): the library
         - ``car_radius``: the car as a disc for collisions and the boundary feature, 0.25 m
         - ``proximity_range``: clearance (m) at which the proximity feature reaches 0, 1.0
         - ``path_range``: path distance (m) at which the path feature saturates at 1, 1.0
         - ``start_lateral_noise`` (0.2 m), ``start_heading_noise`` (0.1 rad): uniform start offsets
-        - ``obstacle_shift``: ``[dx, dy]`` (m), each episode's obstacles moved by a uniform draw in
-          ``[-dx, dx] x [-dy, dy]`` from the reset's random stream (one draw moves them all); ``[0, 0]``
-          (the default) keeps the scenario's layout
+        - ``obstacle_shift``: ``[dx, dy]`` (m), ``[0, 0]``; each reset moves all obstacles by one
+          uniform draw in ``[-dx, dx] x [-dy, dy]``
         - ``collision_penalty``: subtracted from the reward on a collision, 1.0
         - ``resolution``: cell size of the distance fields, 0.05 m
         - ``free``, ``obstacles``, ``path``, ``closed_path``: the geometry
@@ -278,8 +256,8 @@ class PrimitiveDrivingEnv(gym.Env):
     def override_steering(self, steering: float) -> None:
         """Execute ``steering`` (rad) on the next :meth:`step` instead of its primitive's first control.
 
-        One step only (a continuous expert overrides each step it drives); clipped to
-        ``[-max_steering, max_steering]``, as the car's steering is.
+        It holds for one step, clipped to ``max_steering``: a continuous expert overrides each
+        step it drives.
 
         :param steering: the steering angle, rad (positive turns left)
         """
@@ -421,12 +399,10 @@ class HallwayEnv(PrimitiveDrivingEnv):
 
 
 class HallwayHardEnv(PrimitiveDrivingEnv):
-    """``sb3_eil/HallwayHard-v0``: a long straight 2.4 m corridor whose 12.5 m reference path runs
-    through the edge of an obstacle (the paper's Fig. 4: the path may pass through obstacles).
+    """``sb3_eil/HallwayHard-v0``: a 2.4 m corridor whose reference path runs through an obstacle's edge.
 
-    Repetitive, so the key states (the box ahead, about a quarter of the ~63 steps) are rare; a
-    pure path follower hits the box. Success is reaching the end of the path, as on the other
-    tasks; ``max_steps`` stays 70 (the paper's short iterations).
+    The paper's Fig. 4 allows a path through obstacles. The key states (the box ahead) are about
+    a quarter of the ~63 steps, and a pure path follower hits the box. ``max_steps`` stays 70.
     """
 
     @classmethod
@@ -459,9 +435,9 @@ def action_features(env: gym.Env) -> np.ndarray:
 
 
 def driving_view(env: gym.Env) -> dict[str, np.ndarray]:
-    """The view of an expert that steers by the car's pose and judges by the features:
-    ``{"features": action_features(env), "pose": (x, y, heading)}``
-    (:class:`~sb3_eil.experts.continuous.PurePursuitExpert`'s ``expert_obs``).
+    """The view of an expert that steers by the pose and judges by the features (a ``PurePursuitExpert``'s).
+
+    It is ``{"features": action_features(env), "pose": (x, y, heading)}``.
 
     :param env: a driving env, possibly wrapped
     """

@@ -1,9 +1,8 @@
 """The driving tasks' scene for figures: free space, obstacles and reference path, from an env's ``config``.
 
-Drawn with matplotlib's object API (no pyplot state, so headless and thread-safe). The keys read
-are the motion-primitive tasks' geometry (:meth:`~sb3_eil.envs.driving.PrimitiveDrivingEnv.default_config`):
-``free`` and ``obstacles`` (rectangles ``x0, y0, x1, y1``) and ``path`` (the reference path's
-points). A config without ``free`` (another env's) gets plain axes.
+It draws with matplotlib's object API: no pyplot state, so headless and thread-safe. It reads
+the driving tasks' geometry keys: ``free`` and ``obstacles`` (rectangles ``x0, y0, x1, y1``) and
+``path``. A config without ``free`` (another env's) gets plain axes.
 """
 
 from __future__ import annotations
@@ -42,8 +41,9 @@ def _rectangle(x0: float, y0: float, x1: float, y1: float, colour: str) -> Recta
 
 
 def scene_axes(title: str, config: dict[str, Any] | None) -> tuple[Figure, Axes]:
-    """A figure with one axes in metres: sized to the driving scene, with the scene drawn, when
-    ``config`` has one (else 6 x 4.5 inches, for the caller to autoscale).
+    """A figure with one axes in metres, sized to the driving scene and with the scene drawn.
+
+    A ``config`` without a scene gets 6 x 4.5 inches, for the caller to autoscale.
 
     :param title: the axes' title
     :param config: the env's ``config`` (or ``None``)

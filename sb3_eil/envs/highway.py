@@ -1,18 +1,16 @@
 """highway-env presets: ``highway-fast-v0`` with Kinematics features or stacked grayscale pixels.
 
-Both presets use discrete meta-actions (``LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER``) and add
-:meth:`HighwayActionMasks.action_masks`: highway-env executes an unavailable meta-action (a lane
-change off the road, a speed change at the limit) as ``IDLE``, so masking it keeps equivalent
-actions from being ranked against each other.
+Both presets use discrete meta-actions (``LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER``) with
+:meth:`HighwayActionMasks.action_masks`. highway-env executes an unavailable meta-action as
+``IDLE``, so the mask keeps equivalent actions from being ranked against each other.
 
-- ``sb3_eil/HighwayKinematics-v0`` = :func:`highway_kinematics_env`: observation ``(5, 5)``
-  (:data:`KINEMATICS_OBSERVATION`), for state-based learners and experts;
-- ``sb3_eil/HighwayPixels-v0`` = :func:`highway_pixels_env`: observation ``(4, 128, 64)``
-  uint8 (:data:`PIXELS_OBSERVATION`); its expert sees the Kinematics observation instead:
-  ``InterventionWrapper(env, expert, expert_obs=kinematics_observation)``.
+- ``sb3_eil/HighwayKinematics-v0`` (:func:`highway_kinematics_env`): observation ``(5, 5)``,
+  for state-based learners and experts;
+- ``sb3_eil/HighwayPixels-v0`` (:func:`highway_pixels_env`): observation ``(4, 128, 64)``
+  uint8. Its expert sees the Kinematics observation: ``expert_obs=kinematics_observation``.
 
-Rendering (pixels, ``rgb_array``) needs ``SDL_VIDEODRIVER=offscreen`` on a machine without a
-display; ``SDL_VIDEODRIVER=dummy`` makes highway-env's frames all black.
+Rendering needs ``SDL_VIDEODRIVER=offscreen`` on a machine without a display. With
+``SDL_VIDEODRIVER=dummy``, highway-env's frames are all black.
 """
 
 from __future__ import annotations

@@ -1,16 +1,16 @@
 """The car model and its motion-primitive library (the paper's MuSHR MPC, section 5.1).
 
 The car is a kinematic bicycle at constant speed, controlled by its steering angle. A motion
-primitive is a sequence of ``H`` steering controls with the states they predict from the car's
-own frame; the controller executes the first control of the chosen primitive and re-plans at
-the next step (receding horizon).
+primitive is a sequence of ``H`` steering controls and the states they predict in the car's
+frame. The controller executes the first control of the chosen primitive and re-plans at the
+next step (receding horizon).
 
-The library is chosen by dispersion, as MuSHR's planner does: a mother set of two-segment
-sequences (steer ``phi_1`` for the first ``switch_step`` steps, then ``phi_2`` until the
-horizon, each from ``n_levels`` evenly spaced angles in ``[-max_steering, max_steering]``) is
-thinned by greedy farthest-point sampling, starting from the straight primitive, with the mean
-distance between the two primitives' predicted positions as the metric. The chosen primitives
-are sorted by ``(phi_1, phi_2)``: index 0 is the hardest right turn, the last the hardest left.
+The library is chosen by dispersion, as MuSHR's planner does. The mother set holds two-segment
+sequences: steer ``phi_1`` for ``switch_step`` steps, then ``phi_2`` until the horizon. Each
+angle is one of ``n_levels`` evenly spaced in ``[-max_steering, max_steering]``. Greedy
+farthest-point sampling thins the set, starting from the straight primitive. Its metric is the
+mean distance between two primitives' predicted positions. The chosen primitives are sorted by
+``(phi_1, phi_2)``: index 0 is the hardest right turn, the last the hardest left.
 """
 
 from __future__ import annotations

@@ -1,15 +1,16 @@
 """Continuous controls onto the motion-primitive library (the paper's section 5.1).
 
-A human (a steering wheel, an analogue stick) or a scripted controller drives with continuous
-steering; the learner ranks the library's discrete primitives. The paper projects each sequence
-of expert controls onto the primitive whose predicted states are nearest, by the discrete
-Fréchet distance, to the states visited under those controls:
-``argmin_a F((s_t..s_t+N | u_t..u_t+N), (s_t..s_t+N | a))``. :func:`project_to_primitive` is that
-argmin (``shapely.frechet_distance``, GEOS's discrete Fréchet distance, over all primitives at
-once); :func:`nearest_primitive` is the per-step label given while a sequence is still open.
-A segment shorter than the primitives' first control segment cannot tell their later controls
-apart; the wrapper breaks such ties toward holding the expert's mean steering
-(:func:`hold_distances`).
+A human or a scripted controller steers with a continuous angle, while the learner ranks the
+library's discrete primitives. The paper projects each sequence of expert controls onto a
+primitive: the one whose predicted states are nearest to the visited states, by the discrete
+Fréchet distance ``F``::
+
+    argmin_a F((s_t..s_t+N | u_t..u_t+N), (s_t..s_t+N | a))
+
+:func:`project_to_primitive` is that argmin, over all primitives at once with shapely.
+:func:`nearest_primitive` labels a step while its sequence is still open. A short segment cannot
+tell the primitives' later controls apart. The wrapper breaks such ties toward holding the
+expert's mean steering (:func:`hold_distances`).
 """
 
 from __future__ import annotations
@@ -20,10 +21,10 @@ import numpy as np
 def project_to_primitive(states: np.ndarray, primitive_states: np.ndarray, tie_break: np.ndarray | None = None) -> int:
     """The primitive whose predicted positions have the smallest discrete Fréchet distance to ``states``.
 
-    Both curves are compared as given, so pass the primitives' predictions over as many steps as
-    were visited, from the same start (the wrapper does: ``primitive_paths(start)[:, :len(states)]``).
-    Over fewer steps than a primitive's first control segment, primitives differing only later are
-    equally near: ``tie_break`` then decides.
+    Both curves are compared as given. So pass the primitives' predictions from the same start,
+    over as many steps as were visited (the wrapper passes ``primitive_paths(start)[:, :len(states)]``).
+    Over a short segment, primitives that differ only later are equally near, and ``tie_break``
+    decides.
 
     :param states: the visited positions, shape ``(k, 2)`` with ``k >= 2`` (the start included)
     :param primitive_states: each primitive's predicted positions, shape ``(n_primitives, m, 2)``
@@ -71,8 +72,8 @@ def hold_distances(controls: np.ndarray, steering: float) -> np.ndarray:
 def nearest_primitive(controls: np.ndarray, steering: float) -> int:
     """The primitive nearest to holding ``steering`` (least :func:`hold_distances`; the lowest index on a tie).
 
-    The label of a step whose continuous control is not yet projected (and the discrete action
-    of a continuous expert asked for one).
+    It labels a step whose continuous control is not yet projected. It is also the discrete
+    action of a continuous expert.
 
     :param controls: the library's steering sequences, shape ``(n_primitives, H)`` (rad)
     :param steering: the continuous steering angle (rad)

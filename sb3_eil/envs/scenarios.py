@@ -1,16 +1,19 @@
 """Scenario geometry of the motion-primitive tasks, and the distance fields read at every step.
 
-A scenario is plain data: rectangles of free space (``free``), rectangles of obstacles inside
-it (``obstacles``), and a reference path of waypoints (``path``, ``closed_path`` for a lap),
-all in metres. :class:`DrivingMap` rasterises it once into an occupancy grid and the distance
-fields the features and the collision check look up.
+A scenario is plain data in metres: rectangles of free space (``free``) and of obstacles
+(``obstacles``), and a reference path of waypoints (``path``; ``closed_path`` for a lap).
+:class:`DrivingMap` rasterises it once into an occupancy grid and distance fields. The features
+and the collision check look them up.
 
-The first three scenarios follow the paper's Fig. 4 with 1.6 m wide corridors: a straight
-hallway, a sharp right turn whose reference path cuts the tip of the inner corner by 0.14 m (a
-pure path follower hits it, while the distance-to-path feature barely notices the difference),
-and a rectangular lap with four such corners. The fourth, the hard hallway, is the paper's
-hallway with its Fig. 4 remark taken literally ("the reference path may ... pass through
-obstacles"): a long straight corridor whose path runs through the edge of one obstacle.
+The first three scenarios follow the paper's Fig. 4 with 1.6 m wide corridors:
+
+- a straight hallway;
+- a sharp right turn whose reference path cuts the tip of the inner corner by 0.14 m (a pure
+  path follower hits it);
+- a rectangular lap with four such corners.
+
+The fourth, the hard hallway, takes Fig. 4 literally: "the reference path may ... pass through
+obstacles". Its path runs through the edge of one obstacle.
 """
 
 from __future__ import annotations
@@ -96,9 +99,9 @@ def resample(waypoints: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndar
 class DrivingMap:
     """A scenario rasterised: occupancy, wall clearance and distance to the reference path.
 
-    Cells are ``resolution`` metres; everything outside the ``free`` rectangles (and a margin
-    of ``margin`` metres around them) is wall. Lookups take the nearest cell, and points off the
-    grid read its border, which is wall.
+    Cells are ``resolution`` metres. Everything outside the ``free`` rectangles is wall, and the
+    grid has a ``margin`` of wall around them. Lookups take the nearest cell; points off the grid
+    read its border, which is wall.
 
     :param scenario: a dict with ``free``, ``obstacles``, ``path`` and ``closed_path``
     :param resolution: cell size (m)
@@ -163,8 +166,12 @@ class DrivingMap:
         return iy * self.shape[1] + ix
 
     def grid_transform(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(A, b)`` with ``A @ p + b`` the grid coordinates (in cells) of car-frame points ``p``
-        ``(2, n)`` for a car at ``pose`` ``(x, y, heading)``: one matrix product per step."""
+        """``(A, b)`` such that ``A @ p + b`` are the grid coordinates of car-frame points ``p``.
+
+        One matrix product a step moves the primitives' states to the car's pose.
+
+        :param pose: the car's ``(x, y, heading)``
+        """
         x, y, heading = pose
         c, s = math.cos(heading) / self.resolution, math.sin(heading) / self.resolution
         offset = np.array([[(x - self.origin[0]) / self.resolution], [(y - self.origin[1]) / self.resolution]])
