@@ -1,9 +1,7 @@
 """Experts: who takes over, and how bad they find the learner's action.
 
-The DQN experts (torch, SB3) are imported on first access of ``DQNExpert`` or
-``ExpertFeaturesExtractor``, the keyboard (pygame) on first access of ``KeyboardExpert``, and the
-experts with continuous controls on first access of ``ContinuousExpert`` or ``PurePursuitExpert``
-(PEP 562), so the wrapper and the gates need only numpy.
+The experts that need torch, SB3, pygame or shapely are imported on first access (PEP 562). So
+the wrapper and the gates need only numpy.
 """
 
 from typing import TYPE_CHECKING

@@ -27,13 +27,13 @@ def masked_argmin(costs: np.ndarray, action_mask: np.ndarray | None) -> int:
 class Expert:
     """An expert: a policy ``act(obs)`` and, optionally, a score ``cost(obs, action)``.
 
-    Higher cost is worse. Experts without a score (a human, a bare policy) raise
-    ``NotImplementedError`` from :meth:`cost` and report ``has_cost = False``; gates that need a
-    cost (``ThresholdGate``) refuse them when the wrapper is built.
+    Higher cost is worse. An expert without a score (a human, a bare policy) raises
+    ``NotImplementedError`` from :meth:`cost`, and ``has_cost`` is false. The wrapper then refuses
+    a gate that needs a cost.
 
-    Where the env has action masks, the wrapper and the validation set ask the expert through
-    :meth:`act_masked`, which defaults to :meth:`act`: an expert that knows its action values
-    (``LinearExpert``, ``DQNExpert``) overrides it to choose among the available actions only.
+    Where the env has action masks, the wrapper and the validation set call :meth:`act_masked`.
+    It defaults to :meth:`act`. An expert that knows its action values overrides it to choose
+    among the available actions only.
 
     :param default_threshold: the cost above which this expert takes over by default
         (``None`` where unknown)
@@ -48,14 +48,16 @@ class Expert:
         return type(self).cost is not Expert.cost
 
     def act(self, obs: Any) -> Any:
-        """The expert's action for one (unbatched) observation."""
+        """The expert's action for one (unbatched) observation.
+
+        :param obs: the observation, the expert's view
+        """
         raise NotImplementedError(f"{type(self).__name__} does not implement act(obs)")
 
     def act_masked(self, obs: Any, action_mask: np.ndarray | None) -> Any:
         """The expert's action where only the actions with ``action_mask`` true are available.
 
-        The default is :meth:`act` (``action_mask`` unused), so experts that define ``act(obs)``
-        alone keep working; override it to respect the mask.
+        The default is :meth:`act`, which ignores the mask. Override it to respect the mask.
 
         :param obs: one (unbatched) observation, the expert's view
         :param action_mask: which actions are available in the current state (bool, one per
@@ -64,7 +66,11 @@ class Expert:
         return self.act(obs)
 
     def cost(self, obs: Any, action: Any) -> float:
-        """How bad ``action`` is in ``obs`` according to the expert (higher is worse)."""
+        """How bad ``action`` is in ``obs`` according to the expert (higher is worse).
+
+        :param obs: one (unbatched) observation, the expert's view
+        :param action: the action to score
+        """
         raise NotImplementedError(
             f"{type(self).__name__} has no cost: it cannot drive a ThresholdGate or be used for "
             "validation suboptimality; give it a cost function or use a HumanGate"
@@ -134,7 +140,7 @@ class LinearExpert(Expert):
     """The paper's simulated expert: a linear score over per-action features.
 
     The observation is a matrix ``f`` of shape ``(n_actions, d)``, row ``a`` holding the features
-    ``f(s, a)``; ``cost(s, a) = theta . f(s, a)`` and ``act(s) = argmin_a cost(s, a)``.
+    ``f(s, a)``. Then ``cost(s, a) = theta . f(s, a)`` and ``act(s) = argmin_a cost(s, a)``.
 
     :param theta: the weights ``theta_E``, shape ``(d,)``
     :param default_threshold: the takeover threshold ``B_E``

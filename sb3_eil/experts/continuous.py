@@ -1,11 +1,10 @@
 """Experts with continuous controls (a steering wheel, an analogue stick, a scripted controller).
 
-The learner ranks discrete motion primitives; such an expert steers with a continuous angle.
-In control, the :class:`~sb3_eil.wrappers.InterventionWrapper` executes its steering through the
-env's ``override_steering`` and labels the steps it drove, when its takeover ends or every
-``project_every`` steps, with the primitive nearest (discrete Fréchet distance) to the states
-it visited (:func:`sb3_eil.envs.projection.project_to_primitive`; the paper's section 5.1).
-:class:`PurePursuitExpert` is a scripted one: pure pursuit of the reference path.
+The learner ranks discrete motion primitives, while such an expert steers with a continuous
+angle. In control, the wrapper executes its steering through the env's ``override_steering``.
+It labels the steps the expert drove with the nearest primitive (the paper's section 5.1; see
+:func:`sb3_eil.envs.projection.project_to_primitive`). :class:`PurePursuitExpert` is a scripted
+one.
 """
 
 from __future__ import annotations
@@ -23,9 +22,8 @@ from sb3_eil.experts.base import Expert
 class ContinuousExpert(Expert):
     """An expert that drives with a continuous steering angle, :meth:`act_continuous`.
 
-    Subclasses implement :meth:`act_continuous`; :meth:`act` (the discrete action, asked for
-    where no continuous control can be executed: a validation set's rollouts) is its nearest
-    primitive when the expert knows the library's ``controls``.
+    Subclasses implement :meth:`act_continuous`. :meth:`act` is its nearest primitive, given the
+    library's ``controls``: a validation set's rollouts ask for it.
 
     :param controls: the primitive library's steering sequences ``(n_primitives, H)``, for :meth:`act`
     :param default_threshold: the cost above which this expert takes over by default
@@ -36,7 +34,10 @@ class ContinuousExpert(Expert):
         self.controls = None if controls is None else np.asarray(controls, dtype=np.float64)
 
     def act_continuous(self, obs: Any) -> float:
-        """The steering angle (rad) for one (unbatched) observation, the expert's view."""
+        """The steering angle (rad) for one (unbatched) observation.
+
+        :param obs: the observation, the expert's view
+        """
         raise NotImplementedError(f"{type(self).__name__} does not implement act_continuous(obs)")
 
     def act(self, obs: Any) -> int:
@@ -50,11 +51,11 @@ class ContinuousExpert(Expert):
 class PurePursuitExpert(ContinuousExpert):
     """Pure pursuit of the reference path: steer toward the path point ``lookahead`` metres ahead.
 
-    Its view is :func:`sb3_eil.envs.driving.driving_view` (``{"features", "pose"}``): it steers
-    by the pose, ``phi = atan(2 L sin(alpha) / lookahead)`` with ``L`` the wheelbase and ``alpha``
-    the bearing of the target point in the car's frame, clipped to ``max_steering``. ``cost`` is
-    ``base``'s on the features (so a ``ThresholdGate`` takes over where ``base`` would); without a
-    ``base`` it has no cost. Build it from a driving env with :meth:`for_env`.
+    Its view is :func:`sb3_eil.envs.driving.driving_view` (``{"features", "pose"}``). It steers by
+    the pose: ``phi = atan(2 L sin(alpha) / lookahead)``, clipped to ``max_steering``. ``L`` is
+    the wheelbase and ``alpha`` the bearing of the target point in the car's frame. Its cost is
+    ``base``'s on the features, so a gate takes over where ``base``'s would. Without a ``base``
+    it has no cost. :meth:`for_env` builds it from a driving env.
 
     :param path: the reference path's points, shape ``(k, 2)``, in driving order
     :param wheelbase: the car's wheelbase (m)

@@ -18,11 +18,10 @@ CostKind = Literal["value", "advantage"]
 
 
 def load_dqn(path: str | Path, trust: bool = False, **kwargs: Any) -> DQN:
-    """``DQN.load`` on the CPU with ``buffer_size=1`` (no replay buffer is allocated), its pickled
-    objects read through the allow-list of :mod:`sb3_eil.safe_load`.
+    """``DQN.load`` on the CPU with no replay buffer, its pickles read through :mod:`sb3_eil.safe_load`.
 
-    A shipped expert (:func:`~sb3_eil.experts.shipped.is_shipped`) loads as SB3 loads it; any
-    other zip holding objects beyond what SB3 saves is refused unless ``trust``.
+    A shipped expert loads as SB3 loads it. Any other zip holding objects beyond what SB3 saves is
+    refused unless ``trust``.
 
     :param path: an SB3 DQN zip (``.zip`` may be left out, as SB3 allows)
     :param trust: unpickle with plain pickle (only for files you made or trust)
@@ -38,9 +37,9 @@ class DQNExpert(Expert):
     """A DQN expert: ``act = argmax_a Q(s, a)``, over the available actions where the env has masks.
 
     ``cost="value"`` (default) scores ``-Q(s, a)``, an absolute score like the paper's
-    ``Q_E(s, a) > B_E``. ``cost="advantage"`` scores the gap ``max_a' Q(s, a') - Q(s, a)``; it is
-    zero whenever the learner picks the expert's action, so it stops firing once the learner
-    copies the expert even in a bad state, which is why it is not the default.
+    ``Q_E(s, a) > B_E``. ``cost="advantage"`` scores the gap ``max_a' Q(s, a') - Q(s, a)``. The
+    gap is zero whenever the learner picks the expert's action. So it stops firing once the
+    learner copies the expert, even in a bad state.
 
     :param model: a trained SB3 ``DQN``
     :param cost: ``"value"`` or ``"advantage"``
@@ -76,7 +75,10 @@ class DQNExpert(Expert):
         return cls(load_dqn(path, trust, **kwargs), cost=cost, default_threshold=default_threshold)
 
     def q_values(self, obs: Any) -> np.ndarray:
-        """``Q(s, .)`` for one observation, shape ``(n_actions,)``."""
+        """``Q(s, .)`` for one observation, shape ``(n_actions,)``.
+
+        :param obs: one (unbatched) observation
+        """
         obs_tensor, _ = self.model.policy.obs_to_tensor(obs)
         with th.no_grad():
             return self.model.q_net(obs_tensor)[0].cpu().numpy().astype(np.float64)

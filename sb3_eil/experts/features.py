@@ -1,7 +1,7 @@
 """The expert's hidden layer as the learner's features (the paper's CarRacing learner, footnote 3).
 
-``LinearPolicy`` with ``ExpertFeaturesExtractor`` is the paper's function class on CarRacing:
-the DQN expert's 8 tanh hidden outputs, and a trainable linear head of 8 x 3 + 3 = 27 weights::
+``LinearPolicy`` with ``ExpertFeaturesExtractor`` is the paper's function class on CarRacing. It
+reads the DQN expert's 8 tanh hidden outputs, with a linear head of 8 x 3 + 3 = 27 weights::
 
     EIL("LinearPolicy", env, policy_kwargs={
         "features_extractor_class": ExpertFeaturesExtractor,
@@ -39,10 +39,9 @@ def _load_dqn(expert: str | os.PathLike | DQN) -> DQN:
 class ExpertFeaturesExtractor(BaseFeaturesExtractor):
     """A frozen copy of a DQN expert's Q-network up to and including its last hidden activation.
 
-    The output is the expert's last hidden layer (8 tanh units for the shipped CarRacing
-    expert); its parameters do not require gradients, so a refit only trains the head on top.
-    The policy's saved weights include this copy, so a loaded learner keeps its features even if
-    the expert file changes.
+    The output is the expert's last hidden layer: 8 tanh units for the shipped CarRacing expert.
+    Its parameters need no gradients, so a refit only trains the head on top. The policy's saved
+    weights include this copy: a loaded learner keeps its features if the expert file changes.
 
     :param observation_space: the learner's observation space (must match the expert's)
     :param expert: a shipped expert's env id (``"sb3_eil/CarRacingSteer-v0"``), the path of an SB3

@@ -1,13 +1,10 @@
 """A human-like simulated expert for the paper's Table 2 regime: late, and jerky once in control.
 
-The paper explains HG-DAgger's jerky weaving on the robot (section 5.2, Table 2, Fig. 7) by its
-data: mostly the human's "jerky explicit recovery" samples. The simulated expert of the other
-experiments is an ``argmin`` over the same smooth cost as the learner, so its recoveries are as
-smooth as its driving. :class:`HumanLikeExpert` keeps a base expert's judgement (its cost, so the
-gate fires where the base expert's would) and replaces its recovery by a human's: full lock
-toward the reference path. :func:`human_like_gate` adds the human's late reaction
-(:class:`~sb3_eil.wrappers.DelayedGate`) and a minimum takeover
-(:class:`~sb3_eil.wrappers.MinTakeoverGate`) around the paper's threshold gate.
+The paper explains HG-DAgger's jerky weaving on the robot by its data (section 5.2, Fig. 7). Most
+samples are the human's "jerky explicit recovery". The simulated expert of the other experiments
+recovers as smoothly as it drives. :class:`HumanLikeExpert` keeps a base expert's cost, so the
+gate fires where the base expert's would. Its recovery is a human's: full lock toward the path.
+:func:`human_like_gate` adds a human's late reaction and a minimum takeover to the threshold gate.
 """
 
 from __future__ import annotations
@@ -26,16 +23,16 @@ BOUNDARY, PATH_DISTANCE = 0, 3
 class HumanLikeExpert(Expert):
     """A base expert's cost with a human's recovery: the extreme-steering primitive toward the path.
 
-    ``act`` / ``act_masked`` choose between the two extreme primitives of the motion-primitive
-    library (index 0 the hardest right, the last the hardest left:
-    :func:`sb3_eil.envs.primitives.build_library`), from the feature matrix ``f(s, a)`` alone
-    (the base expert's view): the one with the smaller ``boundary`` feature (column 0: a human
-    does not steer into a wall it sees), then, on a tie, the smaller ``path_distance`` (column 3:
-    toward the path), then, if both are equal too, the hardest right (index 0). With an action
-    mask, the two extremes are the first and the last available primitives.
+    ``act`` chooses between the library's two extremes: the hardest right (index 0) and the
+    hardest left (the last). With an action mask, they are the first and the last available
+    primitives. It reads the feature matrix ``f(s, a)`` alone and picks, in order:
 
-    ``cost``, ``costs``, ``has_cost`` and ``default_threshold`` are the base expert's, so a gate
-    takes over and hands back where it would for the base expert.
+    - the smaller ``boundary`` feature (a human does not steer into a wall it sees);
+    - on a tie, the smaller ``path_distance`` (toward the path);
+    - on a tie of both, the hardest right.
+
+    The cost and the default threshold are the base expert's. So a gate takes over and hands
+    back where it would for the base expert.
 
     :param base: the expert whose cost judges the learner (e.g. the driving tasks' default
         ``LinearExpert``); it must score the feature matrix of shape ``(n_primitives, 5)``
@@ -81,12 +78,12 @@ class HumanLikeExpert(Expert):
 
 
 def human_like_gate(threshold: float, delay: int, min_steps: int) -> MinTakeoverGate:
-    """The paper's threshold gate with a human's reaction delay and minimum takeover length:
-    ``MinTakeoverGate(DelayedGate(ThresholdGate(threshold), delay), min_steps)``.
+    """The paper's threshold gate with a human's reaction delay and minimum takeover length.
 
-    The takeover comes ``delay`` steps after the cost first exceeds ``threshold``; once in control
-    the expert keeps it at least ``min_steps`` steps, then hands back when the learner's action
-    costs at most ``threshold`` again.
+    It is ``MinTakeoverGate(DelayedGate(ThresholdGate(threshold), delay), min_steps)``. The
+    takeover comes ``delay`` steps after the cost first exceeds ``threshold``. The expert then
+    keeps control for at least ``min_steps`` steps. It hands back once the learner's action costs
+    at most ``threshold``.
 
     :param threshold: the expert's ``B_E`` (the driving tasks': ``EXPERT_THRESHOLD``, 0.0)
     :param delay: reaction delay, in steps (>= 0)

@@ -1,22 +1,21 @@
 """A person at the keyboard (or a gamepad) as the expert: :class:`KeyboardExpert`, its key maps and its gate.
 
-Holding the takeover key (Space), or a steering key, takes control: the expert's action is the
-one of the key pressed last among those held (the map's idle action with the takeover key
-alone); releasing every key hands control back, the learner's action executing that very step
-(:meth:`KeyboardExpert.gate`, a :class:`~sb3_eil.wrappers.HumanGate`: it reads no cost). Held keys are
-tracked from ``KEYDOWN`` / ``KEYUP`` events, not from ``pygame.key.get_pressed()``, so the
-events a program posts (a test, a replay) drive it as a keyboard does.
+Holding the takeover key (Space) or a steering key takes control. The action is that of the key
+pressed last among those held, or the map's idle action. Releasing every key hands control
+back, and the learner's action executes that very step. :meth:`KeyboardExpert.gate` is the
+:class:`~sb3_eil.wrappers.HumanGate` that reads it. Held keys are tracked from ``KEYDOWN`` /
+``KEYUP`` events, not ``pygame.key.get_pressed()``. So the events a program posts (a test, a
+replay) drive it as a keyboard does.
 
 Key maps (:func:`key_map_for` picks one for an env):
 
 - the motion-primitive tasks (:func:`primitive_key_map`): left / straight / right, Shift for full
-  lock, each the primitive of constant steering nearest to that angle;
+  lock;
 - ``sb3_eil/CarRacingSteer-v0`` (:func:`steering_key_map`): its steering actions;
 - highway-env's meta-actions (:func:`meta_action_key_map`), in highway-env's own layout;
 - any other ``Discrete(n)`` env, ``n <= 10`` (:func:`number_key_map`): the number keys.
 
-A gamepad, when one is connected, works too: its first button is the takeover key and its left
-stick steers (with analogue strength on the driving tasks).
+A connected gamepad works too. Its first button is the takeover key, and its left stick steers.
 """
 
 from __future__ import annotations
@@ -114,9 +113,10 @@ class KeyMap:
 
 
 def primitive_key_map(controls: np.ndarray, max_steering: float, strength: float = 0.5) -> KeyMap:
-    """Left / straight / right for a motion-primitive library: ``strength`` of full lock, Shift for full lock.
+    """Left / straight / right for a motion-primitive library, Shift for full lock.
 
-    The gamepad's stick steers with its deflection (``-x`` of full lock: stick left turns left).
+    Each key chooses the primitive nearest to holding ``strength`` of full lock. The gamepad's
+    stick steers in proportion to its deflection.
 
     :param controls: the library's steering sequences, shape ``(n_primitives, H)`` (index 0 the
         hardest right turn, as :func:`sb3_eil.envs.primitives.build_library` sorts them)
@@ -233,9 +233,8 @@ def key_map_for(env: gym.Env) -> KeyMap:
 class KeyboardExpert(Expert):
     """A person at the keyboard or a gamepad: in control while a control key is held (no cost).
 
-    Feed it the window's events with :meth:`handle` (``KEYDOWN`` / ``KEYUP`` and the gamepad's
-    events); the wrapper then asks :meth:`act` for the action and the gate
-    (:meth:`gate`) whether the person holds control.
+    Feed it the window's events with :meth:`handle`. The wrapper then asks :meth:`act` for the
+    action, and the gate (:meth:`gate`) whether the person holds control.
 
     :param key_map: what the keys do (:func:`key_map_for` gives the one of an env)
     :param deadzone: stick deflection below which a gamepad's stick is centred

@@ -1,10 +1,10 @@
 """Default experts of the registered envs: one table, read by ``make_expert``, ``expert_view`` and ``make_env``.
 
-Each env id maps to a :class:`DefaultExpert`: the expert's factory and the expert's view as
-``"module:attr"`` names, imported only when an expert is made or a view is asked for, and the
-package that registers the id with Gymnasium. Importing this module imports no task and no
-expert, so registering nothing as a side effect: ``import sb3_eil`` stays cheap, and there is no
-import cycle between the experts and the tasks. :func:`register_expert` adds a user's entry.
+Each env id maps to a :class:`DefaultExpert`: the expert's factory, its view and the package
+that registers the id. The built-in tasks' factories are here, and import their task when
+called. Other factories and the views may be ``"module:attr"`` names, imported when used. So
+importing this module loads no task, and registers nothing. :func:`register_expert` adds an
+entry.
 """
 
 from __future__ import annotations
@@ -106,9 +106,8 @@ def register_expert(
 def make_env(env_id: str, **kwargs: Any) -> gym.Env:
     """``gym.make(env_id, **kwargs)``, importing first the package that registers ``env_id`` (if one was given).
 
-    Gymnasium's own ``"module:env_id"`` form does the import, so ``EIL("highway-fast-v0")`` works
-    without ``import highway_env``, and ``import sb3_eil`` does not pay for highway-env's imports
-    (about a second) until one of its ids is made.
+    Gymnasium's own ``"module:env_id"`` form does the import. So ``EIL("highway-fast-v0")`` works
+    without ``import highway_env``, and ``import sb3_eil`` does not pay for it (about a second).
 
     :param env_id: a Gymnasium id
     :param kwargs: ``gym.make``'s keyword arguments
@@ -119,7 +118,10 @@ def make_env(env_id: str, **kwargs: Any) -> gym.Env:
 
 
 def expert_view(env_id: str) -> Callable[[Any], Any] | None:
-    """The registered ``expert_obs`` of ``env_id`` (None: the expert sees the learner's observation)."""
+    """The registered ``expert_obs`` of ``env_id`` (None: the expert sees the learner's observation).
+
+    :param env_id: a Gymnasium id
+    """
     entry = _EXPERTS.get(env_id)
     return _resolve(entry.expert_obs) if entry and entry.expert_obs is not None else None
 

@@ -1,18 +1,13 @@
 """The DQN experts shipped with the package: the default experts of their envs.
 
-Each expert is a small SB3 DQN zip under ``sb3_eil/experts/zoo/`` with a metadata file of the
-same name (``.json``): how it was trained (``sb3-eil train-expert``), its evaluation against a
-random policy, library versions, and its default gate threshold. ``make_expert(env_id)``
-returns a fresh :class:`DQNExpert` (``cost = -Q(s, a)``) with that threshold set: the table of
-default experts (:mod:`sb3_eil.experts.registry`) names :func:`load_shipped_expert` for these ids,
-and imports this module only when one of them is made.
+Each expert is a small SB3 DQN zip under ``sb3_eil/experts/zoo/``. A metadata file of the same
+name (``.json``) records its training, its evaluation, the library versions and its default
+gate threshold. For these ids, ``make_expert(env_id)`` calls :func:`load_shipped_expert`: a fresh
+:class:`DQNExpert` (``cost = -Q(s, a)``) with that threshold.
 
-``sb3_eil/HighwayPixels-v0`` and highway-env's own ``highway-fast-v0`` share the Kinematics
-expert of ``sb3_eil/HighwayKinematics-v0``. It reads the preset's Kinematics observation, so the
-table gives both ids :func:`sb3_eil.envs.highway.kinematics_observation` as its view (the
-``expert_obs`` that ``EIL(env_id)`` gives the wrapper): the pixel learner's expert sees
-Kinematics, and on ``highway-fast-v0`` the expert sees the preset's observation whatever
-observation the env's ``config`` gives the learner.
+``sb3_eil/HighwayPixels-v0`` and ``highway-fast-v0`` share the expert of
+``sb3_eil/HighwayKinematics-v0``. It reads the preset's Kinematics observation. So the table of
+default experts gives both ids :func:`sb3_eil.envs.highway.kinematics_observation` as its view.
 """
 
 from __future__ import annotations

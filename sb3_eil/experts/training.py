@@ -1,18 +1,12 @@
-"""A DQN expert's side of ``sb3-eil train-expert``: its compact zip, its default gate threshold, and
-the record of how it was made.
+"""A DQN expert's side of ``sb3-eil train-expert``: its compact zip, its threshold, its record.
 
 - :func:`save_compact` writes a trained DQN holding each weight once;
-- :func:`gate_threshold` calibrates the default threshold: the ``quantile`` quantile of the
-  expert's cost ``-Q(s, a_E)`` of its own greedy action over the states it visits in its
-  evaluation episodes, so that the gate (takeover iff ``cost(s, a_learner) > threshold``) fires on
-  the expert's own action in only ``1 - quantile`` of its own states, with how often it would fire
-  on other actions and along a :func:`random_policy`'s episodes;
-- :func:`env_config`, :func:`library_versions` and :func:`return_summary` are the metadata's
-  ``env_config``, ``versions`` and evaluation entries (``sb3_eil/experts/zoo/<name>.json``).
+- :func:`gate_threshold` calibrates the default gate threshold on the expert's own states;
+- :func:`env_config`, :func:`library_versions` and :func:`return_summary` are entries of the
+  metadata (``sb3_eil/experts/zoo/<name>.json``).
 
-The command line (arguments, the rl_zoo3 training run, the evaluation episodes, writing the zip
-and the metadata) is :mod:`sb3_eil.cli.train_expert`. ``python -m sb3_eil.experts.training ARGS``,
-the ``command_without_cli`` that the shipped experts' metadata record, still runs it.
+The command itself is :mod:`sb3_eil.cli.train_expert`. ``python -m sb3_eil.experts.training
+ARGS`` runs it too: the shipped experts' metadata record that command.
 """
 
 from __future__ import annotations
@@ -38,10 +32,9 @@ LIBRARIES = ("sb3_eil", "stable_baselines3", "rl_zoo3", "torch", "gymnasium", "h
 def save_compact(model: DQN, path: Path) -> None:
     """Save ``model`` holding each weight once: no Adam moments, no separate target network.
 
-    The optimizer is replaced by a fresh one, and the target network is synchronised with the
-    online network and made to share its tensors, which ``torch.save`` then stores once (the
-    expert only reads the online network; fine-tuning the loaded model starts as after a target
-    update). Together this makes the zip about a third of what SB3 would write.
+    The optimizer is replaced by a fresh one. The target network shares the online network's
+    tensors, so ``torch.save`` stores them once. The expert reads only the online network, and
+    fine-tuning starts as after a target update. The zip is about a third of what SB3 writes.
 
     :param model: the trained DQN (changed in place as described)
     :param path: the zip to write
@@ -58,8 +51,9 @@ def save_compact(model: DQN, path: Path) -> None:
 
 
 def random_policy(action_space: gym.spaces.Discrete, seed: int) -> Callable[[Any, np.ndarray | None], int]:
-    """Uniformly random actions (masks ignored) from a generator seeded with ``seed``: the baseline
-    of the expert's evaluation, as ``(obs, action_mask) -> action``.
+    """Uniformly random actions, masks ignored: the baseline of the expert's evaluation.
+
+    It returns ``(obs, action_mask) -> action``, from a generator seeded with ``seed``.
 
     :param action_space: the env's actions
     :param seed: the generator's seed
@@ -77,8 +71,9 @@ def gate_threshold(
 ) -> dict[str, Any]:
     """The default gate threshold: a quantile of the expert's cost of its own action on its own states.
 
-    Also reports how often the gate would fire: on the expert's own states, for its own action
-    and for each other action; and along a random policy's episodes, for the random actions.
+    The gate takes over iff ``cost(s, a) > threshold``. So it fires on the expert's own action in
+    ``1 - quantile`` of the expert's states. The result also says how often it would fire on
+    other actions, and along a random policy's episodes.
 
     :param expert: the expert (``cost = -Q(s, a)``)
     :param observations: states the expert visited
@@ -112,7 +107,10 @@ def gate_threshold(
 
 
 def env_config(env: gym.Env) -> dict[str, Any]:
-    """What defines the env: its spec, the entry point's defaults, and highway-env's ``config``."""
+    """What defines the env: its spec, the entry point's defaults, and highway-env's ``config``.
+
+    :param env: an env made with ``gym.make(env_id)``
+    """
     spec = env.spec
     if spec is None:
         raise ValueError("the env has no spec to record: make it with gym.make(env_id)")
