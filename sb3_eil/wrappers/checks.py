@@ -1,8 +1,8 @@
 """What the ``InterventionWrapper`` checks at every step, with errors that name the step and the culprit.
 
-Bad values here would not crash: a NaN observation or cost turns the learner's parameters into
-NaN and the run goes on looking fine; a gate that returns a string is always "true". So each is
-refused at the step it happens, naming the step and the env, expert or gate responsible.
+Bad values here would not crash. A NaN observation or cost turns the learner's parameters into
+NaN, and the run goes on looking fine. A gate that returns a string is always "true". So each is
+refused at its step, naming the env, expert or gate responsible.
 """
 
 from __future__ import annotations
@@ -32,8 +32,15 @@ def n_discrete_actions(action_space: spaces.Space, who: str) -> int:
 
 
 def check_observation(obs: Any, step: int, where: str, space: spaces.Space | None = None) -> None:
-    """Refuse an observation of another shape than ``space`` says (of a ``Box``, or the ``Box``
-    entries of a ``Dict``), and NaN and inf in (float parts of) it."""
+    """Refuse an observation whose shape differs from ``space``'s, or that holds NaN or inf.
+
+    The shape is checked for a ``Box`` and for the ``Box`` entries of a ``Dict``.
+
+    :param obs: the observation
+    :param step: the wrapper's step, for the message
+    :param where: ``"reset"`` or ``"step"``, for the message
+    :param space: the observation space (None: no shape check)
+    """
     parts = obs.items() if isinstance(obs, dict) else [("", obs)]
     for key, value in parts:
         array = np.asarray(value)
@@ -131,8 +138,9 @@ def _at(step: int | str) -> str:
 def check_expert_choice(
     raw: Any, action_space: spaces.Space, mask: np.ndarray | None, step: int | str, expert: Any
 ) -> Any:
-    """An expert's action is an element of the env's action space (an int ``0 .. n-1`` for a
-    ``Discrete`` one, a one-element array read as its int) and, with masks, an available one.
+    """An expert's action is an element of the env's action space and, with masks, an available one.
+
+    For a ``Discrete`` space, a one-element integer array is read as its int.
 
     :param raw: what the expert's ``act`` returned
     :param action_space: the env's action space

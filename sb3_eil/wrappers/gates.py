@@ -1,9 +1,7 @@
 """Gates: step by step, whether the expert takes (or keeps) control.
 
-A gate is called once per step with whether the expert was in control before this step and the
-expert's cost of the learner's proposed action (``None`` when the expert has none); it returns
-whether the expert is in control *for this step*. ``ThresholdGate`` is the paper's simulated
-expert (section 5.1); the composable gates around it model an imperfect human.
+The wrapper calls a gate once a step (:meth:`Gate.__call__`). ``ThresholdGate`` is the paper's
+simulated expert (section 5.1). The gates around it model an imperfect human.
 """
 
 from __future__ import annotations
@@ -20,22 +18,32 @@ class Gate:
 
     @property
     def needs_cost(self) -> bool:
-        """Whether the gate reads the expert's cost (checked when the wrapper is built); a
-        subclass that reads none sets ``needs_cost = False``."""
+        """Whether the gate reads the expert's cost, checked when the wrapper is built.
+
+        A subclass that reads none sets ``needs_cost = False``.
+        """
         return True
 
     def reset(self, seed: int | None = None) -> None:
-        """Start of an episode; a seed re-seeds any randomness."""
+        """Start of an episode.
+
+        :param seed: re-seeds any randomness of the gate (None: keep the stream)
+        """
 
     def __call__(self, in_control: bool, cost: float | None) -> bool:
+        """Whether the expert is in control for this step.
+
+        :param in_control: whether the expert was in control before this step
+        :param cost: the expert's cost of the learner's proposed action (None when it has none)
+        """
         raise NotImplementedError
 
 
 class ThresholdGate(Gate):
     """Take over when the learner's action costs more than ``threshold``; hand back at ``release``.
 
-    Not in control: take over iff ``cost > threshold``. In control: hand back (the learner's
-    action executes this very step) iff ``cost <= release``, else keep control.
+    Not in control, it takes over iff ``cost > threshold``. In control, it hands back iff
+    ``cost <= release``, and the learner's action executes this very step.
 
     :param threshold: the expert's ``B_E``
     :param release: hand-back level (default ``threshold``); must not exceed ``threshold``
@@ -68,7 +76,10 @@ class ThresholdGate(Gate):
 
 
 class GateWrapper(Gate):
-    """A gate that modifies another gate's decisions."""
+    """A gate that modifies another gate's decisions.
+
+    :param gate: the inner gate
+    """
 
     def __init__(self, gate: Gate) -> None:
         self.gate = gate
@@ -188,7 +199,7 @@ class NoisyGate(GateWrapper):
 class HumanGate(Gate):
     """A person decides: the expert is in control while ``pressed()`` is true (a held key, a pedal).
 
-    The hook point for a keyboard or joystick expert; it reads no cost.
+    It is the hook for a keyboard or joystick expert, and reads no cost.
 
     :param pressed: returns whether the human currently holds control
     """

@@ -44,37 +44,26 @@ class InterventionWrapper(gym.Wrapper):
     ``step(learner_action)`` executes the learner's action or the expert's, by mode:
 
     - ``"gated"`` (EIL, HG-DAgger): the gate decides, step by step, who acts;
-    - ``"label"`` (DAgger): the learner acts; the expert labels every step and its action is
-      executed instead with probability ``beta``;
+    - ``"label"`` (DAgger): the learner acts, and the expert labels every step. The expert's
+      action executes instead with probability ``beta``;
     - ``"expert"`` (BC): the expert always acts;
-    - ``"monitor"`` (the default: evaluation): the learner always acts; the gate, when there
-      is one, still runs, and the takeovers it would make are counted in ``would_takeovers``.
-      So a wrapped env handed to SB3's ``evaluate_policy`` or ``EvalCallback`` scores the
-      learner alone; each algorithm switches its training env to the mode it learns in for the
-      duration of ``learn()``.
+    - ``"monitor"`` (the default: evaluation): the learner always acts. The gate still runs, and
+      ``would_takeovers`` counts the takeovers it would make.
 
-    Every step's ``info`` has ``intervened`` (the expert's action was executed),
-    ``expert_sample`` (the step's action label came from the expert), ``takeover`` (a takeover
-    started this step), ``would_intervene`` (monitor mode: the gate would have the expert in
-    control), ``learner_action``, ``expert_action``, ``executed_action``, ``expert_cost`` (cost
-    of the learner's action, ``None`` when the expert has none) and, when the env has
-    ``action_masks()``, ``action_mask``: the mask of the state the action was taken in. For the
-    tools of gym-hil and HIL-SERL it also has their keys: ``is_intervention`` (= ``intervened``)
-    and ``teleop_action`` (= ``executed_action``).
+    So a wrapped env handed to SB3's ``evaluate_policy`` or ``EvalCallback`` scores the learner
+    alone. Each algorithm switches its training env to its own mode while ``learn()`` runs.
+
+    Every step's ``info`` says who acted and why: ``intervened``, ``expert_sample``,
+    ``takeover``, ``would_intervene``, ``learner_action``, ``expert_action``,
+    ``executed_action``, ``expert_cost`` and, with action masks, ``action_mask``. It also has
+    gym-hil's names, ``is_intervention`` and ``teleop_action``. docs/wrapper.md defines each key.
 
     **Continuous controls** (a :class:`~sb3_eil.experts.continuous.ContinuousExpert`; the paper's
-    section 5.1): while such an expert is in control, its ``act_continuous(view)`` steering is
-    executed (the env's ``override_steering``; in ``info["expert_control"]``) and the steps it drove
-    are labelled when its takeover ends, every ``project_every`` steps, and on the episode's last
-    step, with the primitive whose predicted positions are nearest (discrete Fréchet distance) to
-    the positions visited (:func:`~sb3_eil.envs.projection.project_to_primitive`; a tie goes to the
-    primitive nearest to holding the segment's mean steering). So labels
-    settle late, and every step's ``info`` says how: ``label_pending`` is true while the step's
-    ``expert_action`` (meanwhile the primitive nearest to holding the expert's steering) may still
-    change; on the step where a segment is projected, ``relabel = (n, actions)``: the last ``n``
-    steps of this episode, this one included, have ``expert_action = actions[i]`` and are settled.
-    No step is pending once an episode has ended. On the steps it drives, ``executed_action`` is
-    the expert's (provisional, then projected) label.
+    section 5.1): in control, such an expert's steering is executed through the env's
+    ``override_steering``. The steps it drove are projected onto the nearest primitive when its
+    takeover ends, every ``project_every`` steps, and at the episode's end. Until then their
+    labels are provisional: ``info["label_pending"]`` is true. The step that settles them has
+    ``info["relabel"] = (n, actions)`` for the last ``n`` steps.
 
     :param env: the env to wrap
     :param expert: the expert (see :class:`sb3_eil.experts.Expert`)
@@ -191,8 +180,8 @@ class InterventionWrapper(gym.Wrapper):
     def set_demonstrator(self, demonstrator: Expert | None) -> None:
         """Let ``demonstrator`` act instead of the expert in expert mode (``None``: the expert again).
 
-        The algorithms set it for their demonstration: every algorithm gets the same example
-        trajectory even when the acting expert is another (a jerky, human-like one).
+        The algorithms set it for their demonstration. So every algorithm gets the same example
+        trajectory, even when the acting expert is another (a jerky, human-like one).
 
         :param demonstrator: the expert who acts in expert mode, or ``None``
         """
@@ -294,11 +283,12 @@ class InterventionWrapper(gym.Wrapper):
     def _stop(
         self, learner_action: Any, expert_action: Any, cost: float | None, mask: np.ndarray | None
     ) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        """An e-stop: nothing is executed and the episode ends (terminated, not a success), with
-        ``info["stopped"]``. The step is the learner's (its proposal, the one the expert
-        rejected; ``intervened`` is false: no expert action ran), and it counts as one expert
-        sample, the one bit of feedback the expert gave. The algorithms label the episode as
-        ending in a failure: its last ``alpha_l`` learner steps, this one included, are BAD."""
+        """An e-stop: nothing is executed and the episode ends as a failure, with ``info["stopped"]``.
+
+        The step is the learner's rejected proposal, and ``intervened`` is false: no expert action
+        ran. It counts as one expert sample, the one bit of feedback the expert gave. Its last
+        ``alpha_l`` learner steps, this one included, are BAD.
+        """
         self._in_control = False
         info: dict[str, Any] = {"stopped": True, "is_success": False}
         self._record(
@@ -361,8 +351,9 @@ class InterventionWrapper(gym.Wrapper):
     def _project(
         self, drove: bool, info: dict[str, Any], done: bool, own_label: int, step: int
     ) -> tuple[int, np.ndarray] | None:
-        """Extend a continuous expert's open segment by this step if it drove; project the segment
-        when it ends (the expert handed back, ``project_every`` steps, the episode's end).
+        """Extend a continuous expert's open segment by this step if it drove; project it when it ends.
+
+        A segment ends when the expert hands back, after ``project_every`` steps, or with the episode.
 
         :return: ``(n, actions)`` for the last ``n`` steps (this one included: on a hand-back it is
             the learner's, keeping ``own_label``), or ``None`` while the segment stays open
@@ -417,8 +408,10 @@ class InterventionWrapper(gym.Wrapper):
         return check_expert_choice(raw, self.action_space, mask, self.total_steps, expert)
 
     def _check_continuous(self, expert: Expert) -> None:
-        """A continuous expert needs an env that executes and projects its controls; ``project_every``
-        defaults to (and may not exceed) the primitives' horizon."""
+        """A continuous expert needs an env that executes and projects its controls.
+
+        ``project_every`` defaults to the primitives' horizon, and may not exceed it.
+        """
         if not isinstance(expert, ContinuousExpert):
             return
         missing = [name for name in CONTINUOUS_ENV if not has_wrapper_attr(self.env, name)]
@@ -438,8 +431,9 @@ class InterventionWrapper(gym.Wrapper):
 
 
 class ReportedExpert(Expert):
-    """The teleoperator of an env that reports its interventions in ``info``: it has no action of
-    its own to give (it acts inside the env) and no cost.
+    """The teleoperator of an env that reports its interventions in ``info``.
+
+    It acts inside the env, so it has no action to give on demand, and no cost.
 
     :param intervention_key: the info key its interventions are read from
     """
@@ -459,27 +453,16 @@ class ReportedExpert(Expert):
 
 
 class ReportedInterventionWrapper(InterventionWrapper):
-    """An env that reports interventions in its step ``info`` itself (as gym-hil and HIL-SERL
-    do), as an intervention env with no expert object (also :meth:`InterventionWrapper.from_info`):
-    the env's info is the gate and the expert.
+    """An env that reports interventions in its step ``info`` (gym-hil, HIL-SERL), with no expert object.
 
-    The env's own teleoperator acts: after each ``env.step(learner_action)``,
-    ``info[intervention_key]`` says whether the human's action was executed instead, and
-    ``info[action_key]`` is that action, the step's expert label. ``info[success_keys[i]]``
-    (the first present) becomes ``info["is_success"]`` unless the env writes that itself.
-    The algorithms that learn from takeovers (EIL, HG-DAgger) accept the result; it runs in
-    gated and monitor mode only (nobody can be made to demonstrate a whole episode or label
-    every step: pass ``n_demo_episodes=0``).
+    The env's info is the gate and the expert; :meth:`InterventionWrapper.from_info` builds one.
+    After each ``env.step(learner_action)``, ``info[intervention_key]`` says whether the human's
+    action ran instead. ``info[action_key]`` is that action, the step's expert label. The first
+    of ``success_keys`` present becomes ``info["is_success"]``, unless the env writes it.
 
-    The intervention is known only after ``env.step``, the env having executed the human's
-    action itself, so each step's info contract is filled from the env's report:
-    ``intervened = expert_sample = info[intervention_key]``; ``takeover`` where an intervention
-    starts (gated mode; monitor mode counts it in ``would_takeovers``); ``executed_action =
-    expert_action`` = the human's action (``to_discrete(info[action_key])`` when given) on those
-    steps, and the learner's action on the others (where ``expert_action`` is no label: the
-    algorithms read it on expert steps only); ``expert_cost`` is ``None``. The env's
-    ``teleop_action`` is kept as it wrote it. The human cannot be kept out, so monitor mode
-    reports the same steps (evaluate with the env's intervention device idle).
+    It runs in gated and monitor mode only, for EIL and HG-DAgger with ``n_demo_episodes=0``:
+    nobody can be made to demonstrate an episode or label every step. The human cannot be kept
+    out, so monitor mode reports the same steps. docs/wrapper.md gives the info it writes.
 
     :param env: the env; its action space must be ``Discrete`` (the learner's actions)
     :param intervention_key: the info key of the intervention flag
