@@ -1,10 +1,10 @@
 """Default experts of the registered envs: one table, read by ``make_expert``, ``expert_view`` and ``make_env``.
 
-Each env id maps to a :class:`DefaultExpert`: the expert's factory and the expert's view as
-``"module:attr"`` names, imported only when an expert is made or a view is asked for, and the
-package that registers the id with Gymnasium. Importing this module imports no task and no
-expert, so registering nothing as a side effect: ``import sb3_eil`` stays cheap, and there is no
-import cycle between the experts and the tasks. :func:`register_expert` adds a user's entry.
+Each env id maps to a :class:`DefaultExpert`: the expert's factory, its view and the package
+that registers the id. The built-in tasks' factories are here, and import their task when
+called. Other factories and the views may be ``"module:attr"`` names, imported when used. So
+importing this module loads no task, and registers nothing. :func:`register_expert` adds an
+entry.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from typing import Any
 import gymnasium as gym
 from gymnasium.envs.registration import load_env_creator
 
-from sb3_eil.experts.base import Expert
+from sb3_eil.experts.base import CallableExpert, Expert, LinearExpert
 
 
 @dataclass(frozen=True)
@@ -38,12 +38,35 @@ class DefaultExpert:
     gym_package: str | None = None
 
 
+def driving_expert() -> LinearExpert:
+    """The simulated expert of the driving tasks: a linear cost over their features (section 5.1)."""
+    from sb3_eil.envs.driving import EXPERT_THETA, EXPERT_THRESHOLD
+
+    return LinearExpert(EXPERT_THETA, default_threshold=EXPERT_THRESHOLD)
+
+
+def counter_example_expert() -> CallableExpert:
+    """The expert of Appendix B's MDP: it takes over on entering ``s1`` and demonstrates ``(s1, L)``.
+
+    Its cost is ``-V(s)`` whatever the action, with threshold 9.
+    """
+    from sb3_eil.envs.counter_example import EXPERT_POLICY, EXPERT_THRESHOLD, EXPERT_VALUE, state_of
+
+    return CallableExpert(
+        act_fn=lambda obs: int(EXPERT_POLICY[state_of(obs)]),
+        cost_fn=lambda obs, action: float(-EXPERT_VALUE[state_of(obs)]),
+        default_threshold=EXPERT_THRESHOLD,
+        n_actions=2,
+        name="counter_example_expert",
+    )
+
+
 def _shipped(env_id: str, **options: Any) -> DefaultExpert:
     """The DQN expert shipped for ``env_id`` (:mod:`sb3_eil.experts.shipped`)."""
     return DefaultExpert("sb3_eil.experts.shipped:load_shipped_expert", {"env_id": env_id}, **options)
 
 
-_DRIVING = DefaultExpert("sb3_eil.envs.driving:default_expert")
+_DRIVING = DefaultExpert(driving_expert)
 #: The pixel learner's expert, and highway-env's own id's, reads the presets' Kinematics observation.
 _KINEMATICS_VIEW = "sb3_eil.envs.highway:kinematics_observation"
 
@@ -54,7 +77,7 @@ _EXPERTS: dict[str, DefaultExpert] = {
     "sb3_eil/HallwayHard-v0": _DRIVING,
     "sb3_eil/RightTurn-v0": _DRIVING,
     "sb3_eil/Track-v0": _DRIVING,
-    "sb3_eil/CounterExample-v0": DefaultExpert("sb3_eil.envs.counter_example:counter_example_expert"),
+    "sb3_eil/CounterExample-v0": DefaultExpert(counter_example_expert),
     "sb3_eil/CarRacingSteer-v0": _shipped("sb3_eil/CarRacingSteer-v0"),
     "sb3_eil/HighwayKinematics-v0": _shipped("sb3_eil/HighwayKinematics-v0"),
     "sb3_eil/HighwayPixels-v0": _shipped("sb3_eil/HighwayPixels-v0", expert_obs=_KINEMATICS_VIEW),
@@ -83,9 +106,8 @@ def register_expert(
 def make_env(env_id: str, **kwargs: Any) -> gym.Env:
     """``gym.make(env_id, **kwargs)``, importing first the package that registers ``env_id`` (if one was given).
 
-    Gymnasium's own ``"module:env_id"`` form does the import, so ``EIL("highway-fast-v0")`` works
-    without ``import highway_env``, and ``import sb3_eil`` does not pay for highway-env's imports
-    (about a second) until one of its ids is made.
+    Gymnasium's own ``"module:env_id"`` form does the import. So ``EIL("highway-fast-v0")`` works
+    without ``import highway_env``, and ``import sb3_eil`` does not pay for it (about a second).
 
     :param env_id: a Gymnasium id
     :param kwargs: ``gym.make``'s keyword arguments
@@ -96,7 +118,10 @@ def make_env(env_id: str, **kwargs: Any) -> gym.Env:
 
 
 def expert_view(env_id: str) -> Callable[[Any], Any] | None:
-    """The registered ``expert_obs`` of ``env_id`` (None: the expert sees the learner's observation)."""
+    """The registered ``expert_obs`` of ``env_id`` (None: the expert sees the learner's observation).
+
+    :param env_id: a Gymnasium id
+    """
     entry = _EXPERTS.get(env_id)
     return _resolve(entry.expert_obs) if entry and entry.expert_obs is not None else None
 
