@@ -15,7 +15,7 @@ against the expert's ``theta_E`` (linear costs only), and the takeovers each had
 demonstration: a learner that is never taken over gets no BAD row to learn from. ``--preset``
 runs another preset (``neural``); AUCs are "-" where EIL has no BAD row.
 
-    python benchmarks/implicit_feedback.py --seeds 5 [--preset paper]
+    python perf/implicit_feedback.py --seeds 5 [--preset paper]
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """Step rates of the registered tasks, single process, against CartPole-v1 measured in the same run.
 
-    python benchmarks/bench_envs.py            # CartPole and the motion-primitive tasks
-    python benchmarks/bench_envs.py --all      # also CarRacingSteer and the highway-env presets
-    python benchmarks/bench_envs.py --expert   # the default expert and gate on the driving tasks
+    python perf/bench_envs.py            # CartPole and the motion-primitive tasks
+    python perf/bench_envs.py --all      # also CarRacingSteer and the highway-env presets
+    python perf/bench_envs.py --expert   # the default expert and gate on the driving tasks
 
 Each env is built with ``gymnasium.make`` (so with its checker and order wrappers) and stepped
 with uniformly random actions, resetting when an episode ends; the motion-primitive tasks are

@@ -4,7 +4,7 @@ An untrained learner is evaluated twice on the same seeds: on ``model.get_env()`
 ``InterventionWrapper`` env it learns on) and on the bare env. With the wrapper in monitor mode
 (the default) the two agree; a wrapper left in gated mode scores the expert's rescues instead.
 
-Run: ``python benchmarks/bench_evaluation.py [--episodes 10]``
+Run: ``python perf/bench_evaluation.py [--episodes 10]``
 """
 
 from __future__ import annotations

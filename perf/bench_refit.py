@@ -20,7 +20,7 @@ before and after, since a busy machine slows every figure alike.
 one Adam step per refit, so a learner that keeps being taken over: GOOD, BAD and INTERVENTION
 rows, in 60-row pieces); ``synthetic`` a pool of random features.
 
-Run: ``python benchmarks/bench_refit.py [--rows 1000 10000 100000] [--repeats 7] [--data driving]``
+Run: ``python perf/bench_refit.py [--rows 1000 10000 100000] [--repeats 7] [--data driving]``
 """
 
 from __future__ import annotations

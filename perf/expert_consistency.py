@@ -19,7 +19,7 @@ built on it (the greedy action; the gate's ``cost > default_threshold``) across:
 For scale: the interquartile range of the expert's own cost over the visited states, and the
 median action gap (second-best cost minus best).
 
-Run: ``python benchmarks/expert_consistency.py`` (about a minute on one core); the figures in
+Run: ``python perf/expert_consistency.py`` (about a minute on one core); the figures in
 docs/expert_consistency.md come from it.
 """
 

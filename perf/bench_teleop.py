@@ -12,7 +12,7 @@ about ``--rows`` aggregated rows (written first by a quick EIL run), and measure
   reset), for the default refit of the linear head (``refit="auto"``: L-BFGS) and for Adam
   minibatches (``refit="minibatch"``).
 
-    python benchmarks/bench_teleop.py --rows 10000 --episodes 6
+    python perf/bench_teleop.py --rows 10000 --episodes 6
 """
 
 from __future__ import annotations

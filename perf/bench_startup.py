@@ -5,7 +5,7 @@ with its ratio to :data:`TARGET`. ``python -c "import torch"`` is measured in th
 floor the parsers keep out of the start-up (``tests/test_imports.py`` checks that ``--help`` and
 a usage error import no torch, SB3 or pygame).
 
-Run: ``python benchmarks/bench_startup.py [--repeats 5]``
+Run: ``python perf/bench_startup.py [--repeats 5]``
 """
 
 from __future__ import annotations

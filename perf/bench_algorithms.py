@@ -10,7 +10,7 @@
    stored rows' bytes) of appending an episode, the memory held after filling, a refit, the exact loss and
    ``save_replay_buffer``.
 
-Run: ``python benchmarks/bench_algorithms.py [--steps 5000] [--seeds 3] [--rows 1000 ... 1000000]``
+Run: ``python perf/bench_algorithms.py [--steps 5000] [--seeds 3] [--rows 1000 ... 1000000]``
 """
 
 from __future__ import annotations
