@@ -10,7 +10,7 @@ import pytest
 
 import sb3_eil
 from sb3_eil import cli
-from sb3_eil.benchmark import presets, report
+from sb3_eil.benchmark import presets, report, sections, stats
 from sb3_eil.benchmark.execution import load_results, record_invocation, run_grid
 from sb3_eil.benchmark.experiments import BEFORE, EXPERIMENTS, FULL_REPORT, grid
 from sb3_eil.benchmark.runs import (
@@ -237,20 +237,40 @@ def result_of(points, collisions=None):
 
 def test_the_report_reads_samples_to_a_target_areas_and_zero_collisions_from_the_records():
     run = result_of([(0, 8.0), (60, 0.2), (70, 0.05), (80, 0.01)], [10, 5, 0, 0])
-    assert report.first_reach(run, 0.05) == 70 and report.first_reach(run, 0.05, "total_samples") == 140
-    assert report.first_reach(run, 0.001) is None
-    assert report.normalised_area(run, "expert_samples", 75) == pytest.approx((60 * 8.0 + 10 * 0.2 + 5 * 0.05) / 75)
-    assert report.first_zero_collisions(run) == 70
+    assert stats.first_reach(run, 0.05) == 70 and stats.first_reach(run, 0.05, "total_samples") == 140
+    assert stats.first_reach(run, 0.001) is None
+    assert stats.normalised_area(run, "expert_samples", 75) == pytest.approx((60 * 8.0 + 10 * 0.2 + 5 * 0.05) / 75)
+    assert stats.first_zero_collisions(run) == 70
+
+
+def test_the_statistics_by_hand():
+    run = result_of([(0, 8.0), (60, 0.2), (70, 0.05), (80, 0.01)])
+    run["records"].insert(1, {"expert_samples": 30, "total_samples": 60, "suboptimality": None})  # not scored
+    # past the last iterate its suboptimality holds: (60 * 8 + 10 * 0.2 + 10 * 0.05 + 20 * 0.01) / 100
+    assert stats.normalised_area(run, "expert_samples", 100) == pytest.approx(4.827)
+    assert math.isnan(stats.normalised_area(run, "expert_samples", 0))
+    assert stats.first_reach(run, 8.0) == 0 and stats.first_reach(run, 0.1) == 70
+    takeovers = [(-1, False, 5), (0, True, 0), (1, False, 2), (2, False, None), (3, False, 3)]
+    records = [{"iteration": i, "demonstration": d, "takeovers": t} for i, d, t in takeovers]
+    assert stats.takeovers_after_demonstration({"records": records}) == 5.0
+    assert stats.Summary(12345.6, None, None, 1, 1).format() == "12346"
+    assert stats.Summary(0.012345, 0.01, 0.02, 3, 2).format() == "0.0123 [0.01, 0.02] (2/3)"
+    assert stats.Summary(2.0, 1.0, 3.0, 3, 3).format(count=True) == "2 [1, 3] (3/3)"
+    assert stats.summarize([]).format() == "-"
+    a, b = result_of([(0, 1.0), (10, 0.5)]), result_of([(2, 3.0), (12, 0.5), (22, 0.1)])
+    xs, ys, lows, highs = stats.median_curve([a, b], "expert_samples", "suboptimality")
+    assert xs.tolist() == [1.0, 11.0] and ys.tolist() == [2.0, 0.5]  # as long as the shortest run
+    assert lows[1] == highs[1] == 0.5 and 1.0 <= lows[0] <= 2.0 <= highs[0] <= 3.0
 
 
 def test_summaries_count_a_seed_that_did_not_reach_as_infinitely_many_samples():
-    assert report.summarize([1.0, 2.0, 3.0, None], censored=True).median == 2.5
-    assert report.summarize([1.0, 2.0, 3.0, None]).median == 2.0  # a missing value is left out
-    half = report.summarize([1.0, None], censored=True)
+    assert stats.summarize([1.0, 2.0, 3.0, None], censored=True).median == 2.5
+    assert stats.summarize([1.0, 2.0, 3.0, None]).median == 2.0  # a missing value is left out
+    half = stats.summarize([1.0, None], censored=True)
     assert math.isinf(half.median) and half.format() == "n.r. [1, n.r.] (1/2)"
-    same = report.summarize([4.0, 4.0, 4.0])
+    same = stats.summarize([4.0, 4.0, 4.0])
     assert (same.median, same.low, same.high, same.format()) == (4.0, 4.0, 4.0, "4 [4, 4]")
-    spread = report.summarize([1.0, 2.0, 3.0, 4.0, 5.0])
+    spread = stats.summarize([1.0, 2.0, 3.0, 4.0, 5.0])
     assert spread.median == 3.0 and 1.0 <= spread.low <= 3.0 <= spread.high <= 5.0
 
 
@@ -293,8 +313,8 @@ def test_the_report_has_a_section_and_plots_for_every_experiment(tmp_path):
     entry = {"command": "sb3-eil benchmark --seeds 1", "experiments": list(FULL_REPORT), "seeds": 1}
     record_invocation(tmp_path, {**entry, "ran": 1, "skipped": 0, "failed": 0, "wall_time": 60.0})
     text = report.build_report(tmp_path).read_text()
-    for title, _ in report.SECTIONS.values():
-        assert (f"## {title}" in text) == (title != report.SECTIONS["quick"][0])
+    for title, _ in sections.SECTIONS.values():
+        assert (f"## {title}" in text) == (title != sections.SECTIONS["quick"][0])
     assert "`sb3-eil benchmark --seeds 1`" in text and "0 missing" in text and "1 missing" not in text
     assert "The expert's default threshold, 0 (the other experiments'), is B_E = -0.67." in text
     assert "Target: HG-DAgger's median final suboptimality, 0.3077." in text  # 8 / 26 after 24 iterations

@@ -2,15 +2,17 @@
 
 - :mod:`~sb3_eil.benchmark.presets`: the conditions (``default``, ``paper``, ``human_like``)
   and the B_E scale (:func:`~sb3_eil.benchmark.presets.threshold_for`);
-- :mod:`~sb3_eil.benchmark.runs`: one run (:class:`~sb3_eil.benchmark.runs.RunSpec`,
-  :func:`~sb3_eil.benchmark.runs.run_one`) and what it records per iteration;
+- :mod:`~sb3_eil.benchmark.runs`: one run and what it records per iteration;
 - :mod:`~sb3_eil.benchmark.experiments`: the named grids of the report;
 - :mod:`~sb3_eil.benchmark.execution`: a process pool or a Ray cluster, resumable;
-- :mod:`~sb3_eil.benchmark.report`: ``report.md`` and its plots, from a results folder alone;
-- :mod:`~sb3_eil.benchmark.suite`: all of it as one call (``sb3-eil benchmark``,
-  ``python -m sb3_eil.benchmark``).
+- :mod:`~sb3_eil.benchmark.report`: ``report.md`` from a results folder alone;
+- :mod:`~sb3_eil.benchmark.sections`: one report section per experiment;
+- :mod:`~sb3_eil.benchmark.stats`: medians, intervals and what each run gives;
+- :mod:`~sb3_eil.benchmark.plots`: the report's plots;
+- :mod:`~sb3_eil.benchmark.peer`: the imitation library's DAgger and BC, in their own venv;
+- :mod:`~sb3_eil.benchmark.suite`: all of it as one call.
 
-The names below are imported on first access (torch, matplotlib and scipy come with them).
+The names below are imported on first access: torch, matplotlib and scipy come with them.
 """
 
 from typing import TYPE_CHECKING
