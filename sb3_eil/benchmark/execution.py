@@ -23,8 +23,8 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from sb3_eil.benchmark.runs import RECORD_FIELDS, RunSpec, machine, run_one, versions
-from sb3_eil.common.files import atomic_write
+from sb3_eil.benchmark.runs import RECORD_FIELDS, RunSpec, loaded_versions, machine, run_one
+from sb3_eil.common.files import atomic_write, write_json
 
 RunFunction = Callable[[RunSpec], dict[str, Any]]
 #: Columns of ``iterations.csv`` that say which run a record belongs to.
@@ -34,12 +34,6 @@ RUN_COLUMNS = ("key", "algorithm", "task", "preset", "seed", "overrides")
 def run_path(results: Path, spec: RunSpec) -> Path:
     """Where the result of ``spec`` is (or will be) stored."""
     return Path(results) / "runs" / f"{spec.key}.json"
-
-
-def write_json(path: Path, data: Any) -> Path:
-    """Write ``data`` as JSON through a temporary file renamed into place."""
-    text = json.dumps(data, indent=1, sort_keys=True, allow_nan=True).encode()
-    return atomic_write(path, lambda f: f.write(text))
 
 
 def load_results(results: Path) -> dict[str, dict[str, Any]]:
@@ -75,8 +69,8 @@ def record_invocation(results: Path, entry: dict[str, Any]) -> Path:
     with the machine and versions it ran on."""
     path = Path(results) / "manifest.json"
     manifest = json.loads(path.read_text()) if path.is_file() else {"invocations": []}
-    manifest["invocations"].append({**entry, "machine": machine(), "versions": versions()})
-    return write_json(path, manifest)
+    manifest["invocations"].append({**entry, "machine": machine(), "versions": loaded_versions()})
+    return write_json(path, manifest, indent=1, sort_keys=True)
 
 
 def unique(specs: Iterable[RunSpec]) -> list[RunSpec]:
@@ -140,7 +134,7 @@ def run_grid(
 
     def finished(spec: RunSpec, result: dict[str, Any] | None, error: str | None) -> None:
         if result is not None:
-            write_json(run_path(folder, spec), result)
+            write_json(run_path(folder, spec), result, indent=1, sort_keys=True)
             outcome.ran.append(spec.label())
         else:
             outcome.failed[spec.label()] = error or "unknown error"

@@ -163,7 +163,7 @@ def acting_expert(task: str, kind: str) -> Expert:
     raise ValueError(f"unknown expert {kind!r}: 'default' or 'human_like'")
 
 
-def gate_threshold(task: str, expert: Expert, gate: Mapping[str, Any]) -> float:
+def threshold_from_settings(task: str, expert: Expert, gate: Mapping[str, Any]) -> float:
     """The ``ThresholdGate``'s threshold of ``gate`` settings: the given one, ``threshold_for`` of
     ``b_e``, or the expert's default."""
     threshold = gate["threshold"]
@@ -177,7 +177,7 @@ def gate_threshold(task: str, expert: Expert, gate: Mapping[str, Any]) -> float:
 
 
 def build_gate(task: str, expert: Expert, gate: Mapping[str, Any], seed: int) -> Gate:
-    """The gate of ``gate`` settings: a ``ThresholdGate`` (:func:`gate_threshold`); with a ``delay`` or ``min_steps``, the human's
+    """The gate of ``gate`` settings: a ``ThresholdGate`` (:func:`threshold_from_settings`); with a ``delay`` or ``min_steps``, the human's
     ``human_like_gate`` (``MinTakeoverGate(DelayedGate(ThresholdGate))``); then a ``NoisyGate``
     (seeded with ``seed``) where any noise is set.
 
@@ -186,7 +186,7 @@ def build_gate(task: str, expert: Expert, gate: Mapping[str, Any], seed: int) ->
     :param gate: the ``gate`` section of a run's settings
     :param seed: seed of a ``NoisyGate``'s random stream
     """
-    threshold = gate_threshold(task, expert, gate)
+    threshold = threshold_from_settings(task, expert, gate)
     built: Gate = ThresholdGate(threshold)
     if gate["delay"] or gate["min_steps"] > 1:
         built = human_like_gate(threshold, gate["delay"], gate["min_steps"])
@@ -335,8 +335,11 @@ class IterationRecorder(BaseCallback):
         self._record_new(evaluate=False)  # the policy is the restored best iterate now, not the last
 
 
-def versions() -> dict[str, str]:
-    """The versions a result was measured with."""
+def loaded_versions() -> dict[str, str]:
+    """The versions of the libraries this process runs, read from the modules themselves.
+
+    :func:`sb3_eil.experts.training.library_versions` reads the installed packages' metadata instead.
+    """
     import stable_baselines3
     import torch
 
@@ -366,7 +369,7 @@ class RunResult:
     records: list[dict[str, Any]]
     final: dict[str, Any]
     wall_time: float
-    versions: dict[str, str] = field(default_factory=versions)
+    versions: dict[str, str] = field(default_factory=loaded_versions)
     machine: dict[str, Any] = field(default_factory=machine)
 
     def to_dict(self) -> dict[str, Any]:
@@ -409,7 +412,7 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
             "iterations": sum(not h["demonstration"] for h in model.history),
             **evaluate_learner(model, eval_env, spec.eval_episodes),
         }
-        gate, threshold = repr(env.gate), gate_threshold(spec.task, env.expert, settings["gate"])
+        gate, threshold = repr(env.gate), threshold_from_settings(spec.task, env.expert, settings["gate"])
     finally:
         env.close()
         eval_env.close()

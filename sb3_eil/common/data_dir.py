@@ -53,7 +53,7 @@ from gymnasium import spaces
 from gymnasium.envs.registration import EnvSpec
 from stable_baselines3.common.preprocessing import get_obs_shape
 
-from sb3_eil.common.files import atomic_write, remove_stale, write_new_file
+from sb3_eil.common.files import remove_stale, write_json, write_new_file
 
 T = TypeVar("T")
 #: version of the chunk format and manifest
@@ -480,11 +480,6 @@ def read_chunk(
     if version >= 2 and (np.any(rows["steps"] < 0) or rows["episode"] < 0):
         raise DataDirError(f"{path}: negative step or episode numbers")
     return rows
-
-
-def write_json(path: Path, data: dict[str, Any]) -> None:
-    """Write a small JSON file atomically."""
-    atomic_write(path, lambda f: f.write(json.dumps(data, indent=2).encode()))
 
 
 class Repair(NamedTuple):

@@ -15,6 +15,7 @@ folder's writer those of its folder.
 from __future__ import annotations
 
 import io
+import json
 import os
 import pickle
 import re
@@ -132,6 +133,18 @@ def atomic_write(path: str | os.PathLike, write: Callable[[io.BufferedWriter], A
     finally:
         Path(tmp).unlink(missing_ok=True)
     return target
+
+
+def write_json(path: str | os.PathLike, data: Any, indent: int = 2, sort_keys: bool = False) -> Path:
+    """Write ``data`` as JSON through :func:`atomic_write`.
+
+    :param path: the file
+    :param data: the JSON-able data (NaN and infinities as Python's ``json`` writes them)
+    :param indent: spaces per level
+    :param sort_keys: sort the keys of every object
+    """
+    text = json.dumps(data, indent=indent, sort_keys=sort_keys).encode()
+    return atomic_write(path, lambda f: f.write(text))
 
 
 def write_new_file(folder: Path, name_for: Callable[[int], str], write: Callable[[io.BufferedWriter], Any]) -> Path:
