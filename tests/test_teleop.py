@@ -157,7 +157,7 @@ def test_the_command_runs_headless_and_refuses_an_unknown_env(capsys):
 
 @pytest.mark.parametrize("refit", ["minibatch", "lbfgs"])
 def test_a_deferred_learn_changes_no_weight_and_the_background_refit_does(refit):
-    from sb3_eil.cli.teleop import BackgroundRefit
+    from sb3_eil.common.interactive import BackgroundRefit
     from sb3_eil.eil import EIL
 
     model = EIL("sb3_eil/Hallway-v0", refit=refit, n_demo_episodes=0, validation_set=None, seed=0)

@@ -25,22 +25,19 @@ it into a window QUIT event): the handler is set before the window opens.
 from __future__ import annotations
 
 import argparse
-import copy
 import sys
-import threading
-from collections.abc import Callable, Iterable, Iterator
-from contextlib import contextmanager
-from typing import TYPE_CHECKING, Any, SupportsFloat
+from collections.abc import Callable, Iterable
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-from stable_baselines3.common.logger import Logger
 
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.cli.demo import TABLE_HEADER, IterationPrinter
 from sb3_eil.cli.signals import stop_signals_as_interrupts, stop_signals_ignored, stopped_how
+from sb3_eil.common.interactive import BackgroundRefit, EndEpisodeOnRequest
 from sb3_eil.common.refit import Refit
 from sb3_eil.config import ConfigError
 from sb3_eil.experts.base import masked_argmin
@@ -60,40 +57,8 @@ PANEL_WIDTH = 400
 #: The session's own keys, shown under the key map's.
 SESSION_KEYS = ("p: pause / resume", "r: end the episode (reset)", "escape: quit (the episode is kept)")
 
-#: The settings under which the algorithm's own refit changes no weight and costs nothing: no
-#: minibatch step, no return to the first weights, and no L-BFGS (which evaluates the loss and
-#: its gradient over all rows once even when allowed no step).
-NO_REFIT: dict[str, Any] = {"gradient_steps": 0, "n_epochs": None, "reinit": False, "refit": "minibatch"}
 #: Where the window's events come from: ``pygame.event.get`` (a test posts its own first).
 EventSource = Callable[[], Iterable[Any]]
-
-
-class EndEpisodeOnRequest(gym.Wrapper):
-    """Truncates the episode at the next step after :meth:`request` (the reset and quit keys).
-
-    It sits under the ``InterventionWrapper``, so that step is an ordinary one, and the episode
-    closes as a truncation: its data is kept, its last learner segment GOOD.
-
-    :param env: the env
-    """
-
-    def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
-        self.requested = False
-
-    def request(self) -> None:
-        """End the episode at the next step."""
-        self.requested = True
-
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
-        self.requested = False
-        return self.env.reset(seed=seed, options=options)
-
-    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        truncated = bool(truncated) or (self.requested and not terminated)
-        self.requested = self.requested and not (terminated or truncated)
-        return obs, reward, terminated, truncated, info
 
 
 def learner_choice(model: InterventionAlgorithm, obs: Any, action_mask: np.ndarray | None) -> tuple[int, float]:
@@ -108,84 +73,6 @@ def learner_choice(model: InterventionAlgorithm, obs: Any, action_mask: np.ndarr
         costs = model.policy(tensor)[0].cpu().numpy()
     action = masked_argmin(costs, action_mask)
     return action, float(costs[action])
-
-
-class BackgroundRefit:
-    """``--online``: each refit runs on a copy of the model's policy in a worker thread.
-
-    The learner keeps acting on the previous weights; :meth:`swap_if_done` (called between
-    steps, in the main thread) loads the refitted weights and optimizer state into the model's
-    policy, so torch never sees one module used by two threads. The buffer grows only when an
-    episode closes, and the session waits for a running refit before it does
-    (:meth:`wait`), so a refit never reads rows being written.
-
-    :param model: the model whose refits run in the background
-    """
-
-    def __init__(self, model: InterventionAlgorithm) -> None:
-        self.model = model
-        self.settings = {name: getattr(model, name) for name in NO_REFIT}
-        self._thread: threading.Thread | None = None
-        self._trained: InterventionAlgorithm | None = None
-        self._error: BaseException | None = None
-
-    @contextmanager
-    def deferred(self) -> Iterator[None]:
-        """While ``learn`` runs, its own refit takes no gradient step (this worker does them)."""
-        for name, value in NO_REFIT.items():
-            setattr(self.model, name, value)
-        try:
-            yield
-        finally:
-            for name, value in self.settings.items():
-                setattr(self.model, name, value)
-
-    @property
-    def running(self) -> bool:
-        """Whether a refit is in progress."""
-        return self._thread is not None and self._thread.is_alive()
-
-    def start(self, collected: int) -> None:
-        """Refit a copy of the policy on all aggregated data, in a worker thread.
-
-        :param collected: env steps of the iteration (for ``gradient_steps=-1``)
-        """
-        self.wait()
-        trainer = copy.copy(self.model)  # shares the buffer; its policy and logger are its own
-        for name, value in self.settings.items():
-            setattr(trainer, name, value)
-        trainer.policy = copy.deepcopy(self.model.policy)  # with its optimizer and its state
-        trainer.set_logger(Logger(None, []))  # the model's logger is written by the main thread
-        self._thread = threading.Thread(target=self._refit, args=(trainer, collected), daemon=True)
-        self._thread.start()
-
-    def _refit(self, trainer: InterventionAlgorithm, collected: int) -> None:
-        try:
-            trainer.train(trainer._gradient_steps(collected), trainer.batch_size)
-            self._trained = trainer
-        except BaseException as error:  # raised in the main thread by the next swap
-            self._error = error
-
-    def swap_if_done(self) -> bool:
-        """Load the refitted weights into the model if the refit has ended; True when it did."""
-        if self._thread is None or self._thread.is_alive():
-            return False
-        self._thread = None
-        if self._error is not None:
-            error, self._error = self._error, None
-            raise RuntimeError("the background refit failed") from error
-        trained, self._trained = self._trained, None
-        assert trained is not None
-        self.model.policy.load_state_dict(trained.policy.state_dict())
-        self.model.policy.optimizer.load_state_dict(trained.policy.optimizer.state_dict())
-        self.model._n_updates = trained._n_updates
-        return True
-
-    def wait(self) -> None:
-        """Wait for a running refit to end and swap its weights in."""
-        if self._thread is not None:
-            self._thread.join()
-        self.swap_if_done()
 
 
 class TeleopWindow:
@@ -341,10 +228,7 @@ class TeleopSession(BaseCallback):
         self.expert_in_control = bool(info["intervened"])
         self.episode_step = 0 if done else self.episode_step + 1
         if self.refits is not None:
-            if done:  # the episode's rows join the buffer next: no refit may be reading it
-                self.refits.wait()
-            else:
-                self.refits.swap_if_done()
+            self.refits.after_step(done)
         mask = np.asarray(self.wrapper.get_wrapper_attr("action_masks")(), bool) if "action_mask" in info else None
         self.cost = learner_choice(self.model, self.locals["new_obs"], mask)[1]
         self.closed_since_quit = self.quitting and done
