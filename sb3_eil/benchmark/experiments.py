@@ -1,11 +1,10 @@
 """The experiments of the report: each a named list of runs.
 
-Each experiment is a function ``(seeds) -> list[RunSpec]`` (``seeds``: how many, default the
-experiment's own: 10 on the motion-primitive tasks, 5 for the ablations, the neural cost and on
-CarRacing and highway); its docstring says what it reproduces. Experiments share runs: a run is
-identified by its key, so the paper preset's EIL and HG-DAgger runs of Fig. 5 are also the
-ablations' baselines, run once. The sizes fit the full report (every experiment but ``quick``)
-in about 150 core-minutes; see docs/benchmarks.md for the measured times.
+An experiment is a function ``(seeds) -> list[RunSpec]``; its docstring says what it
+reproduces. By default it runs 10 seeds on the motion-primitive tasks. The ablations, the
+neural cost, CarRacing and highway run 5. Experiments share runs: a run is known by its key.
+So Fig. 5's paper-preset runs are also the ablations' baselines, and run once. The full report
+(every experiment but ``quick``) takes about 150 core-minutes (docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -119,20 +118,38 @@ def _seeds(seeds: int | None, default: int) -> range:
 def paper_run(
     algorithm: str, task: str, seed: int, overrides: Overrides | None = None, preset: str = "paper", **spec: Any
 ) -> RunSpec:
-    """A run in ``preset`` (the paper's) for ``ITERATIONS`` iterations, scored alone after every refit."""
+    """A run in ``preset`` for :data:`ITERATIONS` iterations, its learner scored after every refit.
+
+    :param algorithm: a key of :data:`~sb3_eil.algorithms.ALGOS`
+    :param task: the env id
+    :param seed: the run's seed
+    :param overrides: settings that differ from the preset
+    :param preset: the preset (default: the paper's)
+    :param spec: other ``RunSpec`` fields
+    """
     options = {"n_iterations": ITERATIONS, "eval_every": 1, "eval_episodes": EVAL_EPISODES, **spec}
     return RunSpec(algorithm, task, preset, seed, overrides=tuple((overrides or {}).items()), **options)
 
 
 def final_run(algorithm: str, task: str, seed: int, overrides: Overrides | None = None) -> RunSpec:
-    """A paper-preset run whose learner is scored alone only at the end (ablations, sweeps)."""
+    """A paper-preset run whose learner is scored only at the end (ablations, sweeps).
+
+    :param algorithm: a key of :data:`~sb3_eil.algorithms.ALGOS`
+    :param task: the env id
+    :param seed: the run's seed
+    :param overrides: settings that differ from the preset
+    """
     return paper_run(algorithm, task, seed, overrides, eval_every=0)
 
 
 def fig5(seeds: int | None = None) -> list[RunSpec]:
-    """Fig. 5: validation suboptimality against expert and total samples, the four algorithms on
-    HallwayHard and RightTurn in the paper preset, 24 iterations, scored alone after every refit;
-    each also with the refit of before (100 Adam steps), to show what the converged refit changed."""
+    """Fig. 5: validation suboptimality against expert and total samples.
+
+    The four algorithms run on HallwayHard and RightTurn in the paper preset, 24 iterations each.
+    Each also runs with the refit of before (100 Adam steps), to show what the converged refit changed.
+
+    :param seeds: how many seeds (default: the experiment's own)
+    """
     return [
         paper_run(a, t, s, overrides)
         for t in MOTION_TASKS
@@ -143,9 +160,13 @@ def fig5(seeds: int | None = None) -> list[RunSpec]:
 
 
 def table2(seeds: int | None = None) -> list[RunSpec]:
-    """Table 2: the four algorithms on RightTurn with the human-like expert (``human_like``
-    preset), 24 iterations of up to 70 steps: samples to a zero-collision policy, jerkiness and
-    obstacle proximity of the converged policy."""
+    """Table 2: the four algorithms on RightTurn with the human-like expert.
+
+    The runs use the ``human_like`` preset: 24 iterations of up to 70 steps. The report reads the
+    samples to a policy without collisions, its jerkiness and its distance to obstacles.
+
+    :param seeds: how many seeds (default: the experiment's own)
+    """
     return [
         RunSpec(a, RIGHT_TURN, "human_like", s, ITERATIONS, eval_every=1, eval_episodes=EVAL_EPISODES)
         for a in ALL_ALGORITHMS
@@ -154,8 +175,12 @@ def table2(seeds: int | None = None) -> list[RunSpec]:
 
 
 def fig6(seeds: int | None = None) -> list[RunSpec]:
-    """Fig. 6: suboptimality and expert samples after 200 env steps (the demonstration
-    included) on RightTurn, across the B_E sweep, for EIL, HG-DAgger and DAgger."""
+    """Fig. 6: suboptimality and expert samples across the B_E sweep.
+
+    EIL, HG-DAgger and DAgger run 200 env steps on RightTurn, the demonstration included.
+
+    :param seeds: how many seeds (default: the experiment's own)
+    """
     return [
         RunSpec(a, RIGHT_TURN, "paper", s, None, (("gate.b_e", b),), 0, EVAL_EPISODES, total_timesteps=FIG6_STEPS)
         for b in B_E_SWEEP
@@ -165,26 +190,41 @@ def fig6(seeds: int | None = None) -> list[RunSpec]:
 
 
 def fig8_run(algorithm: str, task: str, seed: int, overrides: Overrides | None = None) -> RunSpec:
-    """A Fig. 8 run (CarRacing's episodes cut at ``CAR_RACING_STEPS``), with ``overrides``."""
+    """A Fig. 8 run, with CarRacing's episodes cut at :data:`CAR_RACING_STEPS`.
+
+    :param algorithm: a key of :data:`~sb3_eil.algorithms.ALGOS`
+    :param task: the env id
+    :param seed: the run's seed
+    :param overrides: settings that differ from the preset
+    """
     cut = {"env.max_episode_steps": CAR_RACING_STEPS} if task == CAR_RACING else {}
     pairs = tuple({**cut, **(overrides or {})}.items())
     return RunSpec(algorithm, task, "paper", seed, FIG8_ITERATIONS[task], pairs, FIG8_EVAL_EVERY, FIG8_EVAL_EPISODES)
 
 
 def fig8(seeds: int | None = None) -> list[RunSpec]:
-    """Fig. 8: CarRacingSteer with its shipped DQN expert and the 27-parameter linear learner on
-    the expert's hidden features (episodes of ``CAR_RACING_STEPS`` steps), and highway
-    (``HighwayKinematics``) with its DQN expert and the same learner on its 256 features; the
-    four algorithms, 5 seeds, the learner scored every 4th iteration on 3 episodes."""
+    """Fig. 8: the four algorithms on CarRacingSteer and highway, with their DQN experts.
+
+    On CarRacingSteer the learner is linear, 27 parameters on the expert's hidden features. On
+    highway (``HighwayKinematics``) the same learner reads 256 features. Each runs 5 seeds, and the
+    learner is scored every 4th iteration on 3 episodes.
+
+    :param seeds: how many seeds (default: the experiment's own)
+    """
     return [
         fig8_run(a, task, s) for task in (CAR_RACING, HIGHWAY) for a in ALL_ALGORITHMS for s in _seeds(seeds, DQN_SEEDS)
     ]
 
 
 def inconsistency(seeds: int | None = None) -> list[RunSpec]:
-    """Observation 4: an inconsistent expert on RightTurn: ``NoisyGate`` (missed takeovers,
-    false alarms, a threshold jittered per episode) and ``DelayedGate`` at increasing levels,
-    EIL and HG-DAgger, one factor at a time; level 0, the consistent expert, is Fig. 5's run."""
+    """Observation 4: an inconsistent expert on RightTurn, for EIL and HG-DAgger.
+
+    One gate setting changes at a time, at increasing levels. ``NoisyGate`` misses takeovers,
+    raises false alarms or jitters its threshold per episode; ``DelayedGate`` reacts late. Level 0,
+    the consistent expert, is Fig. 5's run.
+
+    :param seeds: how many seeds (default: the experiment's own)
+    """
     consistent = [paper_run(a, RIGHT_TURN, s) for a in PAIR for s in _seeds(seeds, FACTOR_SEEDS)]
     return consistent + [
         final_run(a, RIGHT_TURN, s, {key: level})
@@ -196,8 +236,10 @@ def inconsistency(seeds: int | None = None) -> list[RunSpec]:
 
 
 def appendix_b(seeds: int | None = None) -> list[RunSpec]:
-    """Appendix B: the counter-example, EIL against HG-DAgger from the trap (no demonstration),
-    scored alone after every refit."""
+    """Appendix B: EIL against HG-DAgger on the counter-example, from the trap, with no demonstration.
+
+    :param seeds: how many seeds (default: the experiment's own)
+    """
     return [
         paper_run(a, COUNTER_EXAMPLE, s, n_iterations=APPENDIX_B_ITERATIONS)
         for a in PAIR
@@ -206,8 +248,11 @@ def appendix_b(seeds: int | None = None) -> list[RunSpec]:
 
 
 def ablation_runs(seeds: int | None = None) -> dict[str, list[tuple[str, RunSpec]]]:
-    """The runs of each ablation factor: factor -> ``(setting label, run)``, the baseline (Fig. 5's
-    paper-preset run) first."""
+    """The runs of each ablation factor, the baseline (Fig. 5's paper-preset run) first.
+
+    :param seeds: how many seeds (default: the experiment's own)
+    :return: factor -> ``(setting label, run)`` pairs
+    """
     grid: dict[str, list[tuple[str, RunSpec]]] = {}
     for factor, (baseline, algorithms, settings) in ABLATIONS.items():
         rows = [
@@ -228,15 +273,20 @@ def ablation_runs(seeds: int | None = None) -> dict[str, list[tuple[str, RunSpec
 
 
 def ablations(seeds: int | None = None) -> list[RunSpec]:
-    """Why EIL and HG-DAgger tie: one factor at a time from the paper preset on RightTurn and
-    HallwayHard (lam, the ranking term's reduction, the bias feature, alpha_l as steps or a
-    fraction, margin, failure labels, the refit, the expert threshold), EIL and HG-DAgger where
-    the factor applies to both."""
+    """Why EIL and HG-DAgger tie: one factor at a time from the paper preset (:data:`ABLATIONS`).
+
+    The runs are on RightTurn and HallwayHard, for EIL and HG-DAgger where a factor applies to both.
+
+    :param seeds: how many seeds (default: the experiment's own)
+    """
     return [spec for rows in ablation_runs(seeds).values() for _, spec in rows]
 
 
 def beyond_runs(seeds: int | None = None) -> list[tuple[str, RunSpec]]:
-    """``(label, run)`` of :func:`beyond`, the paper-preset EIL and HG-DAgger runs first."""
+    """The ``(label, run)`` pairs of :func:`beyond`, the paper-preset EIL and HG-DAgger runs first.
+
+    :param seeds: how many seeds (default: the experiment's own)
+    """
     names = {"eil": "EIL (paper preset)", "hg_dagger": "HG-DAgger (paper preset)"}
     rows = [(names[a], paper_run(a, t, s)) for a in PAIR for t in MOTION_TASKS for s in _seeds(seeds, FACTOR_SEEDS)]
     rows += [
@@ -249,17 +299,24 @@ def beyond_runs(seeds: int | None = None) -> list[tuple[str, RunSpec]]:
 
 
 def beyond(seeds: int | None = None) -> list[RunSpec]:
-    """Beyond the paper: the EIL variants its theory suggests should make implicit feedback count
-    (no bias feature, a BAD row for the learner's rejected proposal at each takeover, GOOD/BAD
-    weighed against the ranking term by their counts), on RightTurn and HallwayHard."""
+    """Beyond the paper: EIL variants that should make implicit feedback count (:data:`BEYOND`).
+
+    The runs are on RightTurn and HallwayHard.
+
+    :param seeds: how many seeds (default: the experiment's own)
+    """
     return [spec for _, spec in beyond_runs(seeds)]
 
 
 def neural_grid(seeds: int | None = None) -> list[RunSpec]:
-    """A non-linear cost (``neural`` preset: an MLP over each action's features) on HallwayHard
-    and RightTurn: the four algorithms with the demonstration; EIL, HG-DAgger and DAgger without
-    it (``neural+no_demo``; BC's runs are expert episodes either way); and EIL and HG-DAgger
-    with ``MlpPolicy`` on the flattened features. 24 iterations, scored alone after every refit."""
+    """A non-linear cost (``neural`` preset: an MLP over each action's features).
+
+    The four algorithms run with the demonstration, and EIL, HG-DAgger and DAgger without it
+    (``neural+no_demo``). BC's runs are expert episodes either way. EIL and HG-DAgger also run with
+    ``MlpPolicy`` on the flattened features. Each runs 24 iterations on HallwayHard and RightTurn.
+
+    :param seeds: how many seeds (default: the experiment's own)
+    """
     n = _seeds(seeds, FACTOR_SEEDS)
     runs = [paper_run(a, t, s, preset="neural") for t in MOTION_TASKS for a in ALL_ALGORITHMS for s in n]
     runs += [paper_run(a, t, s, preset="neural+no_demo") for t in MOTION_TASKS for a in (*PAIR, "dagger") for s in n]
@@ -269,9 +326,13 @@ def neural_grid(seeds: int | None = None) -> list[RunSpec]:
 
 
 def estop_grid(seeds: int | None = None) -> list[RunSpec]:
-    """The expert only stops (``estop`` preset, Corollary 1): EIL with the default ``lam``, EIL with
-    ``lam=0`` (the stops alone) and HG-DAgger (the demonstration alone) on HallwayHard and
-    RightTurn, 24 iterations, scored alone after every refit."""
+    """The expert only stops (``estop`` preset, Corollary 1).
+
+    EIL runs with the default ``lam`` and with ``lam=0`` (the stops alone). HG-DAgger learns from
+    the demonstration alone. Each runs 24 iterations on HallwayHard and RightTurn.
+
+    :param seeds: how many seeds (default: the experiment's own)
+    """
     variants: tuple[tuple[str, Overrides], ...] = (("eil", {}), ("eil", {"lam": 0.0}), ("hg_dagger", {}))
     return [
         paper_run(a, t, s, overrides, preset="estop")
@@ -282,8 +343,12 @@ def estop_grid(seeds: int | None = None) -> list[RunSpec]:
 
 
 def no_demo_grid(seeds: int | None = None) -> list[RunSpec]:
-    """The expert only corrects (``no_demo`` preset): random initial weights and no demonstration,
-    the four algorithms on HallwayHard and RightTurn, 24 iterations, scored alone after every refit."""
+    """The expert only corrects (``no_demo`` preset): random initial weights and no demonstration.
+
+    The four algorithms run 24 iterations on HallwayHard and RightTurn.
+
+    :param seeds: how many seeds (default: the experiment's own)
+    """
     return [
         paper_run(a, t, s, preset="no_demo")
         for t in MOTION_TASKS
@@ -293,9 +358,13 @@ def no_demo_grid(seeds: int | None = None) -> list[RunSpec]:
 
 
 def unseen_grid(seeds: int | None = None) -> list[RunSpec]:
-    """Generalisation (``unseen`` preset): trained as in the paper preset, scored alone on wider
-    starts and, on HallwayHard, an obstacle moved each episode; the four algorithms, 24
-    iterations, scored after every refit."""
+    """Generalisation (``unseen`` preset): trained as in the paper preset, scored on unseen starts.
+
+    The learner is scored on wider starts, and on HallwayHard with an obstacle moved each episode.
+    The four algorithms run 24 iterations.
+
+    :param seeds: how many seeds (default: the experiment's own)
+    """
     return [
         paper_run(a, t, s, preset="unseen")
         for t in MOTION_TASKS
@@ -309,7 +378,10 @@ L2_SWEEP = (1e-4, 1e-2)
 
 
 def regularisation_runs(seeds: int | None = None) -> list[tuple[str, RunSpec]]:
-    """``(label, run)`` of :func:`regularisation`, the paper preset's (``l2=0``) first."""
+    """The ``(label, run)`` pairs of :func:`regularisation`, the paper preset's (``l2=0``) first.
+
+    :param seeds: how many seeds (default: the experiment's own)
+    """
     rows: list[tuple[str, RunSpec]] = []
     for l2 in (0.0, *L2_SWEEP):
         overrides = {"l2": l2} if l2 else {}
@@ -330,16 +402,24 @@ def regularisation_runs(seeds: int | None = None) -> list[tuple[str, RunSpec]]:
 
 
 def regularisation(seeds: int | None = None) -> list[RunSpec]:
-    """What an L2 penalty does under the converged refit: ``l2`` 0 (the paper preset), 1e-4 and
-    1e-2 for EIL and HG-DAgger on HallwayHard, RightTurn and the counter-example, and for EIL on
-    CarRacing and highway (Fig. 8's runs, 2 seeds)."""
+    """What an L2 penalty does under the converged refit: ``l2`` of 0, 1e-4 and 1e-2.
+
+    EIL and HG-DAgger run on HallwayHard, RightTurn and the counter-example. EIL also runs Fig. 8's
+    CarRacing and highway runs, with 2 seeds.
+
+    :param seeds: how many seeds (default: the experiment's own)
+    """
     return [spec for _, spec in regularisation_runs(seeds)]
 
 
 def quick(seeds: int | None = None) -> list[RunSpec]:
-    """A tiny grid that exercises every code path of a run and of the report: EIL and HG-DAgger on
-    RightTurn in the paper preset, 2 seeds, 3 iterations, scored alone on 3 episodes; and one EIL
-    run of 2 iterations in each of the neural, estop, no_demo and unseen presets."""
+    """A tiny grid that runs every code path of a run and of the report.
+
+    EIL and HG-DAgger run on RightTurn in the paper preset: 2 seeds, 3 iterations, scored on 3
+    episodes. One EIL run of 2 iterations follows in each of the neural, estop, no_demo and unseen presets.
+
+    :param seeds: how many seeds (default: the experiment's own)
+    """
     runs = [
         RunSpec(a, RIGHT_TURN, "paper", s, 3, eval_every=1, eval_episodes=3) for a in PAIR for s in _seeds(seeds, 2)
     ]
@@ -373,7 +453,7 @@ PEERS = ("imitation",)
 
 
 def grid(names: list[str] | tuple[str, ...], seeds: int | None = None) -> list[RunSpec]:
-    """The runs of the named experiments, in order (shared runs appear once per experiment).
+    """The runs of the named experiments, in order; a shared run appears once per experiment.
 
     :param names: keys of :data:`EXPERIMENTS`
     :param seeds: seeds per experiment (default: each experiment's own)
