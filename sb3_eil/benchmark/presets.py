@@ -1,29 +1,23 @@
-"""The conditions a benchmark run learns in: named presets, documented data, and the B_E scale.
+"""The conditions a benchmark run learns in: named presets, their documentation, and the B_E scale.
 
-A preset maps ``(task, algorithm)`` to *settings*, a plain JSON-able dict that says everything a
-run builds (:func:`resolve` adds a run's overrides; :mod:`sb3_eil.benchmark.runs` builds it).
-Presets compose: ``"neural+no_demo"`` is the paper preset changed by ``neural`` and then by
-``no_demo``. A name made of conditions only starts from ``paper``; ``default+...`` starts from the
-library's defaults. The settings:
+A preset maps ``(task, algorithm)`` to *settings*: a plain JSON-able dict that says everything a
+run builds. :func:`resolve` adds a run's overrides, and :mod:`sb3_eil.benchmark.runs` builds it.
+Presets compose: ``"neural+no_demo"`` is the paper preset changed by ``neural``, then by
+``no_demo``. A name made of conditions only starts from ``paper``; ``default+...`` starts from
+the library's defaults. The settings:
 
 - ``policy``: the policy alias, or ``None`` for the algorithm's default for the env;
-- ``algorithm``: the algorithm's keyword arguments (``features_extractor_class`` inside
-  ``policy_kwargs`` may be a ``"module:attr"`` name, resolved when the run is built);
-- ``expert``: ``"default"`` (the task's default expert, ``make_expert(task)``) or
-  ``"human_like"`` (``HumanLikeExpert`` around it);
-- ``demonstrator``: ``None`` (the acting expert demonstrates) or ``"default"`` (the task's
-  default expert demonstrates and makes ``D_T``: algorithms' ``demonstrator=``);
-- ``gate``: :data:`GATE_DEFAULTS` overridden: the ``ThresholdGate``'s ``threshold`` (``None``:
-  the expert's ``default_threshold``) or ``b_e`` (the paper's -1..1 scale, :func:`threshold_for`),
-  a reaction ``delay`` (``DelayedGate``), ``min_steps`` of a takeover (``MinTakeoverGate``), and
-  ``NoisyGate``'s ``p_miss``, ``p_false`` and ``jitter_b_e`` (the threshold's per-episode
-  jitter, a standard deviation on the B_E scale);
+- ``algorithm``: the algorithm's keyword arguments;
+- ``expert``: ``"default"`` (``make_expert(task)``) or ``"human_like"`` (``HumanLikeExpert`` around it);
+- ``demonstrator``: ``None`` (the acting expert demonstrates) or ``"default"`` (the task's default expert);
+- ``gate``: :data:`GATE_DEFAULTS`, overridden;
 - ``env``: ``gym.make`` keyword arguments (e.g. ``max_episode_steps``);
-- ``eval_env``: ``gym.make`` keyword arguments of the env the learner is scored alone on, merged
-  into ``env`` (training, ``D_T`` and the demonstration keep ``env``);
+- ``eval_env``: ``gym.make`` keyword arguments of the env the learner is scored on, merged into ``env``;
 - ``wrapper``: ``InterventionWrapper`` keyword arguments (``on_takeover``).
 
-Every preset is a function below; its docstring says what it reproduces (the report prints it).
+A ``features_extractor_class`` in ``policy_kwargs`` may be a ``"module:attr"`` name. The
+default demonstrator also makes ``D_T``. Every preset is a function below. Its docstring says
+what it reproduces, and the report prints it.
 """
 
 from __future__ import annotations
@@ -50,6 +44,9 @@ N_DRIVING_FEATURES = 5
 HUMAN_DELAY, HUMAN_MIN_STEPS = 2, 5
 
 #: The gate of every run unless a preset or an override says otherwise: the expert's own threshold.
+#: ``threshold`` (``None``: the expert's default) or ``b_e`` (:func:`threshold_for`) set the
+#: ``ThresholdGate``. ``delay`` adds a ``DelayedGate`` and ``min_steps`` a ``MinTakeoverGate``.
+#: ``p_miss``, ``p_false`` and ``jitter_b_e`` (a per-episode std on the B_E scale) add a ``NoisyGate``.
 GATE_DEFAULTS: dict[str, Any] = {
     "threshold": None,
     "b_e": None,
@@ -77,26 +74,27 @@ def _base() -> Settings:
 
 
 def default(task: str, algorithm: str) -> Settings:
-    """The library's defaults: the task's default expert and threshold gate, the algorithm's
-    defaults (random initial weights from the seed, one expert demonstration, the converged
-    refit, ``keep_best``), the env as registered. The reference point every other preset
-    departs from.
+    """The library's defaults, the reference point of every other preset.
+
+    The run uses the task's default expert and threshold gate, and the env as registered. The
+    algorithm keeps its defaults: random initial weights from the seed, one expert demonstration,
+    the converged refit and ``keep_best``.
     """
     return _base()
 
 
 def paper(task: str, algorithm: str) -> Settings:
-    """The paper's section 5.1 conditions. On the driving tasks: "all algorithms are initialized
-    with the same set of (very bad) parameters" (``initial_parameters=BAD_THETA`` of
-    ``sb3_eil.envs.driving``, weights that drive into walls, the same for every algorithm and
-    seed) "and given one full example trajectory" (``n_demo_episodes=1``); each iteration is one
-    short episode "at roughly the same location" (50-70 steps, 10-15 m): the driving tasks'
-    defaults already do this (``max_steps`` 70, a start offset of up to 0.2 m sideways and 0.1 rad
-    in heading from the reset seed), so nothing is changed there. On CarRacing and highway
-    (section 5.3): the learner is the linear head on the DQN expert's hidden features
-    (``LinearPolicy`` with ``ExpertFeaturesExtractor``: 27 parameters on CarRacing), initialised
-    as the library does (the paper gives no initial weights there). On the counter-example
-    (Appendix B): both start in the trap with no demonstration, EIL with ``alpha_l = alpha_e = 1``.
+    """The paper's section 5.1 conditions.
+
+    On the driving tasks, "all algorithms are initialized with the same set of (very bad)
+    parameters" and "given one full example trajectory". These are ``BAD_THETA`` of
+    ``sb3_eil.envs.driving`` (weights that drive into walls) and ``n_demo_episodes=1``. Each
+    iteration is one short episode "at roughly the same location". The driving tasks' defaults do
+    this already: 70 steps at most, and a start offset of up to 0.2 m and 0.1 rad. On CarRacing and
+    highway (section 5.3) the learner is a linear head on the DQN expert's hidden features: 27
+    parameters on CarRacing. It starts as the library initialises it, since the paper gives no
+    weights there. On the counter-example (Appendix B) both algorithms start in the trap with no
+    demonstration. EIL uses ``alpha_l = alpha_e = 1`` there.
     """
     settings = _base()
     if task in DRIVING_ENVS:
@@ -124,14 +122,14 @@ def _expert_features(task: str) -> dict[str, Any]:
 
 
 def human_like(settings: Settings, task: str, algorithm: str) -> Settings:
-    """The regime of the paper's Table 2 (a human expert on the real car): the acting expert is ``HumanLikeExpert`` around the task's default expert (its judgement, the
-    default expert's cost; once in control, full lock toward the path where the walls allow: a
-    human's jerky recovery), its
-    takeovers come ``HUMAN_DELAY`` steps late (``DelayedGate``, a reaction time) and last at
-    least ``HUMAN_MIN_STEPS`` steps (``MinTakeoverGate``), around the task's threshold gate. The
-    demonstration and ``D_T`` stay the consistent default expert's (``demonstrator=``): every
-    algorithm gets the same example trajectory, and suboptimality is scored against a cost whose
-    argmin is the reference action. Driving tasks only.
+    """The regime of the paper's Table 2: a human expert on the real car.
+
+    The acting expert is ``HumanLikeExpert`` around the task's default expert. It judges by the
+    default expert's cost. Once in control, it steers at full lock toward the path: a human's jerky
+    recovery. Its takeovers come ``HUMAN_DELAY`` steps late (``DelayedGate``) and last at least
+    ``HUMAN_MIN_STEPS`` steps (``MinTakeoverGate``). The demonstration and ``D_T`` stay the
+    consistent default expert's (``demonstrator=``). So every algorithm gets the same example, and
+    suboptimality is scored against a cost whose argmin is the reference action. Driving tasks only.
     """
     if task not in DRIVING_ENVS:
         raise ValueError(f"the human_like preset needs a driving task ({', '.join(DRIVING_ENVS)}), got {task!r}")
@@ -142,14 +140,15 @@ def human_like(settings: Settings, task: str, algorithm: str) -> Settings:
 
 
 def neural(settings: Settings, task: str, algorithm: str) -> Settings:
-    """A non-linear cost. Where the cost is linear in its weights, the expert's labels at the
-    takeover states fix it everywhere; an MLP can fit them there and differ elsewhere, which is
-    where the theory expects implicit feedback to count. On the driving tasks one MLP ([32, 32],
-    no biases) over each action's features ``f(s, a)``, shared by all actions
-    (``ActionFeaturePolicy`` with ``net_arch``), initialised from the seed (the paper's bad
-    weights are a linear cost's); on CarRacing and highway an MLP ([32]) on the DQN expert's
-    hidden features (``MlpPolicy`` with ``ExpertFeaturesExtractor``). The default refit then
-    fits by epochs until the loss stops improving.
+    """A non-linear cost.
+
+    Where the cost is linear in its weights, the expert's labels at the takeover states fix it
+    everywhere. An MLP can fit them there and differ elsewhere. That is where the theory expects
+    implicit feedback to count. On the driving tasks, one MLP ([32, 32], no biases) reads each
+    action's features ``f(s, a)`` (``ActionFeaturePolicy``). It starts from the seed, since the
+    paper's bad weights are a linear cost's. On CarRacing and highway, an MLP ([32]) reads the DQN
+    expert's hidden features (``MlpPolicy``). The default refit then runs epochs until the loss
+    stops improving.
     """
     algorithm_kwargs = settings["algorithm"]
     if task in DRIVING_ENVS:
@@ -165,13 +164,13 @@ def neural(settings: Settings, task: str, algorithm: str) -> Settings:
 
 
 def estop(settings: Settings, task: str, algorithm: str) -> Settings:
-    """The expert only stops (Corollary 1; the e-stop of intervention learning on real robots):
-    a takeover ends the episode at once, with no corrective action (``InterventionWrapper``'s
-    ``on_takeover="stop"``). A stop is one expert sample, the one bit the expert gave; the step
-    it rejected is the episode's last learner step, and the last ``alpha_l`` of them are BAD. The demonstration stays: it
-    is the only expert action any learner sees, so HG-DAgger, which keeps expert actions only,
-    learns from it alone. EIL and HG-DAgger only: DAgger's and BC's labels are expert actions,
-    which a stop does not give.
+    """The expert only stops (Corollary 1; the e-stop of intervention learning on real robots).
+
+    A takeover ends the episode at once, with no corrective action (``on_takeover="stop"``). A stop
+    is one expert sample, the one bit the expert gave. The step it rejected is the episode's last
+    learner step, and the last ``alpha_l`` of them are BAD. The demonstration stays: it is the only
+    expert action any learner sees. So HG-DAgger, which keeps expert actions only, learns from it
+    alone. EIL and HG-DAgger only: DAgger and BC label with expert actions, which a stop does not give.
     """
     if algorithm not in ("eil", "hg_dagger"):
         raise ValueError(f"the estop condition gives no expert action to label with: {algorithm!r} needs one")
@@ -180,11 +179,11 @@ def estop(settings: Settings, task: str, algorithm: str) -> Settings:
 
 
 def no_demo(settings: Settings, task: str, algorithm: str) -> Settings:
-    """The expert only corrects: random initial weights from the seed and no demonstration
-    (``initial_parameters`` removed, ``n_demo_episodes=0``). What each learner takes from
-    interventions alone, and, against the same runs with the demonstration, what it costs. (From
-    the paper's very bad weights the gate fires at the first step and the expert drives the
-    whole episode: a demonstration in all but name.)
+    """The expert only corrects: random initial weights from the seed and no demonstration.
+
+    It shows what each learner takes from interventions alone. Against the same runs with the
+    demonstration, it shows what the demonstration is worth. The paper's very bad weights are
+    dropped: from them the gate fires at the first step, and the expert drives the whole episode.
     """
     settings["algorithm"].pop("initial_parameters", None)
     settings["algorithm"]["n_demo_episodes"] = 0
@@ -197,12 +196,12 @@ UNSEEN_OBSTACLE_SHIFT = (2.0, 0.3)
 
 
 def unseen(settings: Settings, task: str, algorithm: str) -> Settings:
-    """Generalisation: the learner is scored alone on states its training never drew from. The
-    evaluation env starts up to 0.45 m (RightTurn; HallwayHard 0.8 m) sideways and 0.3 rad in
-    heading off the path (training: 0.2 m and 0.1 rad), and on HallwayHard its obstacle moves each
-    episode by up to 2 m along the corridor and 0.3 m across (``obstacle_shift``). Training, the
-    demonstration and ``D_T`` stay the paper preset's (``eval_env``). Driving tasks with a
-    start distribution here: RightTurn and HallwayHard.
+    """Generalisation: the learner is scored on states its training never drew from.
+
+    The evaluation env starts up to 0.45 m sideways (HallwayHard: 0.8 m) and 0.3 rad off the path.
+    Training starts within 0.2 m and 0.1 rad. On HallwayHard the obstacle also moves each episode,
+    by up to 2 m along the corridor and 0.3 m across. Training, the demonstration and ``D_T`` stay
+    the paper preset's (``eval_env``). RightTurn and HallwayHard only.
     """
     if task not in UNSEEN_START:
         raise ValueError(f"the unseen condition has a wider start for {', '.join(UNSEEN_START)}, not {task!r}")
@@ -229,7 +228,10 @@ PRESETS: tuple[str, ...] = (*BASES, *CONDITIONS)
 
 
 def parts(preset: str) -> list[str]:
-    """The base and conditions of ``preset`` (``"neural+no_demo"`` -> paper, neural, no_demo)."""
+    """The base and conditions of a preset (``"neural+no_demo"`` -> paper, neural, no_demo).
+
+    :param preset: a preset name
+    """
     names = preset.split("+") if isinstance(preset, str) else [preset]
     unknown = [name for name in names if name not in PRESETS]
     if unknown or any(name in BASES for name in names[1:]) or len(set(names)) < len(names):
@@ -241,7 +243,10 @@ def parts(preset: str) -> list[str]:
 
 
 def describe(name: str) -> str:
-    """The documentation of a base or condition ``name`` (its docstring, one paragraph)."""
+    """The documentation of a base or condition: its docstring, as one paragraph.
+
+    :param name: a name of :data:`PRESETS`
+    """
     function = BASES.get(name) or CONDITIONS[name]
     return " ".join((inspect.getdoc(function) or "").split())
 
@@ -249,11 +254,10 @@ def describe(name: str) -> str:
 def resolve(task: str, algorithm: str, preset: str, overrides: tuple[tuple[str, Any], ...] = ()) -> Settings:
     """The settings of a run: the preset's for ``(task, algorithm)``, then the overrides.
 
-    An override's key is a section (``policy``, ``expert``, ``demonstrator``), a ``gate.``,
-    ``env.``, ``eval_env.`` or ``wrapper.`` key, or else an algorithm keyword argument; a dict
-    value is merged into a dict setting (``policy_kwargs={"features_extractor_kwargs":
-    {"columns": [0, 1, 2, 3]}}`` keeps the preset's other policy keywords). Initial weights over the driving tasks' 5 features are
-    restricted to the feature columns the learner sees.
+    An override's key is a section (``policy``, ``expert``, ``demonstrator``) or a ``gate.``,
+    ``env.``, ``eval_env.`` or ``wrapper.`` key. Any other key is an algorithm keyword argument. A
+    dict value is merged into a dict setting, so the preset's other keys stay. Initial weights over
+    the driving tasks' 5 features are cut to the feature columns the learner sees.
 
     :param task: the env id
     :param algorithm: a key of :data:`~sb3_eil.algorithms.ALGOS`
@@ -283,7 +287,11 @@ def resolve(task: str, algorithm: str, preset: str, overrides: tuple[tuple[str, 
 
 
 def merged(old: Any, new: Any) -> Any:
-    """``new`` over ``old``: dicts merged key by key (recursively), anything else replaced (a copy)."""
+    """``new`` over ``old``: dicts merged key by key, anything else replaced by a copy.
+
+    :param old: the value there
+    :param new: the value that wins
+    """
     if isinstance(old, dict) and isinstance(new, dict):
         result = copy.deepcopy(old)
         for key, value in new.items():
@@ -296,12 +304,11 @@ def merged(old: Any, new: Any) -> Any:
 def threshold_for(task: str, b_e: float) -> float:
     """The ``ThresholdGate`` threshold of ``B_E = b_e`` on the paper's -1..1 scale (Fig. 6).
 
-    The paper's ``B_E`` is a threshold on ``Q_E(s, a) = theta_E . f(s, a)`` itself (its experts
-    intervene "if the learner action exceeds B_E"), and the driving tasks' expert is that function
-    class: the paper's four features, each in [0, 1], and a unity bias, with a default threshold
-    of 0. So ``B_E`` is used as the threshold as it is: on RightTurn the expert's own action costs
-    -0.99 .. -0.33 (5% and 95% quantiles over its ``D_T``), so ``B_E = -1`` takes over almost
-    always (BC-like: "aggressive"), ``B_E = 0`` is the default, and at ``B_E = 1`` only actions that
+    The paper's ``B_E`` is a threshold on ``Q_E(s, a) = theta_E . f(s, a)`` itself. The driving
+    tasks' expert is that function class: four features in [0, 1] and a unity bias, with a default
+    threshold of 0. So ``B_E`` is the threshold as it is. On RightTurn the expert's own action costs
+    -0.99 .. -0.33 (its 5% and 95% quantiles on ``D_T``). So ``B_E = -1`` takes over almost always
+    ("aggressive", like BC), and ``B_E = 0`` is the default. At ``B_E = 1``, only actions that
     violate the boundary on about a third of their horizon exceed it ("passive").
 
     :param task: a motion-primitive driving task (whose expert's cost is on the paper's scale)
@@ -317,6 +324,9 @@ def threshold_for(task: str, b_e: float) -> float:
 
 
 def b_e_scale(task: str) -> float:
-    """Cost units per unit of B_E (1: B_E is the threshold itself): converts ``jitter_b_e`` to a cost std."""
+    """Cost units per unit of B_E: converts ``jitter_b_e`` to a standard deviation of the cost.
+
+    :param task: a motion-primitive driving task
+    """
     threshold_for(task, 0.0)  # the same tasks only
     return 1.0
