@@ -1,15 +1,12 @@
-"""One benchmark run: its spec and key, the env and model it builds, and what it records per iteration.
+"""One benchmark run: its spec and key, the env and model it builds, and what it records.
 
-A run is Algorithm 1 as the library runs it, in one ``learn()`` call: the data of iteration
-``i + 1`` is collected by the latest iterate ``theta_i`` (Follow-the-Leader), and the best iterate
-on ``D_T`` is returned at the end (``keep_best``). :class:`IterationRecorder`, an SB3 callback,
-only watches: when a collection starts, the policy in the model is the iterate that is about to
-drive it, fitted on everything before; the recorder writes down that iterate's record from
-``model.history`` and scores it alone on fixed seeds. (Calling ``learn(n_iterations=1)`` in a
-loop instead would re-enter ``learn`` 24 times and, with ``keep_best`` on, let the best iterate
-rather than the latest collect the next data, which is not Algorithm 1.) The last iterate's
-record is written when training ends, after SB3 restored the best iterate, so the learner-alone
-scores cover the iterates that drove an iteration and the returned policy (``final``).
+A run is Algorithm 1 in one ``learn()`` call. The latest iterate collects the next data
+(Follow-the-Leader), and the best iterate on ``D_T`` is returned (``keep_best``).
+:class:`IterationRecorder`, an SB3 callback, only watches. When a collection starts, the policy
+in the model is the iterate about to drive it. The recorder writes down that iterate's record
+and scores it alone on fixed seeds. The last record is written when training ends, after SB3
+restored the best iterate: the returned policy (``final``). docs/architecture.md says why a run
+is one ``learn()`` call.
 """
 
 from __future__ import annotations
@@ -72,8 +69,7 @@ RECORD_FIELDS = (
 class RunSpec:
     """What one run is: an algorithm on a task in a preset's conditions, with a seed and a budget.
 
-    Hashed and compared through :attr:`key` (two specs are the same run when their keys are
-    equal), which also names its result file.
+    Two specs are the same run when their :attr:`key` is equal. The key also names the result file.
 
     :param algorithm: a key of :data:`~sb3_eil.algorithms.ALGOS`
     :param task: the env id
@@ -127,13 +123,18 @@ class RunSpec:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> RunSpec:
-        """The spec of :meth:`to_dict`'s data."""
+        """The spec of :meth:`to_dict`'s data.
+
+        :param data: the data
+        """
         return cls(**{**data, "overrides": tuple((k, v) for k, v in data.get("overrides", ()))})
 
     @property
     def key(self) -> str:
-        """A hash of the spec, its resolved settings and the package version: a finished run with
-        this key is never rerun, and any change of setting or version makes a new one."""
+        """A hash of the spec, its resolved settings and the package version.
+
+        A finished run with this key is never rerun. Any change of setting or version makes a new key.
+        """
         config = {"spec": self.to_dict(), "settings": self.settings(), "version": sb3_eil.__version__}
         text = json.dumps(config, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(text.encode()).hexdigest()[:20]
@@ -154,7 +155,11 @@ class RunSpec:
 
 # -- building a run --------------------------------------------------------------------------------
 def acting_expert(task: str, kind: str) -> Expert:
-    """The expert who acts (and whose cost the gate reads): ``"default"`` or ``"human_like"``."""
+    """The expert who acts, and whose cost the gate reads.
+
+    :param task: the env id
+    :param kind: ``"default"`` or ``"human_like"``
+    """
     base = make_expert(task)
     if kind == "default":
         return base
@@ -164,8 +169,14 @@ def acting_expert(task: str, kind: str) -> Expert:
 
 
 def threshold_from_settings(task: str, expert: Expert, gate: Mapping[str, Any]) -> float:
-    """The ``ThresholdGate``'s threshold of ``gate`` settings: the given one, ``threshold_for`` of
-    ``b_e``, or the expert's default."""
+    """The ``ThresholdGate``'s threshold of a run's gate settings.
+
+    It is the given ``threshold``, else ``threshold_for`` of ``b_e``, else the expert's default.
+
+    :param task: the env id (for the B_E scale)
+    :param expert: the acting expert
+    :param gate: the ``gate`` section of a run's settings
+    """
     threshold = gate["threshold"]
     if threshold is None and gate["b_e"] is not None:
         threshold = threshold_for(task, gate["b_e"])
@@ -177,9 +188,10 @@ def threshold_from_settings(task: str, expert: Expert, gate: Mapping[str, Any]) 
 
 
 def build_gate(task: str, expert: Expert, gate: Mapping[str, Any], seed: int) -> Gate:
-    """The gate of ``gate`` settings: a ``ThresholdGate`` (:func:`threshold_from_settings`); with a ``delay`` or ``min_steps``, the human's
-    ``human_like_gate`` (``MinTakeoverGate(DelayedGate(ThresholdGate))``); then a ``NoisyGate``
-    (seeded with ``seed``) where any noise is set.
+    """The gate of a run's gate settings.
+
+    It is a ``ThresholdGate`` (:func:`threshold_from_settings`). A ``delay`` or ``min_steps`` makes
+    it the human's ``human_like_gate``. Any noise wraps it in a ``NoisyGate``, seeded with ``seed``.
 
     :param task: the env id (for the B_E scale)
     :param expert: the acting expert
@@ -197,8 +209,12 @@ def build_gate(task: str, expert: Expert, gate: Mapping[str, Any], seed: int) ->
 
 
 def build_env(spec: RunSpec, settings: Settings, evaluation: bool = False) -> InterventionWrapper:
-    """The task wrapped with its acting expert and gate (monitor mode, the wrapper's default); for
-    ``evaluation``, the env the learner is scored alone on (``eval_env`` merged into ``env``)."""
+    """The task wrapped with its acting expert and gate, in monitor mode (the wrapper's default).
+
+    :param spec: the run
+    :param settings: its settings
+    :param evaluation: build the env the learner is scored on (``eval_env`` merged into ``env``)
+    """
     expert = acting_expert(spec.task, settings["expert"])
     gate = build_gate(spec.task, expert, settings["gate"], spec.seed)
     env_kwargs = merged(settings["env"], settings["eval_env"]) if evaluation else settings["env"]
@@ -208,7 +224,12 @@ def build_env(spec: RunSpec, settings: Settings, evaluation: bool = False) -> In
 
 
 def build_model(spec: RunSpec, settings: Settings, env: gym.Env) -> InterventionAlgorithm:
-    """The algorithm on ``env`` with the settings' policy and keyword arguments."""
+    """The algorithm on ``env`` with the settings' policy and keyword arguments.
+
+    :param spec: the run
+    :param settings: its settings
+    :param env: the wrapped training env
+    """
     kwargs = dict(settings["algorithm"])
     policy_kwargs = dict(kwargs.get("policy_kwargs") or {})
     if isinstance(policy_kwargs.get("features_extractor_class"), str):
@@ -229,20 +250,28 @@ def build_model(spec: RunSpec, settings: Settings, env: gym.Env) -> Intervention
 
 # -- what a run measures -----------------------------------------------------------------------------
 def jerkiness(steering: Iterable[float]) -> float:
-    """``sum_t |phi_t - phi_{t-1}|`` over an episode's executed steering angles (the paper's
-    ``sum_t |dphi_t|``, Table 2; rad)."""
+    """``sum_t |phi_t - phi_{t-1}|`` over an episode's executed steering angles, in rad (Table 2).
+
+    :param steering: the steering angle of each step
+    """
     return float(np.abs(np.diff(np.asarray(list(steering), dtype=np.float64))).sum())
 
 
 def episode_jerkiness(episode: Episode) -> float | None:
-    """:func:`jerkiness` of the steps' ``info["steering"]`` (None where the env reports none)."""
+    """The :func:`jerkiness` of an episode's ``info["steering"]``, or None where the env reports none.
+
+    :param episode: the episode
+    """
     if not episode.infos or any("steering" not in info for info in episode.infos):
         return None
     return jerkiness(info["steering"] for info in episode.infos)
 
 
 def episode_proximity(episode: Episode) -> float | None:
-    """Mean ``info["obstacle_distance"]`` over the episode's steps (m; None where absent)."""
+    """The mean ``info["obstacle_distance"]`` over an episode's steps (m), or None where absent.
+
+    :param episode: the episode
+    """
     if not episode.infos or any("obstacle_distance" not in info for info in episode.infos):
         return None
     return float(np.mean([info["obstacle_distance"] for info in episode.infos]))
@@ -254,9 +283,14 @@ def _mean(values: list[float | None]) -> float | None:
 
 
 def learner_metrics(episodes: list[Episode]) -> dict[str, Any]:
-    """The learner-alone figures of some episodes: ``collisions`` (terminations without
-    ``is_success``), ``successes``, steps, mean return, and the mean over episodes of the
-    jerkiness and obstacle proximity (None where the env reports no steering or obstacles)."""
+    """The learner-alone figures of some episodes.
+
+    They are ``collisions`` (terminations without ``is_success``), ``successes``, steps and mean
+    return. Jerkiness and obstacle proximity are means over the episodes. They are None where the
+    env reports no steering or no obstacles.
+
+    :param episodes: the episodes
+    """
     return {
         "eval_episodes": len(episodes),
         "eval_steps": sum(len(episode.infos) for episode in episodes),
@@ -269,18 +303,23 @@ def learner_metrics(episodes: list[Episode]) -> dict[str, Any]:
 
 
 def evaluate_learner(model: Any, env: InterventionWrapper, n_episodes: int) -> dict[str, Any]:
-    """The learner alone on ``env`` (monitor mode) for episodes reset with ``EVALUATION_SEED + k``:
-    :func:`learner_metrics` and the takeovers the gate would have made."""
+    """The learner alone on ``env``, and the takeovers the gate would have made.
+
+    :param model: the model
+    :param env: the wrapped env, in monitor mode
+    :param n_episodes: episodes, reset with ``EVALUATION_SEED + k``
+    """
     before = env.would_takeovers
     episodes = run_episodes(env, model_policy(model), range(EVALUATION_SEED, EVALUATION_SEED + n_episodes))
     return {**learner_metrics(episodes), "would_takeovers": env.would_takeovers - before}
 
 
 class IterationRecorder(BaseCallback):
-    """Records each iterate of one ``learn()`` call (see the module docstring): its
-    ``model.history`` record, the best validation suboptimality so far (what Algorithm 1 would
-    return if stopped there), the wall time, and, every ``eval_every`` iterations, the learner
-    alone (``evaluate``).
+    """Records each iterate of one ``learn()`` call (see the module docstring).
+
+    A record holds the iterate's ``model.history`` entry and the wall time. It also holds the best
+    validation suboptimality so far, which Algorithm 1 would return if stopped there. Every
+    ``eval_every`` iterations, it holds the learner's figures alone too (``evaluate``).
 
     :param evaluate: scores the model's current policy alone (:func:`evaluate_learner`)
     :param eval_every: evaluate the initial weights and every this many iterations; 0: never
@@ -360,7 +399,18 @@ def machine() -> dict[str, Any]:
 
 @dataclass
 class RunResult:
-    """What :func:`run_one` returns, as JSON-able data (:meth:`to_dict`)."""
+    """What :func:`run_one` returns, as JSON-able data (:meth:`to_dict`).
+
+    :param spec: the run
+    :param settings: its settings
+    :param gate: the gate, as ``repr`` shows it
+    :param threshold: the gate's threshold
+    :param records: one record per iterate
+    :param final: the returned policy's figures
+    :param wall_time: seconds the run took
+    :param versions: the libraries' versions
+    :param machine: the machine's CPU count, platform and processor
+    """
 
     spec: RunSpec
     settings: Settings
