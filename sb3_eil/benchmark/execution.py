@@ -1,11 +1,15 @@
 """Running a grid of runs: a local process pool or a Ray cluster, resumable, with a progress bar.
 
-Results live in one folder: ``runs/<key>.json`` per finished run (written atomically by this
-process as each run returns, so a killed grid keeps every run that finished), ``iterations.csv``
-(every record of every run, one row each) and ``manifest.json`` (each invocation's command,
-experiments, seeds, machine, versions and wall time). A run whose file exists is never rerun:
-its key (:attr:`~sb3_eil.benchmark.runs.RunSpec.key`) changes with any setting and with the
-package version, so a changed run gets a new file.
+Results live in one folder:
+
+- ``runs/<key>.json``: one file per finished run;
+- ``iterations.csv``: every record of every run, one row each;
+- ``manifest.json``: each invocation's command, experiments, seeds, machine, versions and wall time.
+
+This process writes each run's file atomically as the run returns. So a killed grid keeps every
+run that finished. A run whose file exists is never rerun. Its key
+(:attr:`~sb3_eil.benchmark.runs.RunSpec.key`) changes with any setting and with the package
+version, so a changed run gets a new file.
 """
 
 from __future__ import annotations
@@ -32,12 +36,19 @@ RUN_COLUMNS = ("key", "algorithm", "task", "preset", "seed", "overrides")
 
 
 def run_path(results: Path, spec: RunSpec) -> Path:
-    """Where the result of ``spec`` is (or will be) stored."""
+    """Where the result of ``spec`` is, or will be, stored.
+
+    :param results: the results folder
+    :param spec: the run
+    """
     return Path(results) / "runs" / f"{spec.key}.json"
 
 
 def load_results(results: Path) -> dict[str, dict[str, Any]]:
-    """Every finished run in the folder: key -> its result."""
+    """Every finished run in the folder, by key.
+
+    :param results: the results folder
+    """
     folder = Path(results) / "runs"
     found = {}
     for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
@@ -65,8 +76,11 @@ def write_csv(results: Path, found: dict[str, dict[str, Any]] | None = None) -> 
 
 
 def record_invocation(results: Path, entry: dict[str, Any]) -> Path:
-    """Append an invocation (command, experiments, seeds, wall time, ...) to ``manifest.json``,
-    with the machine and versions it ran on."""
+    """Append an invocation to ``manifest.json``, with the machine and versions it ran on.
+
+    :param results: the results folder
+    :param entry: the invocation: command, experiments, seeds, wall time and counts of runs
+    """
     path = Path(results) / "manifest.json"
     manifest = json.loads(path.read_text()) if path.is_file() else {"invocations": []}
     manifest["invocations"].append({**entry, "machine": machine(), "versions": loaded_versions()})
@@ -74,7 +88,10 @@ def record_invocation(results: Path, entry: dict[str, Any]) -> Path:
 
 
 def unique(specs: Iterable[RunSpec]) -> list[RunSpec]:
-    """The specs in order, each key once (experiments share runs: a baseline is run once)."""
+    """The specs in order, each key once: experiments share runs, and a shared run runs once.
+
+    :param specs: the runs
+    """
     seen: dict[str, RunSpec] = {}
     for spec in specs:
         seen.setdefault(spec.key, spec)
@@ -83,7 +100,12 @@ def unique(specs: Iterable[RunSpec]) -> list[RunSpec]:
 
 @dataclass
 class GridOutcome:
-    """What :func:`run_grid` did: runs finished now, runs found finished, and failures (label -> traceback)."""
+    """What :func:`run_grid` did.
+
+    :param ran: the runs finished now
+    :param skipped: the runs found finished
+    :param failed: the runs that failed: label -> traceback
+    """
 
     ran: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
@@ -97,7 +119,7 @@ def _init_worker() -> None:
 
 
 def _run_in_worker(run: RunFunction, spec: RunSpec) -> dict[str, Any]:
-    """A worker's task: one thread for torch, then the run (also a Ray task's body)."""
+    """A worker's task, and a Ray task's body: one thread for torch, then the run."""
     _init_worker()
     return run(spec)
 

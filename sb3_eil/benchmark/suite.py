@@ -12,7 +12,7 @@ from sb3_eil.benchmark.execution import GridOutcome, record_invocation, run_grid
 from sb3_eil.benchmark.experiments import grid
 from sb3_eil.benchmark.presets import DQN_TASKS
 from sb3_eil.benchmark.report import build_report
-from sb3_eil.common.files import atomic_write
+from sb3_eil.common.files import atomic_write, write_json
 
 
 def run_benchmark(
@@ -27,8 +27,9 @@ def run_benchmark(
     peers: Sequence[str] = (),
     peer_seeds: int = 5,
 ) -> tuple[GridOutcome, Path]:
-    """Run the experiments' grid (resuming: finished runs are kept), record the invocation in
-    ``manifest.json`` and write the report.
+    """Run the experiments' grid, record the invocation in ``manifest.json``, and write the report.
+
+    Finished runs are kept, never rerun.
 
     :param experiments: keys of :data:`~sb3_eil.benchmark.experiments.EXPERIMENTS`
     :param results: the results folder
@@ -65,8 +66,10 @@ def run_benchmark(
 
 
 def compare_with_imitation(folder: Path, seeds: Sequence[int]) -> Path:
-    """Our four and imitation's DAgger and BC on CartPole (:mod:`sb3_eil.benchmark.peer`), into
-    ``folder`` (``runs.json`` and ``table.md``); kept, never rerun, when done for these seeds.
+    """Our four algorithms against imitation's DAgger and BC on CartPole (:mod:`sb3_eil.benchmark.peer`).
+
+    The comparison writes ``runs.json`` and ``table.md`` into ``folder``. Once done for these
+    seeds, it is kept and never rerun.
 
     :param folder: where the comparison goes
     :param seeds: one run per seed and algorithm
@@ -79,8 +82,6 @@ def compare_with_imitation(folder: Path, seeds: Sequence[int]) -> Path:
         return table
     ours, theirs = our_cartpole(list(seeds)), run_imitation_peer(list(seeds))
     folder.mkdir(parents=True, exist_ok=True)
-    atomic_write(
-        runs, lambda f: f.write(json.dumps({"seeds": list(seeds), "ours": ours, "imitation": theirs}).encode())
-    )
+    write_json(runs, {"seeds": list(seeds), "ours": ours, "imitation": theirs}, indent=None)
     atomic_write(table, lambda f: f.write(peer_table(ours, theirs).encode()))
     return table

@@ -135,12 +135,12 @@ def atomic_write(path: str | os.PathLike, write: Callable[[io.BufferedWriter], A
     return target
 
 
-def write_json(path: str | os.PathLike, data: Any, indent: int = 2, sort_keys: bool = False) -> Path:
+def write_json(path: str | os.PathLike, data: Any, indent: int | None = 2, sort_keys: bool = False) -> Path:
     """Write ``data`` as JSON through :func:`atomic_write`.
 
     :param path: the file
     :param data: the JSON-able data (NaN and infinities as Python's ``json`` writes them)
-    :param indent: spaces per level
+    :param indent: spaces per level (``None``: all on one line)
     :param sort_keys: sort the keys of every object
     """
     text = json.dumps(data, indent=indent, sort_keys=sort_keys).encode()
