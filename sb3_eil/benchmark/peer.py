@@ -1,11 +1,11 @@
 """The peer: the ``imitation`` library's DAgger and BC against ours, on CartPole with one expert.
 
-``imitation`` 1.0.x cannot share our venv (it pins gymnasium 0.29 and SB3 2.2), so it gets its
-own, built once in a cache folder (:func:`ensure_imitation_venv`), where
-``peer_imitation_script.py`` runs it (:func:`run_imitation_peer`). Both sides measure the same
-thing with the same hand-coded expert (``a = int(theta + 0.5 * theta_dot > 0)``, return 500):
-the expert samples until the learner alone reaches a mean return >= 475 on fixed evaluation
-seeds, scored after every iteration (ours: :func:`our_cartpole`) or round (theirs).
+``imitation`` 1.0.x pins gymnasium 0.29 and SB3 2.2, so it cannot share our venv. It gets its
+own, built once in a cache folder (:func:`ensure_imitation_venv`).
+``peer_imitation_script.py`` runs it there (:func:`run_imitation_peer`). Both sides use the same
+hand-coded expert, ``a = int(theta + 0.5 * theta_dot > 0)`` (return 500). Both count the expert
+samples until the learner alone reaches a mean return >= 475 on fixed evaluation seeds. Ours are
+scored after every iteration (:func:`our_cartpole`), theirs after every round.
 """
 
 from __future__ import annotations
@@ -49,13 +49,17 @@ VERSIONED = ("stable-baselines3", "gymnasium", "torch")
 
 
 def venv_python(venv: Path) -> Path:
-    """The interpreter of the venv at ``venv``."""
+    """The interpreter of a venv.
+
+    :param venv: the venv's folder
+    """
     return venv / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
 
 
 def pip_install_command(python: Path) -> list[str]:
-    """The command that installs the peer's requirements with ``python``'s pip (torch named first;
-    ``-I``: our ``PYTHONPATH`` cannot make pip think something is installed already).
+    """The command that installs the peer's requirements with ``python``'s pip, torch named first.
+
+    ``-I`` keeps our ``PYTHONPATH`` out: it cannot make pip think something is installed already.
 
     :param python: the peer venv's interpreter
     """
@@ -69,7 +73,7 @@ def _failed(command: list[str], output: str) -> str:
 
 
 def _run_or_explain(command: list[str], what: str, venv: Path) -> str:
-    """Run ``command``; its output, or a ``RuntimeError`` with its tail and what to try."""
+    """Run ``command`` and return its output; on failure, a ``RuntimeError`` with its tail and what to try."""
     result = subprocess.run(command, capture_output=True, text=True)
     output = result.stdout + result.stderr
     if result.returncode != 0:
@@ -85,8 +89,8 @@ def _run_or_explain(command: list[str], what: str, venv: Path) -> str:
 def ensure_imitation_venv(cache_dir: str | os.PathLike[str] | None = None) -> Path:
     """The ``imitation`` library's own venv: built once in ``cache_dir``, reused when complete.
 
-    The venv counts as complete when its marker file (its ``pip freeze``) exists; a folder
-    without it (an interrupted build) is rebuilt from scratch.
+    The venv is complete when its marker file (its ``pip freeze``) exists. A folder without it,
+    such as an interrupted build, is rebuilt from scratch.
 
     :param cache_dir: the venv's folder (default ``~/.cache/sb3_eil/imitation-venv``)
     :return: the venv's folder
@@ -130,26 +134,33 @@ SCRIPT = Path(__file__).with_name("peer_imitation_script.py")
 
 
 def cartpole_expert_action(obs: np.ndarray) -> int:
-    """The hand-coded expert of README.md: push toward where the pole is falling (return 500)."""
+    """The hand-coded expert of README.md: push toward where the pole is falling (return 500).
+
+    :param obs: a CartPole observation
+    """
     return int(obs[2] + 0.5 * obs[3] > 0)
 
 
 def cartpole_cost(obs: np.ndarray, action: int) -> float:
-    """README.md's cost: ``|theta|`` for disagreeing with the expert, 0 for agreeing."""
+    """README.md's cost: ``|theta|`` for disagreeing with the expert, 0 for agreeing.
+
+    :param obs: a CartPole observation
+    :param action: the learner's action
+    """
     return abs(float(obs[2])) * float(action != cartpole_expert_action(obs))
 
 
 def cartpole_env() -> InterventionWrapper:
-    """CartPole-v1 with README.md's expert gate (``ThresholdGate(0.05)`` on :func:`cartpole_cost`)."""
+    """CartPole-v1 with README.md's expert gate: ``ThresholdGate(0.05)`` on :func:`cartpole_cost`."""
     expert = CallableExpert(cartpole_expert_action, cartpole_cost)
     return InterventionWrapper(gym.make("CartPole-v1"), expert, ThresholdGate(0.05))
 
 
 class ScoreEachIteration(BaseCallback):
-    """Scores the learner alone after each refit and stops ``learn()`` at the target or the budget.
+    """Scores the learner alone after each refit, and stops ``learn()`` at the target or the budget.
 
-    A refit ends an iteration, so the learner is scored when the next iteration's collection
-    starts (the last refit of ``learn()`` is scored by :meth:`score` afterwards).
+    A refit ends an iteration, so the learner is scored when the next collection starts. The last
+    refit of ``learn()`` is scored by :meth:`score` afterwards.
 
     :param score: the current learner's mean return
     :param target: the mean return that ends the run
@@ -184,7 +195,12 @@ class ScoreEachIteration(BaseCallback):
 
 
 def result_of(curve: list[list[float]], target: float) -> dict[str, Any]:
-    """``reached``, and the samples at the first score >= ``target`` (``None`` when never)."""
+    """Whether a run reached ``target``, and its samples at the first score that did.
+
+    :param curve: ``[expert samples, total samples, mean return]`` per score
+    :param target: the mean return to reach
+    :return: ``reached``, ``expert_samples`` and ``total_samples`` (``None`` when never), ``curve``
+    """
     first = next((point for point in curve if point[2] >= target), None)
     return {
         "reached": first is not None,
@@ -205,12 +221,11 @@ def our_cartpole(
 ) -> list[dict[str, Any]]:
     """Our algorithms on :func:`cartpole_env`: expert samples until the learner alone reaches ``target``.
 
-    Each algorithm runs with its defaults (one expert demonstration first, as the paper gives
-    every algorithm; on CartPole that is 500 expert samples) in one ``learn()``; after every
-    refit the learner alone (greedy, on a bare CartPole-v1) plays one episode per evaluation
-    seed. ``keep_best=False`` only stops ``learn()`` from restoring the best validated iterate
-    at its end, so that the last iterate is the one scored; the iterates are the same. About
-    1-5 s per algorithm and seed on one core (all four on 5 seeds: 30 s).
+    Each algorithm runs with its defaults in one ``learn()``. So it first gets one expert
+    demonstration, as the paper gives every algorithm: 500 expert samples on CartPole. After every
+    refit, the learner alone plays one greedy episode per evaluation seed on a bare CartPole-v1.
+    ``keep_best=False`` keeps the last iterate at the end, so that it is the one scored. The
+    iterates are the same. A run takes 1-5 s per algorithm and seed on one core.
 
     :param seeds: model seeds, one run per seed and algorithm
     :param algorithms: ``--algo`` keys of :data:`~sb3_eil.algorithms.ALGOS`
@@ -256,7 +271,13 @@ def our_cartpole(
 def check_runs(
     seeds: Sequence[int], algorithms: Sequence[str], known: tuple[str, ...], eval_seeds: Sequence[int]
 ) -> None:
-    """At least one seed, one algorithm and one evaluation seed; only ``known`` algorithms."""
+    """Check that there is a seed, an algorithm and an evaluation seed, and only ``known`` algorithms.
+
+    :param seeds: model seeds
+    :param algorithms: algorithm keys
+    :param known: the keys allowed
+    :param eval_seeds: the evaluation episodes' seeds
+    """
     if not len(seeds) or not len(algorithms) or not len(eval_seeds):
         raise ValueError(
             f"seeds={list(seeds)}, algorithms={list(algorithms)} and eval_seeds={list(eval_seeds)} "
@@ -278,10 +299,15 @@ def peer_command(
 ) -> list[str]:
     """The command that runs ``peer_imitation_script.py`` in the peer's venv.
 
-    ``-I`` (isolated): our ``PYTHONPATH`` and user site-packages stay out of the other venv.
+    ``-I`` (isolated) keeps our ``PYTHONPATH`` and user site-packages out of the other venv.
 
     :param python: the peer venv's interpreter
     :param out: the JSON-lines file the script appends its runs to
+    :param seeds: one run per seed and algorithm
+    :param algorithms: ``"dagger"`` and/or ``"bc"``
+    :param eval_seeds: the evaluation episodes' seeds
+    :param target: the mean return that counts as reached
+    :param max_expert_samples: a run ends once it used this many without reaching ``target``
     """
     return [
         str(python), "-I", str(SCRIPT), "--out", str(out),
@@ -291,8 +317,9 @@ def peer_command(
 
 
 def parse_peer_lines(text: str) -> list[dict[str, Any]]:
-    """The runs of the script's JSON-lines output (blank lines skipped).
+    """The runs of the script's JSON-lines output, blank lines skipped.
 
+    :param text: the output
     :raises ValueError: naming the line that is not a JSON object, or the keys it lacks
     """
     records = []
@@ -322,11 +349,10 @@ def run_imitation_peer(
 ) -> list[dict[str, Any]]:
     """imitation's DAgger and BC on CartPole with our expert, in its own venv (built once).
 
-    DAgger: rounds of >= 200 env steps (every step expert-labelled), 4 BC epochs per round on
-    all data so far, scored after every round; BC: from the first ``k`` expert transitions,
-    ``k`` = 250, 500, 1000, ... 5000, 2000 batches each (``peer_imitation_script.py``). About 20 s
-    per seed for both on one core (BC's grid is most of it), plus the venv's first build
-    (about 1.5 min, 1.7 GB).
+    DAgger runs rounds of >= 200 env steps, every step labelled by the expert. It trains 4 BC
+    epochs per round on all data so far, and is scored after every round. BC learns from the first
+    ``k`` expert transitions, for ``k`` = 250, 500, 1000, ... 5000, 2000 batches each. Both take
+    about 20 s per seed on one core. The venv's first build takes about 1.5 min and 1.7 GB.
 
     :param seeds: one run per seed and algorithm
     :param algorithms: ``"dagger"`` and/or ``"bc"``
@@ -357,8 +383,8 @@ def run_imitation_peer(
 def peer_table(ours: Sequence[dict[str, Any]], theirs: Sequence[dict[str, Any]]) -> str:
     """A markdown table of expert samples to the target, one row per algorithm and library.
 
-    The median counts a seed that never reached the target as infinitely many samples, so it
-    says "not reached" when half the seeds or more did not; the range is over the seeds that did.
+    A seed that never reached the target counts as infinitely many samples. So the median says
+    "not reached" when half the seeds or more did not. The range is over the seeds that did.
 
     :param ours: :func:`our_cartpole`'s records
     :param theirs: :func:`run_imitation_peer`'s records

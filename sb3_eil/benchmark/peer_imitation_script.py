@@ -1,23 +1,23 @@
-"""The ``imitation`` side of the peer benchmark; runs in imitation's own venv (gymnasium 0.29,
-SB3 2.2), so it imports nothing from sb3_eil: ``sb3_eil.benchmark.peer`` starts it there.
+"""The ``imitation`` side of the peer benchmark, run in imitation's own venv.
 
-On CartPole-v1 with the hand-coded expert ``a = int(theta + 0.5 * theta_dot > 0)`` (return 500),
-per seed:
+That venv has gymnasium 0.29 and SB3 2.2, so this script imports nothing from sb3_eil.
+``sb3_eil.benchmark.peer`` starts it there. It runs CartPole-v1 with the hand-coded expert
+``a = int(theta + 0.5 * theta_dot > 0)`` (return 500). Per seed:
 
-- DAgger (``SimpleDAggerTrainer``'s round, run here one round at a time so the learner can be
-  scored after each): rounds of at least ``--round-steps`` env steps and ``--round-episodes``
-  episodes, every step labelled by the expert, ``--round-epochs`` BC epochs per round on all data
-  so far (imitation's default beta schedule);
-- BC from ``k`` demonstration transitions (the first ``k`` steps of seeded expert episodes), for
-  each ``k`` of ``--bc-samples`` in turn, a fresh learner each time trained for ``--bc-batches``
-  batches (a fixed amount, so only the data varies).
+- DAgger runs rounds of at least ``--round-steps`` env steps and ``--round-episodes`` episodes;
+- each round's steps are all labelled by the expert (imitation's default beta schedule);
+- each round trains ``--round-epochs`` BC epochs on all data so far;
+- BC learns from the first ``k`` steps of seeded expert episodes, for each ``k`` of ``--bc-samples``;
+- each ``k`` trains a fresh learner for ``--bc-batches`` batches, so only the data varies.
 
-After each round (or each ``k``) the learner alone plays one episode per ``--eval-seeds`` seed;
-the run stops at the first mean return >= ``--target``, or once ``--max-expert-samples`` expert
-samples are used. Each run is one JSON line appended to ``--out`` (stdout is left to the
-libraries' own output): ``algorithm``, ``library``, ``seed``, ``reached``, ``expert_samples``
-and ``total_samples`` (at the first success, else null), ``curve`` (``[expert samples, total
-samples, mean return]`` per score), ``seconds``, ``settings`` and ``versions``.
+This script runs ``SimpleDAggerTrainer``'s rounds one at a time, to score the learner after
+each. After each round (or each ``k``), the learner alone plays one episode per ``--eval-seeds``
+seed. The run stops at the first mean return >= ``--target``, or once it used
+``--max-expert-samples`` expert samples. Each run is one JSON line appended to ``--out``; stdout
+is left to the libraries. A line holds ``algorithm``, ``library``, ``seed`` and ``reached``. It
+holds ``expert_samples`` and ``total_samples`` at the first success (else null). It also holds
+``curve`` (``[expert samples, total samples, mean return]`` per score), ``seconds``,
+``settings`` and ``versions``.
 """
 
 from __future__ import annotations
@@ -46,8 +46,7 @@ ENV_ID = "CartPole-v1"
 
 
 class HandCodedExpert(BasePolicy):
-    """``a = int(theta + 0.5 * theta_dot > 0)`` as an SB3 policy (``SimpleDAggerTrainer``
-    compares its spaces with the env's)."""
+    """``a = int(theta + 0.5 * theta_dot > 0)`` as an SB3 policy: ``SimpleDAggerTrainer`` checks its spaces."""
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = False) -> th.Tensor:
         obs = cast(th.Tensor, observation)  # CartPole's Box observations: a tensor, never a dict
@@ -55,14 +54,21 @@ class HandCodedExpert(BasePolicy):
 
 
 def make_venv(seed: int) -> DummyVecEnv:
-    """One CartPole env, seeded, with the ``RolloutInfoWrapper`` imitation's rollouts need."""
+    """One CartPole env, seeded, with the ``RolloutInfoWrapper`` that imitation's rollouts need.
+
+    :param seed: the env's seed
+    """
     venv = DummyVecEnv([lambda: RolloutInfoWrapper(gym.make(ENV_ID))])
     venv.seed(seed)
     return venv
 
 
 def mean_return(policy: BasePolicy, seeds: Sequence[int]) -> float:
-    """The learner alone (greedy), one episode per seed: its mean return."""
+    """The learner's mean return alone, greedy, one episode per seed.
+
+    :param policy: the learner
+    :param seeds: the episodes' reset seeds
+    """
     env = gym.make(ENV_ID)
     total = 0.0
     for seed in seeds:
@@ -78,12 +84,20 @@ def mean_return(policy: BasePolicy, seeds: Sequence[int]) -> float:
 
 
 def quiet_logger(folder: str) -> imitation_logger.HierarchicalLogger:
-    """imitation's logger writing nowhere visible (its default prints tables to stdout)."""
+    """imitation's logger, writing nowhere visible: its default prints tables to stdout.
+
+    :param folder: a scratch folder
+    """
     return imitation_logger.configure(folder, format_strs=[])
 
 
 def new_learner(venv: DummyVecEnv, seed: int, folder: str) -> bc.BC:
-    """imitation's BC with its default policy, its weights seeded by ``seed``."""
+    """imitation's BC with its default policy, its weights seeded by ``seed``.
+
+    :param venv: the env
+    :param seed: the weights' seed
+    :param folder: a scratch folder for its logger
+    """
     th.manual_seed(seed)
     return bc.BC(
         observation_space=venv.observation_space,
@@ -96,10 +110,12 @@ def new_learner(venv: DummyVecEnv, seed: int, folder: str) -> bc.BC:
 def until_target(
     steps: Callable[[], tuple[int, int, BasePolicy] | None], eval_seeds: Sequence[int], target: float
 ) -> dict[str, Any]:
-    """Score the learner after each step of a run until it reaches ``target`` or the run ends.
+    """Score the learner after each step of a run, until it reaches ``target`` or the run ends.
 
     :param steps: called once per round: ``(expert samples, total samples, learner)`` so far,
         or ``None`` when the budget is spent
+    :param eval_seeds: the evaluation episodes' seeds
+    :param target: the mean return to reach
     :return: ``reached``, ``expert_samples``, ``total_samples`` and ``curve``
     """
     curve: list[list[float]] = []
@@ -113,7 +129,11 @@ def until_target(
 
 
 def run_dagger(seed: int, args: argparse.Namespace) -> dict[str, Any]:
-    """imitation's DAgger, scored after every round (each round's steps all expert-labelled)."""
+    """imitation's DAgger, scored after every round; each round's steps are all labelled by the expert.
+
+    :param seed: the run's seed
+    :param args: the parsed command line
+    """
     venv = make_venv(seed)
     expert = HandCodedExpert(venv.observation_space, venv.action_space)
     with tempfile.TemporaryDirectory() as scratch:
@@ -151,7 +171,11 @@ def run_dagger(seed: int, args: argparse.Namespace) -> dict[str, Any]:
 
 
 def run_bc(seed: int, args: argparse.Namespace) -> dict[str, Any]:
-    """imitation's BC from the first ``k`` expert transitions, for each ``k`` in turn."""
+    """imitation's BC from the first ``k`` expert transitions, for each ``k`` in turn.
+
+    :param seed: the run's seed
+    :param args: the parsed command line
+    """
     venv = make_venv(seed)
     expert = HandCodedExpert(venv.observation_space, venv.action_space)
     sizes = iter(sorted(k for k in args.bc_samples if k <= args.max_expert_samples))
