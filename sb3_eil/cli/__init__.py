@@ -1,44 +1,27 @@
 """The ``sb3-eil`` command.
 
-- ``sb3-eil demo`` is the main job on a built-in task: it learns with EIL (or a baseline) on a
-  motion-primitive driving task with its simulated expert, printing each iteration as it
-  finishes, then prints what was learned (:mod:`sb3_eil.cli.demo`);
-- ``sb3-eil train`` runs an rl-zoo style hyperparameter file (the shipped
-  ``sb3_eil/zoo_configs/<algo>.yml`` by default) safely: YAML safe-loaded, objects imported by
-  name, unknown hyperparameters refused; it writes the model, a config record, checkpoints, the
-  best model of its evaluations and TensorBoard logs under ``<log-folder>/<algo>/<env>_<n>/``
-  (rl-zoo's layout and file names) and prints a summary. As rl_zoo3 splits ``train.py`` from
-  ``exp_manager.py``, :mod:`sb3_eil.cli.train` turns the arguments into a checked run and
-  :mod:`sb3_eil.cli.experiment` runs it;
-- ``sb3-eil enjoy`` (or ``eval``) runs a trained learner alone and counts the takeovers it would
-  get (:mod:`sb3_eil.cli.enjoy`);
-- ``sb3-eil benchmark`` runs the paper's experiments as a resumable grid (a process pool, or a
-  Ray cluster with ``--ray``) and writes a report with plots (:mod:`sb3_eil.cli.benchmark`);
-- ``sb3-eil teleop`` lets a person take over from the learner with the keyboard (or a gamepad)
-  in a pygame window, the model refitting between episodes or in the background
-  (:mod:`sb3_eil.cli.teleop`);
-- ``sb3-eil export --format minari DATA_DIR`` writes a run's ``data_dir`` as a Minari dataset
-  (:mod:`sb3_eil.cli.export`; it needs the ``minari`` extra);
-- ``sb3-eil data repair DATA_DIR --env ID`` rebuilds a data_dir's manifest that does not read,
-  from its chunks and the env's spaces (:mod:`sb3_eil.cli.data`);
-- ``sb3-eil train-expert ARGS`` forwards to :func:`sb3_eil.cli.train_expert.main` (it needs the
-  ``zoo`` extra; nothing else here does).
+- ``sb3-eil demo`` learns on a built-in task with its simulated expert (:mod:`sb3_eil.cli.demo`);
+- ``sb3-eil train`` runs an rl-zoo style hyperparameter file, safely (:mod:`sb3_eil.cli.train`);
+- ``sb3-eil enjoy`` (or ``eval``) runs a trained learner alone (:mod:`sb3_eil.cli.enjoy`);
+- ``sb3-eil benchmark`` runs the paper's experiments and writes a report (:mod:`sb3_eil.cli.benchmark`);
+- ``sb3-eil teleop`` lets a person take over with the keyboard (:mod:`sb3_eil.cli.teleop`);
+- ``sb3-eil export`` writes a data folder as a Minari dataset (:mod:`sb3_eil.cli.export`);
+- ``sb3-eil data repair`` rebuilds a data folder's manifest (:mod:`sb3_eil.cli.data`);
+- ``sb3-eil train-expert`` trains a DQN expert (:mod:`sb3_eil.cli.train_expert`, the ``zoo`` extra).
 
-``demo``, ``train``, ``enjoy`` and ``teleop`` run torch on one thread unless ``--num-threads`` says
-otherwise: the policies are small, and with a thread per core a busy second core slows a run
-several times. Usage errors and bad configs end with a one-line message and exit status 2.
-``--trust`` (``train``, ``enjoy``, ``train-expert``) loads zips whose pickles hold objects beyond
-what SB3 and sb3_eil save (:mod:`sb3_eil.safe_load`). SIGTERM stops a command as Ctrl-C does
-(:mod:`sb3_eil.cli.signals`): ``train`` and ``teleop`` save the model first; the exit status is
-``128 +`` the signal's number (130, 143).
+``demo``, ``train``, ``enjoy`` and ``teleop`` run torch on one thread unless ``--num-threads``
+says otherwise. The policies are small, and with a thread per core a busy second core slows a
+run several times. Usage errors and bad configs end with a one-line message and exit status 2.
+``--trust`` loads zips whose pickles hold objects beyond what SB3 and sb3_eil save
+(:mod:`sb3_eil.safe_load`). SIGTERM stops a command as Ctrl-C does (:mod:`sb3_eil.cli.signals`).
 
-As a program (``sb3-eil``, ``python -m sb3_eil``), the command leaves the working folder off
-``sys.path`` (:func:`drop_working_folder`): a config naming ``mymod:attr`` imports no ``mymod.py``
-that happens to lie where the command runs. ``PYTHONPATH=.`` puts it back.
+As a program, the command leaves the working folder off ``sys.path`` (:func:`drop_working_folder`).
+So a config naming ``mymod:attr`` imports no ``mymod.py`` that happens to lie where the command
+runs. ``PYTHONPATH=.`` puts it back.
 
-Each subcommand is a parser builder in :data:`PARSERS` (:mod:`sb3_eil.cli.parsers`: argparse
-alone, so ``--help`` and usage errors import no torch) and a function in :data:`COMMANDS`,
-imported when it runs; more plug in the same way.
+Each subcommand is a parser builder in :data:`PARSERS` and a function in :data:`COMMANDS`,
+imported when it runs. The builders use argparse alone (:mod:`sb3_eil.cli.parsers`), so
+``--help`` and usage errors import no torch.
 """
 
 from __future__ import annotations
@@ -109,9 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
 def drop_working_folder() -> None:
     """Take the working folder off ``sys.path``, where ``python -m`` puts it.
 
-    It stays when the user asks for it (``PYTHONPATH`` names it, e.g. ``PYTHONPATH=.``) and when
-    sb3_eil itself was imported from it (a source checkout run in place, whose worker processes
-    import sb3_eil from there too).
+    It stays when ``PYTHONPATH`` names it (e.g. ``PYTHONPATH=.``). It also stays when sb3_eil itself
+    was imported from it: a source checkout run in place, whose worker processes import it there too.
     """
     try:
         here = os.path.realpath(os.getcwd())

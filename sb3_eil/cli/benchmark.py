@@ -1,9 +1,8 @@
 """``sb3-eil benchmark``: the paper's experiments as a resumable grid of runs, then the report.
 
-``sb3-eil benchmark [--experiments NAME ...|all] [--quick] [--results DIR] [--report DIR]
-[--workers N] [--ray ADDRESS] [--seeds N]`` runs the grid (finished runs in ``--results`` are
-kept, never rerun) and writes ``report.md`` with its plots; ``sb3-eil benchmark report RESULTS``
-only rewrites the report of a results folder (:mod:`sb3_eil.benchmark`).
+``sb3-eil benchmark`` runs the grid and writes ``report.md`` with its plots. Finished runs in
+``--results`` are kept, never rerun. ``sb3-eil benchmark report RESULTS`` only rewrites the
+report of a results folder (:mod:`sb3_eil.benchmark`).
 """
 
 from __future__ import annotations
@@ -18,7 +17,10 @@ from sb3_eil.config import ConfigError
 
 
 def experiments_of(args: argparse.Namespace) -> list[str]:
-    """The experiments to run: ``quick``, every one of the full report (``all``), or those named."""
+    """The experiments to run: ``quick``, every one of the full report (``all``), or those named.
+
+    :param args: the parsed arguments
+    """
     if args.quick:
         if args.experiments:
             raise ConfigError("--quick runs the quick grid: leave out --experiments, or drop --quick")
@@ -28,7 +30,10 @@ def experiments_of(args: argparse.Namespace) -> list[str]:
 
 
 def command_of(args: argparse.Namespace) -> str:
-    """The command line of a run with these arguments (the flags given, in canonical form)."""
+    """The command line of a run with these arguments: the flags given, in canonical form.
+
+    :param args: the parsed arguments
+    """
     words = ["sb3-eil", "benchmark"]
     words += ["--quick"] if args.quick else ["--experiments", *(args.experiments or ["all"])]
     given = (
@@ -49,6 +54,7 @@ def command_of(args: argparse.Namespace) -> str:
 def run(args: argparse.Namespace) -> None:
     """``sb3-eil benchmark`` with its parsed arguments (:func:`sb3_eil.cli.parsers.add_benchmark`).
 
+    :param args: the parsed arguments
     :raises ConfigError: for arguments that do not fit together, or a results folder without runs
     :raises SystemExit: (status 1) when runs failed, naming them, with the first one's traceback
     """

@@ -1,8 +1,8 @@
-"""``sb3-eil data repair DIR --env ID``: mend a data_dir whose manifest does not read.
+"""``sb3-eil data repair DIR --env ID``: mend a data folder whose manifest does not read.
 
-The chunks hold every row; the manifest holds the spaces (which the chunks cannot restore), so
-the repair takes them from the env the rows came from, checks every chunk against them and
-writes a new manifest, keeping the one that did not read beside it
+The chunks hold every row, but only the manifest holds the spaces. So the repair takes the
+spaces from the env the rows came from, and checks every chunk against them. It writes a new
+manifest and keeps the one that did not read beside it
 (:func:`sb3_eil.common.data_dir.repair_manifest`).
 """
 
@@ -16,6 +16,7 @@ from sb3_eil.config import ConfigError
 def repair(args: argparse.Namespace) -> None:
     """``sb3-eil data repair`` with its parsed arguments.
 
+    :param args: the parsed arguments
     :raises ConfigError: an unknown env id, or a folder the repair refuses (its manifest reads,
         another process writes it, no chunk is of the env's spaces)
     """
@@ -47,5 +48,8 @@ ACTIONS = {"repair": repair}
 
 
 def run(args: argparse.Namespace) -> None:
-    """``sb3-eil data ACTION ...`` with its parsed arguments (:func:`sb3_eil.cli.parsers.add_data`)."""
+    """``sb3-eil data ACTION ...`` with its parsed arguments (:func:`sb3_eil.cli.parsers.add_data`).
+
+    :param args: the parsed arguments
+    """
     ACTIONS[args.data_command](args)

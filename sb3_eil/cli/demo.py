@@ -1,7 +1,10 @@
-"""``sb3-eil demo``: learn on a built-in task with its simulated expert, printing each iteration, then
-what was learned (the learner alone on new episodes, and a linear cost's weights); then EIL against
-HG-DAgger where implicit feedback decides, the paper's Appendix B counter-example
-(:func:`compare_on_counter_example`): on the driving tasks the two tie (docs/benchmarks.md)."""
+"""``sb3-eil demo``: learn on a built-in task with its simulated expert, then show what was learned.
+
+Each iteration is printed as it ends. Then the learner runs alone on new episodes, and a linear
+cost's weights are shown. ``--compare`` then runs EIL against HG-DAgger on the paper's Appendix B
+counter-example (:func:`compare_on_counter_example`). On the driving tasks the two tie
+(docs/benchmarks.md).
+"""
 
 from __future__ import annotations
 
@@ -42,7 +45,10 @@ COLUMN_HELP = """\
 
 
 def iteration_row(record: dict[str, Any]) -> str:
-    """One line of the demo's table: an iteration's record from ``model.history``."""
+    """One line of the demo's table: an iteration's record from ``model.history``.
+
+    :param record: the record
+    """
     sub = "-" if record["suboptimality"] is None else f"{record['suboptimality']:.4f}"
     label = "demo" if record["demonstration"] else record["iteration"]
     values = (label, record["takeovers"], record["expert_samples"], record["total_samples"], sub)
@@ -52,8 +58,8 @@ def iteration_row(record: dict[str, Any]) -> str:
 class IterationPrinter(BaseCallback):
     """Prints each iteration's line (:func:`iteration_row`) as soon as the iteration has finished.
 
-    An iteration's record joins ``model.history`` after its refit and validation, so the line is
-    printed when the next iteration's collection starts, and the last one when training ends.
+    A record joins ``model.history`` after its refit and validation. So the line is printed when
+    the next collection starts, and the last one when training ends.
     """
 
     model: InterventionAlgorithm
@@ -145,13 +151,12 @@ def demo(algo: str, env_id: str, iterations: int, seed: int, eval_episodes: int)
 
 
 def compare_on_counter_example(iterations: int, seed: int, eval_episodes: int) -> dict[str, list[int]]:
-    """EIL against HG-DAgger on the paper's Appendix B counter-example, printing each one's takeovers
-    per iteration as it finishes and then the learner alone.
+    """EIL against HG-DAgger on the paper's Appendix B counter-example.
 
-    Both start from the same trap (the benchmark's paper preset: weights that drive into the state
-    where the expert takes over, no demonstration); HG-DAgger learns the expert's recovery and
-    nothing about the state before it, EIL's implicit BAD label on that state makes it leave. The
-    only condition measured where the two separate (docs/benchmarks.md says why they tie elsewhere).
+    Each one's takeovers per iteration are printed as it finishes, then the learner alone. Both
+    start from the same trap, with no demonstration: the benchmark's paper preset. HG-DAgger learns
+    the expert's recovery and nothing about the state before it. EIL's implicit BAD label on that
+    state makes it leave. It is the one condition measured where the two separate.
 
     :param iterations: iterations of each algorithm
     :param seed: the models' seed
@@ -193,7 +198,10 @@ def compare_on_counter_example(iterations: int, seed: int, eval_episodes: int) -
 
 
 def run(args: argparse.Namespace) -> None:
-    """``sb3-eil demo`` with its parsed arguments (:func:`sb3_eil.cli.parsers.add_demo`)."""
+    """``sb3-eil demo`` with its parsed arguments (:func:`sb3_eil.cli.parsers.add_demo`).
+
+    :param args: the parsed arguments
+    """
     iterations = args.iterations if args.iterations is not None else ALGOS[args.algo].default_iterations
     demo(args.algo, args.env, iterations, args.seed, args.eval_episodes)
     if args.compare:

@@ -1,8 +1,8 @@
 """``sb3-eil enjoy`` (or ``eval``): a trained learner alone, as rl_zoo3's ``enjoy.py`` replays a run.
 
-It loads a run's model (the final one, ``--load-best``, a checkpoint, or ``--model FILE``),
-rebuilds the env from the run's config record (read safely, under the train defaults) and runs
-the learner alone in monitor mode, printing its return, would-be takeovers and failures.
+It loads a run's model: the final one, ``--load-best``, a checkpoint, or ``--model FILE``. It
+rebuilds the env from the run's config record, read safely under the train defaults. Then the
+learner runs alone in monitor mode. The command prints its return, would-be takeovers and failures.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from sb3_eil.wrappers.intervention import has_wrapper_attr
 
 
 def model_file(folder: Path, args: argparse.Namespace) -> Path:
-    """The zip that ``enjoy`` loads from a run folder: the final model, the best one or a checkpoint (as rl_zoo3).
+    """The zip that ``enjoy`` loads from a run folder: the final model, the best one or a checkpoint.
 
     :param folder: the run folder
     :param args: ``sb3-eil enjoy``'s parsed arguments (``--load-best``, ``--load-checkpoint``, ...)
@@ -49,7 +49,7 @@ def model_file(folder: Path, args: argparse.Namespace) -> Path:
 
 
 def run_alone(model: Any, env: gym.Env, seed: int, n_timesteps: int, n_episodes: int | None = None) -> dict[str, float]:
-    """The learner alone (monitor mode) for whole episodes: ``n_episodes``, or until ``n_timesteps`` steps.
+    """The learner alone in monitor mode, for ``n_episodes`` whole episodes or ``n_timesteps`` steps.
 
     :param model: the learner
     :param env: an ``InterventionWrapper`` env
@@ -74,7 +74,7 @@ def run_alone(model: Any, env: gym.Env, seed: int, n_timesteps: int, n_episodes:
 
 
 def enjoy(args: argparse.Namespace) -> None:
-    """Run a trained learner alone (monitor mode) and print its return, would-be takeovers and failures.
+    """Run a trained learner alone in monitor mode; print its return, would-be takeovers and failures.
 
     :param args: ``sb3-eil enjoy``'s parsed arguments (:func:`sb3_eil.cli.parsers.add_enjoy`)
     :raises ConfigError: for a run, model or config record that cannot be used

@@ -1,9 +1,9 @@
 """The run of ``sb3-eil train``, as rl_zoo3's ``exp_manager.py`` runs ``train.py``'s arguments.
 
-:class:`Experiment` takes a checked run config (:mod:`sb3_eil.cli.train` builds it from the
-command line and the YAML entry) and runs it: the run folder in rl-zoo's layout
-(``<log-folder>/<algo>/<env>_<n>/``), the envs and the model, the config record, the checkpoint
-and evaluation callbacks, ``learn``, the saved model, Ctrl-C and SIGTERM, and the summary. The folder
+:class:`Experiment` takes a checked run config, which :mod:`sb3_eil.cli.train` builds from the
+command line and the YAML entry. It makes the run folder in rl-zoo's layout
+(``<log-folder>/<algo>/<env>_<n>/``), the envs, the model and the config record. It adds the
+checkpoint and evaluation callbacks, learns, saves the model and prints the summary. The folder
 helpers (:func:`run_dir`, :func:`checkpoints`, ...) serve ``sb3-eil enjoy`` too.
 """
 
@@ -47,19 +47,30 @@ BEST_MODEL = "best_model.zip"
 
 # -- runs on disk (rl-zoo's layout) -----------------------------------------------------------------
 def env_name(env_id: str) -> str:
-    """The file-name form of an env id, as rl-zoo names runs: ``/`` becomes ``-``."""
+    """The file-name form of an env id, as rl-zoo names runs: ``/`` becomes ``-``.
+
+    :param env_id: the env id
+    """
     return env_id.replace("/", "-")
 
 
 def checkpoints(folder: Path) -> dict[int, Path]:
-    """The checkpoints of a run folder by their step count, in increasing order."""
+    """The checkpoints of a run folder by their step count, in increasing order.
+
+    :param folder: the run folder
+    """
     pattern = re.compile(rf"^{CHECKPOINT_PREFIX}_(\d+)_steps\.zip$")
     found = {int(m.group(1)): p for p in folder.iterdir() if (m := pattern.match(p.name))}
     return dict(sorted(found.items()))
 
 
 def run_ids(log_folder: str | Path, algo: str, env_id: str) -> list[int]:
-    """The run numbers ``n`` of ``<log_folder>/<algo>/<env>_<n>`` folders, sorted."""
+    """The run numbers ``n`` of the ``<log_folder>/<algo>/<env>_<n>`` folders, sorted.
+
+    :param log_folder: the log folder
+    :param algo: the algorithm key
+    :param env_id: the env id
+    """
     folder, pattern = Path(log_folder) / algo, re.compile(rf"^{re.escape(env_name(env_id))}_(\d+)$")
     if not folder.is_dir():
         return []
@@ -67,7 +78,13 @@ def run_ids(log_folder: str | Path, algo: str, env_id: str) -> list[int]:
 
 
 def run_dir(log_folder: str | Path, algo: str, env_id: str, exp_id: int) -> Path:
-    """The folder of run ``exp_id`` (``0``: the latest) of ``algo`` on ``env_id``."""
+    """The folder of one run of ``algo`` on ``env_id``.
+
+    :param log_folder: the log folder
+    :param algo: the algorithm key
+    :param env_id: the env id
+    :param exp_id: the run's number (``0``: the latest)
+    """
     ids = run_ids(log_folder, algo, env_id)
     if exp_id == 0:
         if not ids:
@@ -80,9 +97,14 @@ def run_dir(log_folder: str | Path, algo: str, env_id: str, exp_id: int) -> Path
 
 
 def check_run_flags(env_id: str, packages: Sequence[str] = (), device: str = "auto") -> None:
-    """The flags ``train`` and ``enjoy`` share, before anything is made: ``--device`` names a torch
-    device, and ``--env`` is a registered id once ``--gym-packages`` are imported (:func:`ensure_registered`).
+    """Check the flags ``train`` and ``enjoy`` share, before anything is made.
 
+    ``--device`` must name a torch device. ``--env`` must be a registered id once
+    ``--gym-packages`` are imported (:func:`ensure_registered`).
+
+    :param env_id: the env id
+    :param packages: the modules to import first
+    :param device: the torch device
     :raises ConfigError: naming the flag, the value and the fix
     """
     try:
@@ -93,7 +115,11 @@ def check_run_flags(env_id: str, packages: Sequence[str] = (), device: str = "au
 
 
 def make_env_fn(env_id: str, run: RunConfig) -> Callable[[], gym.Env]:
-    """A function building one env of the run: ``gym.make`` with ``env_kwargs``, then ``env_wrapper``."""
+    """A function building one env of the run: ``gym.make`` with ``env_kwargs``, then ``env_wrapper``.
+
+    :param env_id: the env id
+    :param run: the run's config
+    """
     wrap = wrapper_chain(run.env_wrapper)
 
     def make_env() -> gym.Env:
@@ -149,13 +175,14 @@ class Experiment:
     command_line: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def run(self) -> Path:
-        """Create the next run folder, learn, save the model, print the summary; return the folder.
+        """Create the next run folder, learn, save the model and print the summary.
 
-        A run whose env or model cannot be built removes the folder it had started (a refused
-        run leaves nothing behind). Ctrl-C or SIGTERM while learning keeps the episodes in
-        progress, saves the last iterate as the run's model (the config record is already
-        written), says where, and exits with status ``128 +`` the signal's number (130, 143).
+        A run whose env or model cannot be built removes the folder it had started. On Ctrl-C or
+        SIGTERM while learning, the episodes in progress are kept. The last iterate is saved as the
+        run's model, and the config record is already written. The command says where, then exits with
+        status ``128 +`` the signal's number (130, 143).
 
+        :return: the run folder
         :raises ConfigError: when the env or the model cannot be built from the config
         """
         name = env_name(self.env_id)
@@ -179,8 +206,10 @@ class Experiment:
 
     @property
     def hyperparameters(self) -> dict[str, Any]:
-        """The entry's hyperparameters; ``num_threads`` is None unless the entry sets it: the
-        command has set torch's threads from ``--num-threads``."""
+        """The entry's hyperparameters.
+
+        ``num_threads`` is None unless the entry sets it: the command has set torch's threads already.
+        """
         hyperparameters: dict[str, Any] = {"num_threads": None}
         hyperparameters.update(self.config.hyperparameters)
         return hyperparameters
@@ -206,8 +235,10 @@ class Experiment:
         return env, model
 
     def _iteration_lines(self, model: InterventionAlgorithm) -> list[BaseCallback]:
-        """At ``verbose=1``: a line per iteration (the demo's table) instead of SB3's logger table,
-        which goes to TensorBoard only; SB3's table is printed at ``verbose=2``."""
+        """At ``verbose=1``, a line per iteration (the demo's table) instead of SB3's logger table.
+
+        SB3's table then goes to TensorBoard only. It is printed at ``verbose=2``.
+        """
         if self.verbose != 1:
             return []
         model.set_logger(configure_logger(0, model.tensorboard_log, type(model).__name__))
@@ -248,8 +279,10 @@ class Experiment:
         model_path: Path,
         config_path: Path,
     ) -> None:
-        """``model.learn`` over the budget, then the episodes still open written (the run ends
-        here) and the model saved; on Ctrl-C or SIGTERM too, then exit ``128 +`` the signal's number."""
+        """``model.learn`` over the budget, then the open episodes written and the model saved.
+
+        On Ctrl-C or SIGTERM it saves too, then exits with ``128 +`` the signal's number.
+        """
         try:
             with stop_signals_as_interrupts():
                 model.learn(

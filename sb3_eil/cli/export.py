@@ -1,6 +1,8 @@
-"""``sb3-eil export --format minari DATA_DIR [--dataset-id ID] [--env ENV_ID]``: a run's ``data_dir``
-as a Minari dataset, written under ``MINARI_DATASETS_PATH`` (default ``~/.minari/datasets``), which
-``minari.load_dataset(ID)`` loads back (:func:`sb3_eil.common.datasets.export_minari`)."""
+"""``sb3-eil export --format minari DATA_DIR``: a run's data folder as a Minari dataset.
+
+The dataset is written under ``MINARI_DATASETS_PATH`` (default ``~/.minari/datasets``).
+``minari.load_dataset(ID)`` loads it back (:func:`sb3_eil.common.datasets.export_minari`).
+"""
 
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ AUTHOR_ADVICE = r"`author(_email)?` is set to None\. For longevity purposes"
 def run(args: argparse.Namespace) -> None:
     """``sb3-eil export`` with its parsed arguments (:func:`sb3_eil.cli.parsers.add_export`).
 
+    :param args: the parsed arguments
     :raises ConfigError: a folder that is not a data folder or cannot be exported as it is, an id
         taken or malformed, or the minari extra missing
     """

@@ -1,9 +1,9 @@
 """The parsers of the ``sb3-eil`` subcommands, built with argparse alone.
 
-``sb3-eil --help``, a subcommand's ``--help`` and a usage error import none of torch, SB3 or
-pygame: this module imports only the standard library and :mod:`sb3_eil.cli.parsing`, and the
-names it offers as choices (algorithms, experiments, peers) are written here, checked against
-their tables by ``tests/test_cli.py``. The module that runs a command is imported when it runs
+``sb3-eil --help``, a subcommand's ``--help`` and a usage error import no torch, SB3 or pygame.
+So this module imports only the standard library and :mod:`sb3_eil.cli.parsing`. The names it
+offers as choices (algorithms, experiments, peers) are written here. ``tests/test_cli.py``
+checks them against their tables. The module that runs a command is imported when it runs
 (:data:`sb3_eil.cli.COMMANDS`).
 """
 
@@ -140,7 +140,7 @@ def add_train(commands: Any) -> None:
 
 
 def add_enjoy(commands: Any) -> None:
-    """Add ``enjoy`` (alias ``eval``) and its flags (rl_zoo3's names) to the subcommands of ``sb3-eil``.
+    """Add ``enjoy`` (alias ``eval``) and its flags, with rl_zoo3's names, to the subcommands.
 
     :param commands: the ``sb3-eil`` parser's subparsers
     """
@@ -177,8 +177,9 @@ def add_enjoy(commands: Any) -> None:
 
 
 def add_train_expert(commands: Any) -> None:
-    """Add ``train-expert`` to the subcommands of ``sb3-eil``: its arguments are parsed by
-    :func:`sb3_eil.cli.train_expert.build_parser`, so the ``sb3-eil`` parser only names it.
+    """Add ``train-expert`` to the subcommands of ``sb3-eil``, by name only.
+
+    Its arguments are parsed by :func:`sb3_eil.cli.train_expert.build_parser`.
 
     :param commands: the ``sb3-eil`` parser's subparsers
     """

@@ -1,10 +1,10 @@
-"""Stop signals as Ctrl-C: ``SIGTERM`` (a scheduler, ``timeout``, ``docker stop``) stops a command
-the way ``SIGINT`` does, so what was learned and collected is kept and saved.
+"""Stop signals as Ctrl-C: ``SIGTERM`` stops a command the way ``SIGINT`` does.
 
-Inside :func:`stop_signals_as_interrupts`, ``SIGTERM`` raises :class:`Stopped`, a
-``KeyboardInterrupt``: ``learn`` keeps the episodes in progress, ``sb3-eil train`` and ``sb3-eil
-teleop`` save the model, and the command exits with ``128 +`` the signal's number
-(:func:`exit_status`), as shells report a process ended by it: 130 for Ctrl-C, 143 for SIGTERM.
+A scheduler, ``timeout`` and ``docker stop`` send ``SIGTERM``. What was learned and collected
+is then kept and saved. Inside :func:`stop_signals_as_interrupts`, ``SIGTERM`` raises
+:class:`Stopped`, a ``KeyboardInterrupt``. ``learn`` keeps the episodes in progress, and
+``sb3-eil train`` and ``sb3-eil teleop`` save the model. The command exits with ``128 +`` the
+signal's number (:func:`exit_status`), as shells report it: 130 for Ctrl-C, 143 for SIGTERM.
 """
 
 from __future__ import annotations
@@ -32,13 +32,19 @@ class Stopped(KeyboardInterrupt):
 
 
 def stopped_how(error: KeyboardInterrupt) -> str:
-    """What stopped the command, for messages: ``interrupted`` (Ctrl-C) or ``stopped by SIGTERM``."""
+    """What stopped the command, for messages: ``interrupted`` (Ctrl-C) or ``stopped by SIGTERM``.
+
+    :param error: the interrupt
+    """
     signum = getattr(error, "signum", signal.SIGINT)
     return "interrupted" if signum == signal.SIGINT else f"stopped by {signal.Signals(signum).name}"
 
 
 def exit_status(error: KeyboardInterrupt) -> int:
-    """``128 +`` the number of the signal behind an interrupt (130 for Ctrl-C, 143 for SIGTERM)."""
+    """``128 +`` the number of the signal behind an interrupt: 130 for Ctrl-C, 143 for SIGTERM.
+
+    :param error: the interrupt
+    """
     return 128 + int(getattr(error, "signum", signal.SIGINT))
 
 
@@ -49,7 +55,9 @@ def _raise_stopped(signum: int, frame: FrameType | None) -> None:
 @contextmanager
 def _handled(signums: tuple[int, ...], handler: Any) -> Iterator[None]:
     """Within the block, ``signums`` go to ``handler``; the handlers before are put back after it.
-    Outside the main thread (where Python cannot set handlers) it does nothing."""
+
+    Outside the main thread, where Python cannot set handlers, it does nothing.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -63,10 +71,10 @@ def _handled(signums: tuple[int, ...], handler: Any) -> Iterator[None]:
 
 
 def stop_signals_as_interrupts() -> AbstractContextManager[None]:
-    """Within the block, :data:`STOP_SIGNALS` raise :class:`Stopped` (as Ctrl-C raises ``KeyboardInterrupt``)."""
+    """Within the block, :data:`STOP_SIGNALS` raise :class:`Stopped`, as Ctrl-C raises ``KeyboardInterrupt``."""
     return _handled(STOP_SIGNALS, _raise_stopped)
 
 
 def stop_signals_ignored() -> AbstractContextManager[None]:
-    """Within the block, Ctrl-C and the stop signals are ignored: a second one must not cut a save short."""
+    """Within the block, Ctrl-C and the stop signals are ignored, so a second one cannot cut a save short."""
     return _handled((signal.SIGINT, *STOP_SIGNALS), signal.SIG_IGN)

@@ -1,25 +1,25 @@
 """``sb3-eil teleop``: the learner drives in a pygame window and a person takes over with the keyboard.
 
 ``sb3-eil teleop --algo eil --env sb3_eil/RightTurn-v0`` runs the env at real time (``--fps``,
-default the env's own ``render_fps``), the learner acting; holding a control key of the env's
-key map (:mod:`sb3_eil.experts.keyboard`) takes control, letting go hands it back. A panel
-beside the env's frame shows who is in control, the iteration, the takeovers so far, the
-learner's cost ``Q(s, a)`` of the action it chooses (lower is better) and the keys.
+default the env's ``render_fps``), the learner acting. Holding a control key of the env's key
+map (:mod:`sb3_eil.experts.keyboard`) takes control; letting go hands it back. A panel beside
+the frame shows who is in control, the iteration and the takeovers so far. It also shows the
+learner's cost ``Q(s, a)`` of its chosen action (lower is better) and the keys.
 
-Each episode is one iteration of the algorithm's own loop, ``model.learn(n_iterations=1,
-reset_num_timesteps=False)`` with the keyboard gate in the wrapper: the episode is labelled and
-aggregated, and the model refits on all data before the next one starts (the paper's batch
-setting). With ``--online`` the refit runs on a copy of the policy in a worker thread while the
-next episode is driven on the previous weights, which are swapped for the new ones when the
-refit ends (:class:`BackgroundRefit`). ``--data-dir`` keeps every closed episode's rows; a later
-run with the same folder resumes them (the new model fits them before the learner drives).
+Each episode is one iteration of ``model.learn(n_iterations=1, reset_num_timesteps=False)``,
+with the keyboard gate in the wrapper. The episode is labelled and aggregated, and the model
+refits on all data before the next one starts: the paper's batch setting. With ``--online`` the
+refit runs in a worker thread while the next episode is driven on the previous weights
+(:class:`~sb3_eil.common.interactive.BackgroundRefit`). ``--data-dir`` keeps every closed
+episode's rows. A later run with the same folder resumes them: the new model fits them before
+the learner drives.
 
-At start the session prints the keys, what it resumed, and where it keeps its data (a warning
-when nothing will be kept: no ``--data-dir`` and no ``--save``). The quit key and the window's
-close button end the episode (kept) and the session. Ctrl-C and SIGTERM stop it at once: the
-episode in progress is kept as truncated, the model saved (``--save``), and the command exits
-with ``128 +`` the signal's number. SIGTERM is Python's to handle, not SDL's (which would turn
-it into a window QUIT event): the handler is set before the window opens.
+At start the session prints the keys, what it resumed, and where it keeps its data. It warns
+when nothing will be kept: no ``--data-dir`` and no ``--save``. The quit key and the window's
+close button end the episode (kept) and the session. Ctrl-C and SIGTERM stop it at once. The
+episode in progress is kept as truncated, and the model saved (``--save``). The command exits
+with ``128 +`` the signal's number. SIGTERM is Python's to handle, not SDL's, which would turn
+it into a window QUIT event. So the handler is set before the window opens.
 """
 
 from __future__ import annotations
@@ -118,6 +118,7 @@ class TeleopWindow:
         self.clock.tick(self.fps if fps is None else fps)
 
     def close(self) -> None:
+        """Close the window."""
         pygame.display.quit()
 
 
@@ -125,8 +126,10 @@ WHITE, GREY, YELLOW, GREEN = (235, 235, 235), (150, 150, 160), (250, 200, 60), (
 
 
 class TeleopSession(BaseCallback):
-    """The callback of every ``learn`` call of a session: after each step it draws the frame and
-    the panel, waits for real time and reads the window's events (the keys for the next step).
+    """The callback of every ``learn`` call of a session, run after each step.
+
+    It draws the frame and the panel, waits for real time and reads the window's events: the keys
+    for the next step.
 
     :param wrapper: the env's ``InterventionWrapper`` (its frame, counters and mode)
     :param expert: the keyboard expert that the events drive
@@ -359,7 +362,12 @@ def start_message(expert: KeyboardExpert, model: InterventionAlgorithm, data_dir
 
 
 def kept_message(model: InterventionAlgorithm, data_dir: str | None, save: str | None) -> str:
-    """What an interrupted session says it kept: the episodes (the one in progress too) and the model."""
+    """What an interrupted session says it kept: the episodes, the one in progress too, and the model.
+
+    :param model: the model
+    :param data_dir: the data folder, or None
+    :param save: where the model is saved, or None
+    """
     kept = [f"{len(model.history)} iterations, the episode in progress kept as truncated"]
     if data_dir is not None:
         kept.append(f"every episode's rows are in {data_dir}")
@@ -378,7 +386,10 @@ def _fps(env: gym.Env, fps: int | None) -> int:
 
 
 def run(args: argparse.Namespace) -> None:
-    """``sb3-eil teleop`` with its parsed arguments (:func:`sb3_eil.cli.parsers.add_teleop`)."""
+    """``sb3-eil teleop`` with its parsed arguments (:func:`sb3_eil.cli.parsers.add_teleop`).
+
+    :param args: the parsed arguments
+    """
     teleop(
         args.algo,
         args.env,

@@ -1,11 +1,11 @@
-"""``sb3-eil train``'s arguments, as rl_zoo3's ``train.py``: the command line and the YAML entry
-become a checked run (:class:`~sb3_eil.cli.experiment.Experiment`), which
-:mod:`sb3_eil.cli.experiment` runs.
+"""``sb3-eil train``'s arguments, as rl_zoo3's ``train.py``: the command line and the YAML entry.
 
-The entry is the ``--env`` entry of ``-conf FILE`` (default: the shipped
-``sb3_eil/zoo_configs/<algo>.yml``; without an entry for the env there, the algorithm's
-defaults), under :data:`ENTRY_DEFAULTS`, with ``-params``, ``--env-kwargs`` and ``-n`` on top.
-Everything in it is checked, and its callbacks built, before any run folder exists.
+They become a checked run (:class:`~sb3_eil.cli.experiment.Experiment`), which
+:mod:`sb3_eil.cli.experiment` runs. The entry is the ``--env`` entry of ``-conf FILE``. The
+default file is the shipped ``sb3_eil/zoo_configs/<algo>.yml``; without an entry for the env
+there, the algorithm's defaults apply. :data:`ENTRY_DEFAULTS` lie under the entry, and
+``-params``, ``--env-kwargs`` and ``-n`` on top. Everything in it is checked, and its callbacks
+built, before any run folder exists.
 """
 
 from __future__ import annotations
@@ -41,10 +41,10 @@ ENTRY_DEFAULTS: dict[str, Any] = {
 
 
 def read_run_entry(args: argparse.Namespace) -> tuple[dict[str, Any], Origins, str]:
-    """The run's entry as ``sb3-eil train`` uses it: the file's (or the defaults), with the
-    command line's overrides; where each value was written; where the entry came from.
+    """The run's entry as ``sb3-eil train`` uses it: the file's or the defaults, with the overrides.
 
     :param args: ``sb3-eil train``'s parsed arguments (:func:`sb3_eil.cli.parsers.add_train`)
+    :return: the entry, where each value was written, and where the entry came from
     :raises ConfigError: for a file or an override that cannot be read
     """
     if args.conf_file:
@@ -99,12 +99,12 @@ def experiment(args: argparse.Namespace) -> Experiment:
 
 
 def train(args: argparse.Namespace) -> Path:
-    """Train ``--algo`` on ``--env`` from its config entry; return the run folder.
+    """Train ``--algo`` on ``--env`` from its config entry.
 
-    Everything in the entry is checked, and its callbacks built, before the run folder is
-    created; the run is :meth:`Experiment.run <sb3_eil.cli.experiment.Experiment.run>` (Ctrl-C
-    saves the last iterate and exits with status 130).
+    Everything in the entry is checked, and its callbacks built, before the run folder is created.
+    The run is :meth:`Experiment.run <sb3_eil.cli.experiment.Experiment.run>`.
 
     :param args: ``sb3-eil train``'s parsed arguments (:func:`sb3_eil.cli.parsers.add_train`)
+    :return: the run folder
     """
     return experiment(args).run()

@@ -1,27 +1,26 @@
 """``sb3-eil train-expert``: train a DQN expert the rl-zoo way and write it with its metadata.
 
-The DQN is trained by rl_zoo3's own training entry (``rl_zoo3.train.train``) with the
-hyperparameters of the shipped ``sb3_eil/zoo_configs/dqn_experts.yml`` (rl-zoo format, one entry
-per env id); the env ids are registered by the zoo's ``--gym-packages sb3_eil``. rl_zoo3 is the
-``zoo`` extra, imported only when training starts; without it the command says how to install
-it. The trained model is then
+rl_zoo3's own training entry (``rl_zoo3.train.train``) trains the DQN. It reads the
+hyperparameters of the shipped ``sb3_eil/zoo_configs/dqn_experts.yml``, one entry per env id.
+The zoo's ``--gym-packages sb3_eil`` registers the env ids. rl_zoo3 is the ``zoo`` extra,
+imported only when training starts; without it the command says how to install it. The
+trained model is then:
 
-- re-saved as ``<output-dir>/<name>.zip`` (``name`` is the env id with ``/`` replaced by ``-``)
-  holding each weight once (:func:`~sb3_eil.experts.training.save_compact`); the package's own
-  expert folder (:data:`~sb3_eil.experts.shipped.ZOO_DIR`) is refused unless ``--force`` is
-  given, so a shipped expert is never replaced by mistake;
-- evaluated on ``--eval-episodes`` episodes seeded from ``--eval-seed`` (default
-  :data:`~sb3_eil.common.seeds.EVALUATION_SEED`), and a random policy on the same seeds;
-- given its default gate threshold (:func:`~sb3_eil.experts.training.gate_threshold`): the
-  ``--quantile`` quantile of its cost ``-Q(s, a_E)`` of its own greedy action over the states it
-  visits in those episodes;
-- described in ``<output-dir>/<name>.json``: env id and config, algorithm, hyperparameters,
-  timesteps, seed, both evaluations with their seeds, the threshold and how it was computed,
-  library versions, training wall time and the command that reproduces it.
+- re-saved as ``<output-dir>/<name>.zip``, each weight once (:func:`~sb3_eil.experts.training.save_compact`);
+- evaluated on ``--eval-episodes`` episodes from ``--eval-seed``, beside a random policy on the same seeds;
+- given its default gate threshold (:func:`~sb3_eil.experts.training.gate_threshold`);
+- described in ``<output-dir>/<name>.json``, with the command that reproduces it.
 
-The expert's side (the compact zip, the threshold, the metadata's parts) is
-:mod:`sb3_eil.experts.training`. Equivalent entry points: ``sb3-eil train-expert ARGS`` and
-``python -m sb3_eil.experts.training ARGS`` (the command the shipped experts' metadata record).
+``name`` is the env id with ``/`` replaced by ``-``. The package's own expert folder
+(:data:`~sb3_eil.experts.shipped.ZOO_DIR`) is refused unless ``--force`` is given. So a shipped
+expert is never replaced by mistake. The threshold is the ``--quantile`` quantile of the
+expert's cost ``-Q(s, a_E)`` over the states it visits. The metadata holds the env id and
+config, the algorithm, hyperparameters, timesteps and seed. It also holds both evaluations with
+their seeds, the threshold and how it was computed, the library versions and the wall time.
+
+The expert's side is :mod:`sb3_eil.experts.training`: the compact zip, the threshold, the
+metadata's parts. ``python -m sb3_eil.experts.training ARGS`` is the same command. The shipped
+experts' metadata record it.
 """
 
 from __future__ import annotations
@@ -72,8 +71,10 @@ DEFAULT_CONF = CONFIG_DIR / "dqn_experts.yml"
 
 
 def load_hyperparams(conf: str | os.PathLike, env_id: str) -> dict[str, Any]:
-    """The rl-zoo hyperparameters of ``env_id`` in the YAML file ``conf``, read with the safe reader
-    of ``sb3-eil train`` (:func:`sb3_eil.config.load_yaml`: no Python tags, no alias bombs).
+    """The rl-zoo hyperparameters of ``env_id`` in the YAML file ``conf``.
+
+    They are read with the safe reader of ``sb3-eil train`` (:func:`sb3_eil.config.load_yaml`): no
+    Python tags, no alias bombs.
 
     :param conf: an rl-zoo hyperparameter YAML file
     :param env_id: the entry to read
@@ -88,7 +89,7 @@ def load_hyperparams(conf: str | os.PathLike, env_id: str) -> dict[str, Any]:
 
 
 def train_with_zoo(env_id: str, conf: Path, timesteps: int, seed: int, log_folder: Path, verbose: int) -> Path:
-    """Train a DQN on ``env_id`` with rl_zoo3's training entry; return the path of its saved zip.
+    """Train a DQN on ``env_id`` with rl_zoo3's training entry.
 
     :param env_id: a registered env id (``sb3_eil`` is imported by the zoo to register ours)
     :param conf: rl-zoo hyperparameter YAML with an entry for ``env_id``
@@ -96,6 +97,7 @@ def train_with_zoo(env_id: str, conf: Path, timesteps: int, seed: int, log_folde
     :param seed: the zoo's seed
     :param log_folder: the zoo's log folder (``-f``)
     :param verbose: the zoo's verbosity
+    :return: the path of the saved zip
     """
     from huggingface_sb3 import EnvironmentName
     from rl_zoo3.train import train
