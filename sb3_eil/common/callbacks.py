@@ -1,18 +1,12 @@
 """Callbacks: evaluation of the learner alone, and TensorBoard figures of its trajectories.
 
-- :class:`InterventionEvalCallback`: SB3's ``EvalCallback`` on an intervention env in monitor
-  mode, with action masks where the env has them; logs ``eval/takeover_rate`` besides
-  ``eval/mean_reward``, and can make minus the takeover rate the objective (best model, Optuna;
-  :func:`takeover_objective`);
-- :class:`TrajectoryFigureCallback`: per iteration, the learner's trajectories coloured by label
-  (GOOD, BAD, INTERVENTION: the paper's Fig. 3), for envs whose step infos carry a ``pose``;
-- :class:`PolicyRolloutCallback`: every few iterations, rollouts of the current policy alone on
-  a fresh copy of the env (the paper's Fig. 7).
+- :class:`InterventionEvalCallback`: SB3's ``EvalCallback`` that also counts would-be takeovers;
+- :class:`TrajectoryFigureCallback`: per iteration, the learner's paths coloured by label (Fig. 3);
+- :class:`PolicyRolloutCallback`: every few iterations, rollouts of the policy alone (Fig. 7).
 
-The figures are built by :mod:`sb3_eil.common.figures` (matplotlib's object API, no pyplot
-state, over the task's scene), recorded as SB3 ``Figure`` values for TensorBoard only, and
-written by the logger's next dump (the loop dumps once per iteration). Nothing is drawn when the
-logger has no TensorBoard output.
+:mod:`sb3_eil.common.figures` builds the figures over the task's scene. They are recorded as SB3
+``Figure`` values for TensorBoard only, and written by the logger's next dump. The loop dumps
+once per iteration. Nothing is drawn when the logger has no TensorBoard output.
 """
 
 from __future__ import annotations
@@ -52,7 +46,10 @@ FIGURE_EXCLUDE = ("stdout", "log", "json", "csv")
 
 
 def has_tensorboard(logger: Logger) -> bool:
-    """Whether ``logger`` writes TensorBoard events."""
+    """Whether ``logger`` writes TensorBoard events.
+
+    :param logger: an SB3 logger
+    """
     return any(isinstance(output, TensorBoardOutputFormat) for output in logger.output_formats)
 
 
@@ -67,8 +64,8 @@ def _env_config(env: VecEnv | gym.Env) -> dict[str, Any] | None:
 class TrajectoryFigureCallback(BaseCallback):
     """Per iteration, the episodes it closed as paths coloured by label (the paper's Fig. 3).
 
-    Drawn for envs whose step infos carry ``pose`` (``x, y, heading``; the driving tasks), logged
-    as ``tag`` (TensorBoard only) and written with the iteration's logs.
+    It draws for envs whose step infos carry ``pose`` (``x, y, heading``), as the driving tasks do.
+    The figure is logged as ``tag``, to TensorBoard only, with the iteration's logs.
 
     :param every: draw every this many iterations (the demonstration counts as one)
     :param max_episodes: draw at most this many of the iteration's episodes (the last ones)
@@ -104,8 +101,7 @@ class TrajectoryFigureCallback(BaseCallback):
 
 
 def fresh_monitor_env(training_env: VecEnv) -> gym.Env:
-    """A new copy of the training env (:func:`~sb3_eil.common.env_util.rebuild_env`) with its
-    expert, in monitor mode.
+    """A new copy of the training env with its expert, in monitor mode (:func:`~sb3_eil.common.env_util.rebuild_env`).
 
     :param training_env: the model's VecEnv of ``InterventionWrapper`` envs
     :raises ValueError: when it cannot be rebuilt (no spec, or a wrapper that cannot be)
@@ -118,9 +114,9 @@ def fresh_monitor_env(training_env: VecEnv) -> gym.Env:
 class PolicyRolloutCallback(BaseCallback):
     """Every few iterations, rollouts of the current policy alone (the paper's Fig. 7).
 
-    The policy drives a fresh copy of the env in monitor mode (nothing is learned or counted as
-    a sample); the figure shows where it went and where the expert would have taken over. One
-    more figure shows the returned policy at the end of ``learn()``.
+    The policy drives a fresh copy of the env in monitor mode, so nothing is learned or counted as
+    a sample. The figure shows where it went and where the expert would have taken over. One more
+    figure shows the returned policy at the end of ``learn()``.
 
     :param every: draw every this many iterations (the demonstration counts as one)
     :param n_episodes: rollouts per figure, seeded ``seed, seed + 1, ...``
@@ -190,9 +186,11 @@ class PolicyRolloutCallback(BaseCallback):
 
 
 def squash(value: float) -> float:
-    """An increasing map of the real line onto ``(0, 1)`` (``+-inf`` to 1 and 0, NaN to 1).
+    """An increasing map of the real line onto ``(0, 1)``: ``+-inf`` to 1 and 0, NaN to 1.
 
-    Algebraic rather than logistic tails, so that large costs (a DQN's ``-Q`` of tens) stay apart.
+    Its tails are algebraic rather than logistic, so that large costs (a DQN's ``-Q`` of tens) stay apart.
+
+    :param value: the value
     """
     if math.isnan(value):
         return 1.0
@@ -201,13 +199,13 @@ def squash(value: float) -> float:
 
 
 def takeover_objective(takeover_rate: float, mean_cost: float | None) -> float:
-    """The ``"takeover_rate"`` objective, lexicographic: minus the takeover rate, then minus the cost.
+    """The ``"takeover_rate"`` objective: minus the takeover rate, then minus the cost.
 
-    ``-(1 - w) * takeover_rate - w * squash(mean_cost)`` with ``w =`` :data:`TIE_BREAK_WEIGHT`:
-    evaluations with equal takeover rates (often all 0 once the learner is good) are ordered by
-    the expert's mean cost of the learner's actions (lower is better), and a takeover-rate
-    difference is never reversed between evaluations of up to :data:`TIE_BREAK_MAX_STEPS` steps
-    each. The value stays in ``[-1, 0]`` and within ``w`` (5e-11) of minus the takeover rate.
+    It is ``-(1 - w) * takeover_rate - w * squash(mean_cost)``, with ``w =`` :data:`TIE_BREAK_WEIGHT`.
+    Once the learner is good, the takeover rates are often all 0. The expert's mean cost of the
+    learner's actions then orders them: lower is better. A difference of takeover rates is never
+    reversed between evaluations of up to :data:`TIE_BREAK_MAX_STEPS` steps each. The value stays
+    in ``[-1, 0]``, within ``w`` (5e-11) of minus the takeover rate.
 
     :param takeover_rate: the share of evaluation steps in which the expert would have been in
         control, in ``[0, 1]``
@@ -222,14 +220,13 @@ def takeover_objective(takeover_rate: float, mean_cost: float | None) -> float:
 class InterventionEvalCallback(EvalCallback):
     """SB3's ``EvalCallback`` for the learner alone, counting the takeovers it would get.
 
-    The eval env's ``InterventionWrapper`` is put in monitor mode (the learner always acts; the
-    gate still runs). The learner acts greedily over the available actions when the eval env has
-    ``action_masks()`` (sb3-contrib's maskable ``evaluate_policy``), as in training and
-    validation. Each evaluation logs ``eval/mean_reward``, ``eval/mean_ep_length``,
-    ``eval/takeover_rate`` (the share of steps in which the expert would have been in control:
-    would-be intervened steps), ``eval/would_takeovers`` (would-be takeover events per episode)
-    and ``eval/mean_expert_cost`` (the expert's mean cost of the learner's actions, when it has a
-    cost), and ``evaluations.npz`` gains ``takeover_rates``.
+    The eval env's ``InterventionWrapper`` is put in monitor mode: the learner always acts, and the
+    gate still runs. Where the eval env has ``action_masks()``, the learner acts greedily over the
+    available actions (sb3-contrib's maskable ``evaluate_policy``). Each evaluation logs
+    ``eval/mean_reward`` and ``eval/mean_ep_length``. It also logs ``eval/takeover_rate``: the
+    share of steps in which the expert would have been in control. ``eval/would_takeovers`` counts
+    would-be takeover events per episode. ``eval/mean_expert_cost`` is the expert's mean cost of
+    the learner's actions, when it has a cost. ``evaluations.npz`` gains ``takeover_rates``.
 
     :param eval_env: the eval env (or VecEnv) of ``InterventionWrapper`` envs
     :param objective: what ``last_mean_reward`` (which the best model and Optuna follow) is:

@@ -1,9 +1,9 @@
-"""The learner's trajectories as figures: closed episodes coloured by label (the paper's Fig. 3),
-and rollouts of the policy alone (Fig. 7), over the driving scene where the env has one.
+"""The learner's trajectories as figures, over the driving scene where the env has one.
 
-The scene comes from the task (:mod:`sb3_eil.envs.figures`); the figures are matplotlib
-``Figure`` objects (object API, no pyplot state), which the callbacks of
-:mod:`sb3_eil.common.callbacks` record for TensorBoard.
+:func:`label_figure` draws closed episodes coloured by label (the paper's Fig. 3).
+:func:`rollout_figure` draws rollouts of the policy alone (Fig. 7). The scene comes from the task
+(:mod:`sb3_eil.envs.figures`). The figures are matplotlib ``Figure`` objects, with no pyplot
+state. The callbacks of :mod:`sb3_eil.common.callbacks` record them for TensorBoard.
 """
 
 from __future__ import annotations
@@ -35,7 +35,10 @@ LABEL_STYLES: tuple[tuple[str, int | np.uint8, str], ...] = (
 
 
 def label_style(label: int) -> tuple[str, str]:
-    """The legend name and colour of a step's label bits (see :data:`LABEL_STYLES`)."""
+    """The legend name and colour of a step's label bits (see :data:`LABEL_STYLES`).
+
+    :param label: the step's label bits
+    """
     for name, bits, colour in LABEL_STYLES[:-1]:
         if (label & bits) == bits:
             return name, colour
@@ -46,9 +49,8 @@ def label_style(label: int) -> tuple[str, str]:
 def label_figure(episodes: Sequence[Any], title: str, config: dict[str, Any] | None = None) -> Figure:
     """The paths of closed episodes coloured by label (Fig. 3).
 
-    The segment from the state ``s_t`` to ``s_{t+1}`` has step ``t``'s colour; the first step
-    (from the reset pose, which the step infos do not hold) is not drawn. A cross marks an
-    episode that ended in a failure.
+    The segment from ``s_t`` to ``s_{t+1}`` has step ``t``'s colour. The first step is not drawn:
+    the step infos do not hold the reset pose. A cross marks an episode that ended in a failure.
 
     :param episodes: :class:`~sb3_eil.common.base.ClosedEpisode` objects with ``pose`` infos
     :param title: the figure title
@@ -75,7 +77,7 @@ def label_figure(episodes: Sequence[Any], title: str, config: dict[str, Any] | N
 
 @dataclasses.dataclass
 class Rollout:
-    """One episode of the learner alone: its poses (from the reset), would-be takeovers, end.
+    """One episode of the learner alone: its poses from the reset, its would-be takeovers, its end.
 
     :param poses: ``(T + 1, 2)`` positions
     :param would_intervene: ``(T,)`` whether the expert would have been in control at each step

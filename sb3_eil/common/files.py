@@ -1,15 +1,16 @@
 """Files that a crash never leaves half written.
 
-``atomic_write`` replaces a file through a temporary file and a rename (models, saved buffers,
-manifests); ``write_new_file`` links a temporary file into place under a name that is not taken
-(the data folder's chunks: nothing is ever overwritten). Both give the file the folder's usual
-permissions (``0o666`` less the umask) rather than ``mkstemp``'s private ``0o600``.
+:func:`atomic_write` replaces a file through a temporary file and a rename. Models, saved
+buffers and manifests use it. :func:`write_new_file` links a temporary file into place under a
+name that is not taken. The data folder's chunks use it, so nothing is ever overwritten. Both
+give the file the folder's usual permissions (``0o666`` less the umask), not ``mkstemp``'s
+private ``0o600``.
 
-A temporary file is named ``.sb3_eil.<pid>.<host>.<random>.tmp``, so that a killed writer's can
-be told from one being written: :func:`is_stale` is true only when its process is gone (on
-this host) or it is older than :data:`STALE_AFTER`. ``atomic_write`` removes the stale ones of
-its folder before writing (a killed save leaves a file as large as the model), and the data
-folder's writer those of its folder.
+A temporary file is named ``.sb3_eil.<pid>.<host>.<random>.tmp``. So a killed writer's file can
+be told from one being written. :func:`is_stale` is true only when its process is gone (on this
+host) or it is older than :data:`STALE_AFTER`. ``atomic_write`` removes the stale files of its
+folder before writing, since a killed save leaves a file as large as the model. The data
+folder's writer removes those of its own folder.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ PREFIX, SUFFIX = ".sb3_eil.", ".tmp"
 
 
 def host_tag() -> str:
-    """This host's name as temporary file names hold it (letters, digits and ``-``)."""
+    """This host's name as temporary file names hold it: letters, digits and ``-``."""
     return re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname()) or "host"
 
 
@@ -58,7 +59,10 @@ def _write_temporary(folder: Path, write: Callable[[io.BufferedWriter], Any]) ->
 
 
 def is_temporary(path: Path) -> bool:
-    """Whether ``path`` is one of these temporary files (being written, or left by a killed writer)."""
+    """Whether ``path`` is one of these temporary files: being written, or left by a killed writer.
+
+    :param path: a file
+    """
     return path.name.startswith(PREFIX) and path.name.endswith(SUFFIX)
 
 
@@ -73,10 +77,11 @@ def _alive(pid: int) -> bool:
 
 
 def is_stale(path: Path, now: float | None = None) -> bool:
-    """Whether ``path`` is a temporary file left by a killed writer: its pid (written on this host)
-    is not running, or it was last written more than :data:`STALE_AFTER` seconds ago.
+    """Whether ``path`` is a temporary file left by a killed writer.
 
-    A name without pid and host (an older sb3-eil's) is stale only by age.
+    That is, its pid (written on this host) is not running, or it was last written more than
+    :data:`STALE_AFTER` seconds ago. A name without pid and host, an older sb3-eil's, is stale
+    only by age.
 
     :param path: a file
     :param now: the current time (default: ``time.time()``)
@@ -95,7 +100,10 @@ def is_stale(path: Path, now: float | None = None) -> bool:
 
 
 def remove_stale(folder: Path) -> None:
-    """Remove the stale temporary files (and folders, :func:`temporary_folder`) of ``folder`` (:func:`is_stale`)."""
+    """Remove the stale temporary files and folders of ``folder`` (:func:`is_stale`).
+
+    :param folder: the folder
+    """
     try:
         paths = list(folder.iterdir())
     except OSError:
@@ -109,8 +117,12 @@ def remove_stale(folder: Path) -> None:
 
 
 def temporary_folder(parent: Path) -> Path:
-    """A new temporary folder in ``parent``, named as the temporary files are (:func:`is_stale` knows
-    it), where a result is built before it is renamed into place."""
+    """A new temporary folder in ``parent``, where a result is built before it is renamed into place.
+
+    It is named as the temporary files are, so :func:`is_stale` knows it.
+
+    :param parent: the folder to make it in
+    """
     parent.mkdir(parents=True, exist_ok=True)
     remove_stale(parent)
     return Path(tempfile.mkdtemp(dir=parent, prefix=f"{PREFIX}{os.getpid()}.{host_tag()}.", suffix=SUFFIX))
@@ -151,6 +163,10 @@ def write_new_file(folder: Path, name_for: Callable[[int], str], write: Callable
     """Write a new file named ``name_for(k)`` for the first ``k >= 0`` whose name is free.
 
     ``os.link`` never replaces a file, so two writers can never overwrite each other's file.
+
+    :param folder: the folder
+    :param name_for: the file name of each ``k``
+    :param write: writes the contents to a binary file object
     """
     tmp = _write_temporary(folder, write)
     try:
@@ -167,7 +183,11 @@ def write_new_file(folder: Path, name_for: Callable[[int], str], write: Callable
 
 
 def atomic_pickle(obj: Any, path: str | os.PathLike) -> Path:
-    """Pickle ``obj`` to ``path`` atomically (``.pkl`` added when it has no suffix, as SB3 does)."""
+    """Pickle ``obj`` to ``path`` atomically, adding ``.pkl`` when it has no suffix (as SB3 does).
+
+    :param obj: the object
+    :param path: the file
+    """
     target = Path(path)
     if not target.suffix:
         target = target.with_suffix(".pkl")
