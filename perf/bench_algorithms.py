@@ -1,14 +1,14 @@
 """Compute targets of the algorithms, measured side by side in one run (ratios, not absolutes).
 
-1. ``EIL.learn`` time per env step against SB3 ``DQN.learn`` with the same network ([64, 64]),
-   env (CartPole-v1), batch size and number of gradient steps (one per env step).
-2. One refit (default settings: 100 gradient steps of 256) on 1e4 and 1e5 aggregated samples
-   with a linear head over (64, 5) per-action features, as on the driving tasks (median of 5).
-3. Online EIL (a refit after every env step, fixed gradient steps) at 1e3 and 1e4 aggregated
-   rows: the time per step must not grow with the data.
-4. On 1e3 .. 1e6 aggregated rows: time and peak traced memory (tracemalloc, as a ratio to the
-   stored rows' bytes) of appending an episode, the memory held after filling, a refit, the exact loss and
-   ``save_replay_buffer``.
+1. ``EIL.learn`` time per env step against SB3 ``DQN.learn`` on CartPole-v1. Both use the same
+   network ([64, 64]), batch size and gradient steps (one per env step).
+2. One default refit (100 gradient steps of 256) on 1e4 and 1e5 aggregated samples. The head
+   is linear over (64, 5) per-action features, as on the driving tasks (median of 5).
+3. Online EIL (a refit after every env step) at 1e3 and 1e4 aggregated rows. The time per step
+   must not grow with the data.
+4. On 1e3 .. 1e6 aggregated rows: the time and peak traced memory of appending an episode, a
+   refit, the exact loss and ``save_replay_buffer``. Peaks are a ratio to the stored rows' bytes
+   (tracemalloc). The memory held after filling is printed too.
 
 Run: ``python perf/bench_algorithms.py [--steps 5000] [--seeds 3] [--rows 1000 ... 1000000]``
 """
@@ -33,7 +33,11 @@ from sb3_eil.common.labeling import label_episode
 
 
 def time_per_step(steps: int, seed: int) -> tuple[float, float]:
-    """Seconds per env step of DQN.learn and EIL.learn, same network, batch and gradient steps."""
+    """Seconds per env step of ``DQN.learn`` and ``EIL.learn``: same network, batch and gradient steps.
+
+    :param steps: env steps of each
+    :param seed: the models' seed
+    """
     dqn = DQN(
         "MlpPolicy",
         "CartPole-v1",
@@ -67,7 +71,12 @@ def time_per_step(steps: int, seed: int) -> tuple[float, float]:
 
 
 def synthetic_episodes(n: int = 50, length: int = 60, seed: int = 0) -> list[tuple[np.ndarray, ...]]:
-    """A pool of labelled episodes of (64, 5) features, reused to fill buffers quickly."""
+    """A pool of labelled episodes of (64, 5) features, reused to fill buffers quickly.
+
+    :param n: episodes
+    :param length: steps per episode
+    :param seed: the random generator's seed
+    """
     rng = np.random.default_rng(seed)
     pool = []
     for _ in range(n):
@@ -79,29 +88,48 @@ def synthetic_episodes(n: int = 50, length: int = 60, seed: int = 0) -> list[tup
 
 
 def synthetic_model(env_id: str = "sb3_eil/RightTurn-v0", **kwargs: Any) -> EIL:
-    """EIL with the driving tasks' linear class (64 actions, (64, 5) features), no validation set."""
+    """EIL with the driving tasks' linear class (64 actions, (64, 5) features), no validation set.
+
+    :param env_id: the task
+    :param kwargs: EIL's other arguments
+    """
     return EIL(env_id, validation_set=None, seed=0, device="cpu", **kwargs)
 
 
 def fill(model: EIL, n_rows: int, pool: list[tuple[np.ndarray, ...]]) -> None:
+    """Append episodes of the pool to the model's buffer until it holds about ``n_rows`` rows.
+
+    :param model: the model
+    :param n_rows: rows to add
+    :param pool: from :func:`synthetic_episodes`
+    """
     buffer = model.replay_buffer
     for k in range(n_rows // len(pool[0][0])):
         buffer.add_episode(*pool[k % len(pool)], iteration=0)
 
 
 def traced_peak(operation: Callable[[], Any]) -> int:
-    """Peak bytes traced by tracemalloc while ``operation`` runs (the stored rows included)."""
+    """Peak bytes traced by tracemalloc while ``operation`` runs, the stored rows included.
+
+    :param operation: what to run
+    """
     tracemalloc.reset_peak()
     operation()
     return tracemalloc.get_traced_memory()[1]
 
 
 def storage(n_rows: int, pool: list[tuple[np.ndarray, ...]], folder: Path) -> dict[str, float]:
-    """On ``n_rows`` aggregated rows: the time and traced peak of appending one episode, of the
-    default refit that follows it (100 gradient steps of 256), of the exact loss on all rows
-    and of ``save_replay_buffer``; peaks as a ratio to the stored rows' bytes. Times are taken
-    under tracemalloc, which slows Python code (compare them with each other, not with the
-    refit figures above)."""
+    """On ``n_rows`` aggregated rows: the time and traced peak of each storage operation.
+
+    The operations are appending one episode and the default refit that follows it (100 gradient
+    steps of 256). They also include the exact loss on all rows and ``save_replay_buffer``. Peaks
+    are a ratio to the stored rows' bytes. Times are taken under tracemalloc, which slows Python
+    code: compare them with each other, not with the refit figures.
+
+    :param n_rows: the rows aggregated first
+    :param pool: from :func:`synthetic_episodes`
+    :param folder: where the buffer is saved
+    """
     model = synthetic_model()
     tracemalloc.start()
     fill(model, n_rows, pool)
@@ -135,7 +163,12 @@ def storage(n_rows: int, pool: list[tuple[np.ndarray, ...]], folder: Path) -> di
 
 
 def refit_seconds(n_samples: int, pool: list[tuple[np.ndarray, ...]], repeats: int = 5) -> float:
-    """Median wall time of one default refit on ``n_samples`` aggregated rows of (64, 5) features."""
+    """Median wall time of one default refit on ``n_samples`` aggregated rows of (64, 5) features.
+
+    :param n_samples: the rows
+    :param pool: from :func:`synthetic_episodes`
+    :param repeats: refits timed
+    """
     model = synthetic_model()
     fill(model, n_samples, pool)
     model.train(model.gradient_steps, model.batch_size)  # warm-up
@@ -148,8 +181,12 @@ def refit_seconds(n_samples: int, pool: list[tuple[np.ndarray, ...]], repeats: i
 
 
 def online_step_seconds(n_rows: int, pool: list[tuple[np.ndarray, ...]], steps: int = 300) -> float:
-    """Seconds per env step of online EIL (a refit of 10 gradient steps after every step) on
-    RightTurn with ``n_rows`` rows already aggregated."""
+    """Seconds per env step of online EIL on RightTurn, a refit of 10 gradient steps after each step.
+
+    :param n_rows: the rows aggregated first
+    :param pool: from :func:`synthetic_episodes`
+    :param steps: env steps timed
+    """
     model = synthetic_model(online=True, gradient_steps=10, n_demo_episodes=0)
     fill(model, n_rows, pool)
     model.learn(total_timesteps=20)  # warm-up (and the first refit on the filled rows)

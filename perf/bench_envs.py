@@ -1,19 +1,21 @@
 """Step rates of the registered tasks, single process, against CartPole-v1 measured in the same run.
 
+Run::
+
     python perf/bench_envs.py            # CartPole and the motion-primitive tasks
     python perf/bench_envs.py --all      # also CarRacingSteer and the highway-env presets
     python perf/bench_envs.py --expert   # the default expert and gate on the driving tasks
 
-Each env is built with ``gymnasium.make`` (so with its checker and order wrappers) and stepped
-with uniformly random actions, resetting when an episode ends; the motion-primitive tasks are
-also driven by their default expert (its ``act`` included in the time). Each rate is the median
+Each env is built with ``gymnasium.make``, so with its checker and order wrappers. It is stepped
+with uniformly random actions, and reset when an episode ends. The motion-primitive tasks are
+also driven by their default expert, its ``act`` included in the time. Each rate is the median
 of ``--repeats`` runs. The target for the motion-primitive tasks is 5,000 steps/s.
 
-``--expert`` checks the default expert and its gate instead: over ``--seeds`` seeds per task,
-the expert's collisions, successes and highest cost of its own action (at most ``B_E``, so it
-hands control back); then, with the default ``ThresholdGate``, the share of steps the expert
-takes over and the collisions for fixed bad learners and for learners whose weights are the
-expert's with log-normal noise (sigma 0.5, bias kept).
+``--expert`` checks the default expert and its gate instead, over ``--seeds`` seeds per task.
+It prints the expert's collisions, successes and highest cost of its own action. That cost must
+be at most ``B_E``, so that the expert hands control back. Then, with the default
+``ThresholdGate``, it prints the share of steps the expert takes over and the collisions. The
+learners are fixed bad ones, and the expert's weights with log-normal noise (sigma 0.5, bias kept).
 """
 
 from __future__ import annotations
@@ -38,12 +40,23 @@ from sb3_eil.wrappers import InterventionWrapper
 
 
 def episode_infos(env, act, seed):
-    """The step infos of one seeded episode of ``act(obs)`` (the shared episode runner)."""
+    """The step infos of one seeded episode of ``act(obs)``, by the shared episode runner.
+
+    :param env: the env
+    :param act: the policy
+    :param seed: the reset seed
+    """
     return run_episodes(env, lambda obs, mask: act(obs), [seed])[0].infos
 
 
 def steps_per_second(env_id: str, n_steps: int, policy: Callable[[object], int] | None, seed: int = 0) -> float:
-    """Steps per second over ``n_steps`` steps (random actions when ``policy`` is None)."""
+    """Steps per second over ``n_steps`` steps.
+
+    :param env_id: the env id
+    :param n_steps: steps timed
+    :param policy: the actions' policy (None: uniformly random actions)
+    :param seed: the reset seed and the random actions' seed
+    """
     env = gym.make(env_id)
     rng = np.random.default_rng(seed)
     n_actions = int(env.action_space.n)
@@ -60,7 +73,11 @@ def steps_per_second(env_id: str, n_steps: int, policy: Callable[[object], int] 
 
 
 def expert_alone(env_id: str, n_seeds: int) -> None:
-    """The default expert in control: collisions, successes, its own action's highest cost."""
+    """Print the default expert in control: collisions, successes, its own action's highest cost.
+
+    :param env_id: the task
+    :param n_seeds: episodes, one per seed
+    """
     expert = make_expert(env_id)
     env = gym.make(env_id)
     own_costs: list[float] = []
@@ -80,7 +97,10 @@ def expert_alone(env_id: str, n_seeds: int) -> None:
 
 
 def expert_report(n_seeds: int) -> None:
-    """The default expert alone, and its gate on bad and near-expert learners (see the module doc)."""
+    """Print the default expert alone, and its gate on bad and near-expert learners (see the module doc).
+
+    :param n_seeds: episodes per task and learner
+    """
     rng = np.random.default_rng(0)
     theta_e = np.asarray(DRIVING_EXPERT_THETA)
     noisy = theta_e * np.exp(0.5 * rng.standard_normal((10, theta_e.size)))

@@ -1,8 +1,8 @@
-"""What SB3's ``evaluate_policy`` scores on a model's own (wrapped) training env: the learner alone?
+"""What SB3's ``evaluate_policy`` scores on a model's own wrapped training env: the learner alone?
 
-An untrained learner is evaluated twice on the same seeds: on ``model.get_env()`` (the
-``InterventionWrapper`` env it learns on) and on the bare env. With the wrapper in monitor mode
-(the default) the two agree; a wrapper left in gated mode scores the expert's rescues instead.
+An untrained learner is evaluated twice on the same seeds. Once on ``model.get_env()``, the
+``InterventionWrapper`` env it learns on, and once on the bare env. With the wrapper in monitor
+mode (the default), the two agree. A wrapper left in gated mode scores the expert's rescues instead.
 
 Run: ``python perf/bench_evaluation.py [--episodes 10]``
 """
@@ -22,7 +22,13 @@ from sb3_eil.benchmark.peer import cartpole_env  # README.md's expert and gate o
 
 
 def scores(model: EIL, env_id: str, episodes: int, seed: int = 0) -> tuple[float, float]:
-    """Mean return of the model on its own training env and on the bare env, same seeds."""
+    """Mean return of the model on its own training env and on the bare env, on the same seeds.
+
+    :param model: the model
+    :param env_id: the bare env's id
+    :param episodes: episodes of each evaluation
+    :param seed: the first episode's seed
+    """
     wrapped = model.get_env()
     wrapped.seed(seed)
     on_wrapped, _ = evaluate_policy(model, wrapped, n_eval_episodes=episodes)

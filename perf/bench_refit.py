@@ -1,24 +1,28 @@
 """The refit against the exact optimum of eq. (14), and its time, side by side in one run.
 
-For each row count: fill each learner's buffer, fit once ("first"), then ``--repeats`` times
-append one episode (60 rows) and time the warm-started refit, as between the episodes of a teleop
-run; the learners take turns, so a change in load hits them alike. After the last refit, the
-linear heads' loss is computed in float64 on their hinges (:mod:`sb3_eil.common.hinges`) and
-compared with the optimum of the linear program on those rows (``exact_optimum``: HiGHS, one
-program; its own time is printed too). Targets: the default linear refit (L-BFGS) within
-``max(1e-3 x optimum, 1e-6)`` of the optimum at every row count and <= 100 ms at 1e4 rows; the
-MLP's default refit (epochs until the loss stops improving) <= 1 s at 1e4 rows.
+For each row count, each learner's buffer is filled and fitted once ("first"). Then ``--repeats``
+times, one episode (60 rows) is appended and the warm-started refit timed, as between the
+episodes of a teleop run. The learners take turns, so a change in load hits them alike. After
+the last refit, the linear heads' loss is computed in float64 on their hinges
+(:mod:`sb3_eil.common.hinges`). It is compared with the optimum of the linear program on those
+rows (``exact_optimum``: HiGHS, one program, its time printed too).
 
-The learners: the driving tasks' ``ActionFeaturePolicy`` on (64, 5) features by the default
-refit (``refit="auto"``: L-BFGS), by the exact refit (``refit="exact"``, constraint generation
-from the current weights) and by the refit of before (``refit="minibatch"``, 100 Adam steps of
-256); and ``MlpPolicy`` ([64, 64], on the same features flattened) by the default refit
-(``"auto"``: epochs) and by 100 Adam steps. One torch thread; the load average is printed
-before and after, since a busy machine slows every figure alike.
+Targets:
 
-``--data driving`` (the default) takes the episodes from EIL on RightTurn (the rows of a run with
-one Adam step per refit, so a learner that keeps being taken over: GOOD, BAD and INTERVENTION
-rows, in 60-row pieces); ``synthetic`` a pool of random features.
+- the default linear refit (L-BFGS) within ``max(1e-3 x optimum, 1e-6)`` of the optimum at every row count;
+- the default linear refit at most 100 ms at 1e4 rows;
+- the MLP's default refit (epochs until the loss stops improving) at most 1 s at 1e4 rows.
+
+The linear learner is the driving tasks' ``ActionFeaturePolicy`` on (64, 5) features. It runs
+the default refit (``refit="auto"``: L-BFGS) and the exact refit (``refit="exact"``:
+constraint generation from the current weights). It also runs the refit of before
+(``refit="minibatch"``, 100 Adam steps of 256). ``MlpPolicy`` ([64, 64], on the same features
+flattened) runs the default refit (epochs) and 100 Adam steps. Torch runs one thread. The load
+average is printed before and after, since a busy machine slows every figure alike.
+
+``--data driving`` (the default) takes 60-row pieces of EIL's rows on RightTurn. That run takes
+one Adam step per refit, so its learner keeps being taken over: GOOD, BAD and INTERVENTION rows.
+``--data synthetic`` takes a pool of random features.
 
 Run: ``python perf/bench_refit.py [--rows 1000 10000 100000] [--repeats 7] [--data driving]``
 """
@@ -47,7 +51,11 @@ LEARNERS: tuple[tuple[str, dict[str, Any], float | None], ...] = (
 
 
 def driving_episodes(length: int = 60, iterations: int = 60) -> list[tuple[np.ndarray, ...]]:
-    """A pool of ``length``-row pieces of EIL's own rows on RightTurn (cheap refits while collecting)."""
+    """A pool of ``length``-row pieces of EIL's own rows on RightTurn, collected with cheap refits.
+
+    :param length: rows per piece
+    :param iterations: EIL's iterations
+    """
     model = EIL("sb3_eil/RightTurn-v0", refit="minibatch", gradient_steps=1, validation_set=None, seed=0, device="cpu")
     model.learn(n_iterations=iterations)
     buffer = model.replay_buffer
@@ -56,7 +64,10 @@ def driving_episodes(length: int = 60, iterations: int = 60) -> list[tuple[np.nd
 
 
 def make_model(kwargs: dict[str, Any]) -> EIL:
-    """EIL on RightTurn's spaces (64 actions, (64, 5) features), no validation set."""
+    """EIL on RightTurn's spaces (64 actions, (64, 5) features), no validation set.
+
+    :param kwargs: the learner's arguments (``policy`` among them, or the linear default)
+    """
     kwargs = dict(kwargs)
     policy = kwargs.pop("policy", None)
     if policy is None:
@@ -67,10 +78,16 @@ def make_model(kwargs: dict[str, Any]) -> EIL:
 def refit_times(
     n_rows: int, repeats: int, pool: list[tuple[np.ndarray, ...]]
 ) -> tuple[list[dict[str, Any]], list[EIL]]:
-    """Per learner: the first fit on ``n_rows`` rows, then ``repeats`` refits each after one
-    more episode (the learners take turns, so a change in the machine's load hits them alike):
-    their times (s), the exact loss after the last, and the parameter updates per refit; and
-    the models."""
+    """Per learner, the first fit on ``n_rows`` rows, then ``repeats`` refits, each after one more episode.
+
+    The learners take turns, so a change in the machine's load hits them alike.
+
+    :param n_rows: the rows of the first fit
+    :param repeats: the refits timed
+    :param pool: the episodes to append
+    :return: per learner its times (s), the exact loss after the last refit and the parameter
+        updates per refit; and the models
+    """
     models = [make_model(kwargs) for _, kwargs, _ in LEARNERS]
     results: list[dict[str, Any]] = []
     for model in models:
@@ -91,7 +108,10 @@ def refit_times(
 
 
 def exact_loss(model: EIL) -> float:
-    """Eq. (14) at the model's weights: in float64 on its hinges for a linear head, else ``evaluate_loss``."""
+    """Eq. (14) at the model's weights: in float64 on its hinges for a linear head, else ``evaluate_loss``.
+
+    :param model: the model
+    """
     if not model.policy.linear_head:
         return model.evaluate_loss().loss.item()
     theta = th.nn.utils.parameters_to_vector(model.trainable_parameters()).detach().double().numpy()

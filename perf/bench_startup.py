@@ -1,9 +1,9 @@
 """How long ``sb3-eil --help`` takes, against the 0.5 s target; and what it costs to import torch.
 
-Each command is run ``--repeats`` times in a fresh interpreter; the median wall time is printed,
-with its ratio to :data:`TARGET`. ``python -c "import torch"`` is measured in the same run, as the
-floor the parsers keep out of the start-up (``tests/test_imports.py`` checks that ``--help`` and
-a usage error import no torch, SB3 or pygame).
+Each command runs ``--repeats`` times in a fresh interpreter. The median wall time is printed,
+with its ratio to :data:`TARGET`. ``python -c "import torch"`` is measured in the same run: the
+floor that the parsers keep out of the start-up. ``tests/test_imports.py`` checks that
+``--help`` and a usage error import no torch, SB3 or pygame.
 
 Run: ``python perf/bench_startup.py [--repeats 5]``
 """
@@ -23,7 +23,11 @@ TARGET = 0.5
 
 
 def wall_time(command: list[str], repeats: int) -> float:
-    """The median wall time of ``command`` over ``repeats`` runs, in seconds."""
+    """The median wall time of ``command`` over ``repeats`` runs, in seconds.
+
+    :param command: the command's words
+    :param repeats: runs
+    """
     times = []
     for _ in range(repeats):
         start = time.perf_counter()

@@ -1,16 +1,18 @@
 """Does the teleop window keep real time? Frame times of ``sb3-eil teleop``, headless.
 
-A person drives the learner at the env's real time (the driving tasks: ``render_fps`` 5, a
-200 ms budget per frame). The script runs the session unpaced (``fps=0``, SDL's offscreen
-driver, a scripted takeover every 20 steps) on RightTurn, on a ``data_dir`` already holding
-about ``--rows`` aggregated rows (written first by a quick EIL run), and measures, in one run:
+A person drives the learner at the env's real time. On the driving tasks that is ``render_fps``
+5, a 200 ms budget per frame. The script runs the session unpaced on RightTurn (``fps=0``, SDL's
+offscreen driver, a scripted takeover every 20 steps). Its ``data_dir`` already holds about
+``--rows`` aggregated rows, written first by a quick EIL run. It measures, in one run:
 
-- the frame time (one env step, the learner's choice, the frame and the panel drawn, the keys
-  read) while the learner drives and no refit runs;
+- the frame time while the learner drives and no refit runs;
 - with ``--online``, the frame time while a refit runs in the worker thread;
-- in the batch setting, the pause between two episodes (label, aggregate, refit on all rows,
-  reset), for the default refit of the linear head (``refit="auto"``: L-BFGS) and for Adam
-  minibatches (``refit="minibatch"``).
+- in the batch setting, the pause between two episodes, for ``refit="auto"`` and ``"minibatch"``.
+
+A frame is one env step, the learner's choice, the frame and the panel drawn, and the keys read.
+The pause between episodes holds the label, the aggregation, the refit on all rows and the reset.
+
+Run::
 
     python perf/bench_teleop.py --rows 10000 --episodes 6
 """
@@ -33,7 +35,12 @@ ENV = "sb3_eil/RightTurn-v0"
 
 
 def fill(data_dir: str, rows: int) -> int:
-    """Write about ``rows`` rows of EIL on RightTurn to ``data_dir`` (cheap refits: 1 step)."""
+    """Write about ``rows`` rows of EIL on RightTurn to ``data_dir``, with cheap refits of 1 step.
+
+    :param data_dir: the data folder
+    :param rows: the rows to write
+    :return: the rows written
+    """
     from sb3_eil import EIL
 
     model = EIL(ENV, data_dir=data_dir, gradient_steps=1, validation_set=0, seed=0)
@@ -45,7 +52,13 @@ def fill(data_dir: str, rows: int) -> int:
 
 
 def session(data_dir: str, episodes: int, online: bool, refit: str) -> dict[str, list[float]]:
-    """One teleop session on a copy of ``data_dir``; the frame times by what ran beside them."""
+    """One teleop session on ``data_dir``, and its frame times by what ran beside them.
+
+    :param data_dir: the data folder
+    :param episodes: the session's episodes
+    :param online: refit in the background (``--online``)
+    :param refit: the model's ``refit``
+    """
     from sb3_eil.cli import teleop as teleop_module
     from sb3_eil.experts.keyboard import pygame
 
@@ -101,6 +114,10 @@ def session(data_dir: str, episodes: int, online: bool, refit: str) -> dict[str,
 
 
 def describe(values: list[float]) -> str:
+    """Median, 95th percentile and maximum of some durations, in ms.
+
+    :param values: the durations (s)
+    """
     if not values:
         return "-"
     ms = np.asarray(values) * 1e3

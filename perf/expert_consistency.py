@@ -1,25 +1,25 @@
 """How consistent are the shipped DQN experts' costs on near-identical observations?
 
-The paper (section 5.3, Observation 4) attributes the CarRacing performance ceiling to a DQN
-expert that "scores very inconsistently, often giving very different scores for states that
-appear to be visually similar". For each shipped expert this script rolls the expert out on
-seeded episodes and, on the states it visits, measures the cost ``-Q(s, a)`` and the decisions
-built on it (the greedy action; the gate's ``cost > default_threshold``) across:
+The paper (section 5.3, Observation 4) blames the CarRacing performance ceiling on its DQN
+expert. It "scores very inconsistently, often giving very different scores for states that
+appear to be visually similar". For each shipped expert, this script rolls the expert out on
+seeded episodes. On the states it visits, it measures the cost ``-Q(s, a)`` and the decisions
+built on it: the greedy action, and the gate's ``cost > default_threshold``. It compares them
+across:
 
-- **noise**: ``--copies`` noisy copies of each observation, at two noise levels (CarRacing:
-  Gaussian noise on the 64 grass fractions, clipped to [0, 1]; highway: Gaussian noise on the
-  normalised x, y, vx, vy of the vehicles present): the spread (std) of each action's cost
-  across the copies, how often the greedy action flips, how often the gate's decision flips;
-- **consecutive frames**: pairs of successive observations of the expert's own trajectory
-  whose largest feature change is at most ``eps``;
-- **look-alikes**: pairs of visited states at least ``--min-gap`` steps apart (or from
-  different episodes) whose largest feature difference is at most ``eps``: different places
-  that look alike.
+- **noise**: ``--copies`` noisy copies of each observation, at two noise levels;
+- **consecutive frames**: successive observations of the expert's own trajectory that differ by at most ``eps``;
+- **look-alikes**: states at least ``--min-gap`` steps apart that differ by at most ``eps``.
 
-For scale: the interquartile range of the expert's own cost over the visited states, and the
-median action gap (second-best cost minus best).
+On CarRacing, the noise is Gaussian on the 64 grass fractions, clipped to [0, 1]. On highway,
+it is Gaussian on the normalised x, y, vx, vy of the vehicles present. The noise study reports
+the spread (std) of each action's cost across the copies. It also reports how often the greedy
+action and the gate's decision flip. A difference is the largest feature difference. Look-alikes
+may also come from different episodes: different places that look alike. For scale, the script
+prints the interquartile range of the expert's own cost over the visited states. It also prints
+the median action gap: the second-best cost minus the best.
 
-Run: ``python perf/expert_consistency.py`` (about a minute on one core); the figures in
+Run: ``python perf/expert_consistency.py`` (about a minute on one core). The figures in
 docs/expert_consistency.md come from it.
 """
 
@@ -50,7 +50,13 @@ STUDIES: dict[str, dict[str, Any]] = {
 
 
 def visited_states(env_id: str, expert: DQNExpert, episodes: int, seed: int) -> list[np.ndarray]:
-    """The observations of the expert's own seeded episodes, one array per episode."""
+    """The observations of the expert's own seeded episodes, one array per episode.
+
+    :param env_id: the task
+    :param expert: the expert
+    :param episodes: episodes
+    :param seed: the first episode's seed
+    """
     env = gym.make(env_id)
     trajectories = []
     for i in range(episodes):
@@ -68,7 +74,14 @@ def visited_states(env_id: str, expert: DQNExpert, episodes: int, seed: int) -> 
 def perturb(
     obs: np.ndarray, sigma: float, columns: list[int] | None, copies: int, rng: np.random.Generator
 ) -> np.ndarray:
-    """``copies`` noisy versions of one observation (see :data:`STUDIES`)."""
+    """``copies`` noisy versions of one observation (see :data:`STUDIES`).
+
+    :param obs: the observation
+    :param sigma: the noise's standard deviation
+    :param columns: the feature columns to perturb (None: all, clipped to [0, 1])
+    :param copies: the copies
+    :param rng: the random generator
+    """
     batch = np.repeat(obs[None], copies, axis=0)
     if columns is None:
         return np.clip(batch + rng.normal(0.0, sigma, batch.shape), 0.0, 1.0).astype(np.float32)
@@ -79,7 +92,11 @@ def perturb(
 
 
 def batch_costs(expert: DQNExpert, observations: np.ndarray) -> np.ndarray:
-    """``-Q(s, .)`` of a batch of observations, shape ``(n, n_actions)``."""
+    """``-Q(s, .)`` of a batch of observations, shape ``(n, n_actions)``.
+
+    :param expert: the expert
+    :param observations: the batch
+    """
     with th.no_grad():
         q = expert.model.q_net(th.as_tensor(observations))
     return -q.numpy().astype(np.float64)
@@ -94,7 +111,16 @@ def noise_figures(
     copies: int,
     seed: int,
 ) -> dict[str, float]:
-    """Cost spread, greedy flips and gate flips over noisy copies of each state."""
+    """Cost spread, greedy flips and gate flips over noisy copies of each state.
+
+    :param expert: the expert
+    :param states: the visited states
+    :param base: their costs
+    :param sigma: the noise's standard deviation
+    :param columns: the feature columns to perturb
+    :param copies: copies per state
+    :param seed: the noise's seed
+    """
     rng = np.random.default_rng(seed)
     threshold = expert.default_threshold
     greedy = base.argmin(axis=1)
@@ -122,7 +148,13 @@ def noise_figures(
 
 
 def pair_figures(costs: np.ndarray, threshold: float, first: np.ndarray, second: np.ndarray) -> dict[str, float]:
-    """Disagreement between the two states of each pair ``(first[k], second[k])``."""
+    """Disagreement between the two states of each pair ``(first[k], second[k])``.
+
+    :param costs: the states' costs
+    :param threshold: the gate's threshold
+    :param first: each pair's first state
+    :param second: each pair's second state
+    """
     if len(first) == 0:
         return {"pairs": 0}
     own = costs.min(axis=1)
@@ -137,7 +169,11 @@ def pair_figures(costs: np.ndarray, threshold: float, first: np.ndarray, second:
 
 
 def study(env_id: str, args: argparse.Namespace) -> dict[str, dict[str, float]]:
-    """The consistency figures of one shipped expert (see the module docstring)."""
+    """The consistency figures of one shipped expert (see the module docstring).
+
+    :param env_id: the task
+    :param args: the parsed command line
+    """
     config = STUDIES[env_id]
     expert = make_expert(env_id)
     assert isinstance(expert, DQNExpert) and expert.default_threshold is not None

@@ -1,19 +1,24 @@
 """What EIL's implicit feedback adds over HG-DAgger's explicit feedback on the driving tasks.
 
-EIL and HG-DAgger are trained side by side in the benchmark's ``paper`` preset (the same very bad
-start, one demonstration, 24 iterations). On EIL's own GOOD and BAD rows (the learner steps the
-expert let pass, and those just before a takeover) the script asks whether HG-DAgger, which
-never saw those labels, already orders them: the AUC of ``Q(s, a)`` of BAD rows above GOOD rows
-(1: every BAD step costs more than every GOOD step; 0.5: no better than chance), and the same AUC
-of the expert's own cost ``Q_E = theta_E . f(s, a)``: how separable the labels are in the paper's
-function class at all, and the share of BAD rows whose action the expert's own cost rates good
-enough (``Q_E <= B_E``, the gate's threshold): a threshold expert lets a step pass only when it
-is, so every BAD step before a takeover is one. It also prints
-how often the two final policies choose the same primitive on EIL's visited states, the
-direction of each one's feature weights (bias excluded; the greedy action ignores the bias)
-against the expert's ``theta_E`` (linear costs only), and the takeovers each had after the
-demonstration: a learner that is never taken over gets no BAD row to learn from. ``--preset``
-runs another preset (``neural``); AUCs are "-" where EIL has no BAD row.
+EIL and HG-DAgger are trained side by side in the benchmark's ``paper`` preset: the same very
+bad start, one demonstration, 24 iterations. EIL's GOOD rows are the learner steps the expert
+let pass, and its BAD rows those just before a takeover. HG-DAgger never saw those labels. The
+script asks whether it already orders them. It prints the AUC of ``Q(s, a)`` of BAD rows above
+GOOD rows: 1 when every BAD step costs more than every GOOD step, 0.5 for chance. The same AUC
+of the expert's own cost ``Q_E = theta_E . f(s, a)`` says how separable the labels are in the
+paper's function class at all.
+
+It prints the share of BAD rows whose action the expert's own cost rates good enough
+(``Q_E <= B_E``, the gate's threshold). A threshold expert lets a step pass only when it is. So
+every BAD step before a takeover is one. It also prints how often the two final policies choose
+the same primitive on EIL's visited states. For linear costs, it prints the direction of each
+one's feature weights against the expert's ``theta_E``. The bias is left out, since the greedy
+action ignores it. Last come the takeovers each had after the demonstration. A learner that is
+never taken over gets no BAD row to learn from.
+
+``--preset`` runs another preset (``neural``). AUCs are "-" where EIL has no BAD row.
+
+Run::
 
     python perf/implicit_feedback.py --seeds 5 [--preset paper]
 """
@@ -35,6 +40,14 @@ TASKS = ("sb3_eil/RightTurn-v0", "sb3_eil/HallwayHard-v0")
 
 
 def train(algorithm: str, task: str, seed: int, iterations: int, preset: str) -> InterventionAlgorithm:
+    """Train one algorithm in a preset of the benchmark.
+
+    :param algorithm: the algorithm key
+    :param task: the env id
+    :param seed: the seed
+    :param iterations: iterations after the demonstration
+    :param preset: the benchmark's preset
+    """
     spec = RunSpec(algorithm, task, preset, seed, iterations)
     settings = spec.settings()
     model = build_model(spec, settings, build_env(spec, settings))
@@ -43,11 +56,20 @@ def train(algorithm: str, task: str, seed: int, iterations: int, preset: str) ->
 
 
 def costs(model: InterventionAlgorithm, observations: np.ndarray) -> np.ndarray:
+    """The model's costs ``Q(s, .)`` of a batch of observations.
+
+    :param model: the model
+    :param observations: the batch
+    """
     with th.no_grad():
         return model.policy(th.as_tensor(observations)).numpy()
 
 
 def direction(weights: np.ndarray) -> np.ndarray:
+    """A vector scaled to unit length.
+
+    :param weights: the vector
+    """
     return weights / np.linalg.norm(weights)
 
 
