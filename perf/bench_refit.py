@@ -15,7 +15,7 @@ Targets:
 
 The linear learner is the driving tasks' ``ActionFeaturePolicy`` on (64, 5) features. It runs
 the default refit (``refit="auto"``: L-BFGS) and the exact refit (``refit="exact"``:
-constraint generation from the current weights). It also runs the refit of before
+constraint generation from the current weights). It also runs the minibatch refit
 (``refit="minibatch"``, 100 Adam steps of 256). ``MlpPolicy`` ([64, 64], on the same features
 flattened) runs the default refit (epochs) and 100 Adam steps. Torch runs one thread. The load
 average is printed before and after, since a busy machine slows every figure alike.

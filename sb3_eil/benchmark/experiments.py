@@ -27,7 +27,7 @@ MOTION_SEEDS, DQN_SEEDS = 10, 5
 #: Seeds of the one-factor grids (ablations, inconsistency, beyond, regularisation) and of the
 #: neural cost, whose runs take 10-30 s: the full report's budget (docs/benchmarks.md).
 FACTOR_SEEDS = 5
-#: The refit of before the converged default: 100 warm-started Adam steps of 256 rows.
+#: The minibatch refit: 100 warm-started Adam steps of 256 rows (the reports' "before").
 BEFORE: dict[str, Any] = {"refit": "minibatch", "gradient_steps": 100}
 #: Iterations after the demonstration (the paper's Table 2: 24 iterations of 70 steps).
 ITERATIONS = 24
@@ -81,7 +81,7 @@ ABLATIONS: dict[str, tuple[str, tuple[str, ...], tuple[tuple[str, Overrides], ..
     "margin": ("1", PAIR, (("0.1", {"margin": 0.1}), ("10", {"margin": 10.0}))),
     "label_failures": ("on", ("eil",), (("off", {"label_failures": False}),)),
     # the converged refit finds the minimiser whatever it starts from (reinit), and fully online it
-    # would be one solve per env step: the refits of before carry those two
+    # would be one solve per env step: the minibatch refits carry those two
     "refit": (
         "converged (the default: L-BFGS to its tolerance)",
         PAIR,
@@ -146,7 +146,7 @@ def fig5(seeds: int | None = None) -> list[RunSpec]:
     """Fig. 5: validation suboptimality against expert and total samples.
 
     The four algorithms run on HallwayHard and RightTurn in the paper preset, 24 iterations each.
-    Each also runs with the refit of before (100 Adam steps), to show what the converged refit changed.
+    Each also runs with the minibatch refit (:data:`BEFORE`), to show what the converged refit gives.
 
     :param seeds: how many seeds (default: the experiment's own)
     """
