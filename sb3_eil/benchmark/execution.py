@@ -1,11 +1,15 @@
 """Running a grid of runs: a local process pool or a Ray cluster, resumable, with a progress bar.
 
-Results live in one folder: ``runs/<key>.json`` per finished run (written atomically by this
-process as each run returns, so a killed grid keeps every run that finished), ``iterations.csv``
-(every record of every run, one row each) and ``manifest.json`` (each invocation's command,
-experiments, seeds, machine, versions and wall time). A run whose file exists is never rerun:
-its key (:attr:`~sb3_eil.benchmark.runs.RunSpec.key`) changes with any setting and with the
-package version, so a changed run gets a new file.
+Results live in one folder:
+
+- ``runs/<key>.json``: one file per finished run;
+- ``iterations.csv``: every record of every run, one row each;
+- ``manifest.json``: each invocation's command, experiments, seeds, machine, versions and wall time.
+
+This process writes each run's file atomically as the run returns. So a killed grid keeps every
+run that finished. A run whose file exists is never rerun. Its key
+(:attr:`~sb3_eil.benchmark.runs.RunSpec.key`) changes with any setting and with the package
+version, so a changed run gets a new file.
 """
 
 from __future__ import annotations
@@ -23,8 +27,8 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from sb3_eil.benchmark.runs import RECORD_FIELDS, RunSpec, machine, run_one, versions
-from sb3_eil.common.files import atomic_write
+from sb3_eil.benchmark.runs import RECORD_FIELDS, RunSpec, loaded_versions, machine, run_one
+from sb3_eil.common.files import atomic_write, write_json
 
 RunFunction = Callable[[RunSpec], dict[str, Any]]
 #: Columns of ``iterations.csv`` that say which run a record belongs to.
@@ -32,18 +36,19 @@ RUN_COLUMNS = ("key", "algorithm", "task", "preset", "seed", "overrides")
 
 
 def run_path(results: Path, spec: RunSpec) -> Path:
-    """Where the result of ``spec`` is (or will be) stored."""
+    """Where the result of ``spec`` is, or will be, stored.
+
+    :param results: the results folder
+    :param spec: the run
+    """
     return Path(results) / "runs" / f"{spec.key}.json"
 
 
-def write_json(path: Path, data: Any) -> Path:
-    """Write ``data`` as JSON through a temporary file renamed into place."""
-    text = json.dumps(data, indent=1, sort_keys=True, allow_nan=True).encode()
-    return atomic_write(path, lambda f: f.write(text))
-
-
 def load_results(results: Path) -> dict[str, dict[str, Any]]:
-    """Every finished run in the folder: key -> its result."""
+    """Every finished run in the folder, by key.
+
+    :param results: the results folder
+    """
     folder = Path(results) / "runs"
     found = {}
     for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
@@ -71,16 +76,22 @@ def write_csv(results: Path, found: dict[str, dict[str, Any]] | None = None) -> 
 
 
 def record_invocation(results: Path, entry: dict[str, Any]) -> Path:
-    """Append an invocation (command, experiments, seeds, wall time, ...) to ``manifest.json``,
-    with the machine and versions it ran on."""
+    """Append an invocation to ``manifest.json``, with the machine and versions it ran on.
+
+    :param results: the results folder
+    :param entry: the invocation: command, experiments, seeds, wall time and counts of runs
+    """
     path = Path(results) / "manifest.json"
     manifest = json.loads(path.read_text()) if path.is_file() else {"invocations": []}
-    manifest["invocations"].append({**entry, "machine": machine(), "versions": versions()})
-    return write_json(path, manifest)
+    manifest["invocations"].append({**entry, "machine": machine(), "versions": loaded_versions()})
+    return write_json(path, manifest, indent=1, sort_keys=True)
 
 
 def unique(specs: Iterable[RunSpec]) -> list[RunSpec]:
-    """The specs in order, each key once (experiments share runs: a baseline is run once)."""
+    """The specs in order, each key once: experiments share runs, and a shared run runs once.
+
+    :param specs: the runs
+    """
     seen: dict[str, RunSpec] = {}
     for spec in specs:
         seen.setdefault(spec.key, spec)
@@ -89,7 +100,12 @@ def unique(specs: Iterable[RunSpec]) -> list[RunSpec]:
 
 @dataclass
 class GridOutcome:
-    """What :func:`run_grid` did: runs finished now, runs found finished, and failures (label -> traceback)."""
+    """What :func:`run_grid` did.
+
+    :param ran: the runs finished now
+    :param skipped: the runs found finished
+    :param failed: the runs that failed: label -> traceback
+    """
 
     ran: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
@@ -103,7 +119,7 @@ def _init_worker() -> None:
 
 
 def _run_in_worker(run: RunFunction, spec: RunSpec) -> dict[str, Any]:
-    """A worker's task: one thread for torch, then the run (also a Ray task's body)."""
+    """A worker's task, and a Ray task's body: one thread for torch, then the run."""
     _init_worker()
     return run(spec)
 
@@ -140,7 +156,7 @@ def run_grid(
 
     def finished(spec: RunSpec, result: dict[str, Any] | None, error: str | None) -> None:
         if result is not None:
-            write_json(run_path(folder, spec), result)
+            write_json(run_path(folder, spec), result, indent=1, sort_keys=True)
             outcome.ran.append(spec.label())
         else:
             outcome.failed[spec.label()] = error or "unknown error"
