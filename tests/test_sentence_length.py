@@ -56,3 +56,11 @@ def test_one_sentence_or_none_is_measured(tmp_path: Path) -> None:
     empty.write_text("x = 1\n")
     assert sentence_length.main([str(one), "--max-mean", "3"]) == 0
     assert sentence_length.main([str(empty), "--max-mean", "3"]) == 0
+
+
+def test_the_package_keeps_the_mean_ci_allows() -> None:
+    root = TOOL.parents[1]
+    line = next(line for line in (root / ".ci/run").read_text().splitlines() if "sentence_length.py" in line)
+    threshold = line.split("--max-mean")[1].split()[0]
+    assert threshold == "15"
+    assert sentence_length.main([str(root / "sb3_eil"), "--max-mean", threshold]) == 0

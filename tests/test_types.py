@@ -67,7 +67,12 @@ def test_needs_cost_is_read_from_the_class_the_instance_or_the_wrapped_gate():
 def test_ci_checks_types_with_sb3s_settings_before_the_readmes_test_command():
     commands = [line for line in (ROOT / ".ci/run").read_text().splitlines() if line and not line.startswith("#")]
     start = commands.index("ruff check .")  # then the Ray step (tests/test_packaging.py checks it)
-    assert commands[start : start + 3] == ["ruff check .", "mypy sb3_eil", "python -m pytest -q"]
+    assert commands[start : start + 4] == [
+        "ruff check .",
+        "mypy sb3_eil",
+        "python tools/sentence_length.py sb3_eil --max-mean 15",
+        "python -m pytest -q",
+    ]
     tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
     mypy = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["mypy"]
     assert {key: mypy[key] for key in ("ignore_missing_imports", "follow_imports", "show_error_codes")} == {
