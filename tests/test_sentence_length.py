@@ -60,7 +60,9 @@ def test_one_sentence_or_none_is_measured(tmp_path: Path) -> None:
 
 def test_the_package_keeps_the_mean_ci_allows() -> None:
     root = TOOL.parents[1]
-    line = next(line for line in (root / ".ci/run").read_text().splitlines() if "sentence_length.py" in line)
+    line = next(
+        line for line in (root / ".ci/run").read_text().splitlines() if line.startswith("python tools/sentence")
+    )
     threshold = line.split("--max-mean")[1].split()[0]
     assert threshold == "15"
     assert sentence_length.main([str(root / "sb3_eil"), "--max-mean", threshold]) == 0
