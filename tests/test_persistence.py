@@ -1,6 +1,8 @@
 """Save and load lose nothing: policies alone, models with their optimizer and first weights,
 the aggregated data, and the envs a loaded model accepts."""
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -11,12 +13,14 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_eil import EIL, DAgger
+from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
 from sb3_eil.common.policies import ActionFeaturePolicy, CnnPolicy, LinearPolicy, MlpPolicy, MultiInputPolicy
 from sb3_eil.experts import CallableExpert
 from sb3_eil.experts.features import ExpertFeaturesExtractor
 from sb3_eil.wrappers import InterventionWrapper, ThresholdGate
 
 RIGHT_TURN = "sb3_eil/RightTurn-v0"
+G, B, I = int(GOOD), int(BAD), int(INTERVENTION)
 
 
 def constant(_: float) -> float:
@@ -207,3 +211,27 @@ def test_initial_parameters_are_copied_never_trained_in_place():
     start = np.full(5, 0.5, dtype=np.float32)
     EIL("sb3_eil/RightTurn-v0", initial_parameters=start, seed=0).learn(n_iterations=1)
     assert start.tolist() == [0.5] * 5  # a second model given the same array starts from it too
+
+
+FIXTURES = Path(__file__).parent / "fixtures"
+#: what the fixture's buffer holds (tests/fixtures/README.md): a demonstration, then two iterations
+SAVED_LABELS = [I, I, B, B | I, G, B, B | I, G]
+SAVED_ITERATIONS = [0, 0, 1, 1, 1, 2, 2, 2]
+SAVED_WEIGHTS = [-0.90954566, -0.08608324, -0.01937688, 0.04862915, -0.08608324, 0.08608324, -0.04847796, 0.0]
+
+
+def test_a_zip_and_buffer_saved_by_sb3_eil_0_2_0_load_predict_and_learn_on():
+    model = EIL.load(FIXTURES / "eil_counter_example_0.2.0.zip", env="sb3_eil/CounterExample-v0", device="cpu")
+    model.load_replay_buffer(FIXTURES / "eil_counter_example_0.2.0_buffer.pkl")
+    weights = th.nn.utils.parameters_to_vector(model.policy.parameters()).tolist()
+    assert weights == pytest.approx(SAVED_WEIGHTS, abs=1e-7)
+    buffer = model.replay_buffer
+    assert buffer.array("labels").tolist() == SAVED_LABELS
+    assert buffer.array("iterations").tolist() == SAVED_ITERATIONS
+    assert buffer.array("expert_actions").tolist() == [1, 0, 1, 0, 0, 1, 0, 0]
+    assert buffer.label_counts() == {"good": 2, "bad": 4, "intervention": 4}
+    assert model.predict(buffer.array("observations"))[0].tolist() == [0] * 8
+    assert (model.n_refits, model.expert_samples, len(model.history)) == (3, 4, 3)
+    model.learn(n_iterations=1)
+    assert model.n_refits == 4 and buffer.size() > 8
+    assert model.replay_buffer.array("labels")[:8].tolist() == SAVED_LABELS
