@@ -360,11 +360,11 @@ def test_keep_best_restores_the_best_iterate():
 def test_unsettled_open_episode_is_kept_when_learning_restarts():
     model = EIL(lane_env(), alpha_l=3, validation_set=None, n_demo_episodes=0, seed=0)
     model.learn(total_timesteps=10)
-    episode = model.replay_buffer.episodes[0]  # still open: the budget aggregated its settled rows
+    episode = model.episodes[0]  # still open: the budget aggregated its settled rows
     assert len(episode.actions) == 10
     assert model.replay_buffer.size() == episode.written == model.settled_steps(np.array(episode.intervened)) < 10
     model.learn(total_timesteps=5)  # reset_num_timesteps=True resets the env: keep what was collected
-    assert model.replay_buffer.size() == 10 + model.replay_buffer.episodes[0].written
+    assert model.replay_buffer.size() == 10 + model.episodes[0].written
 
 
 # -- bad input -------------------------------------------------------------------------------------

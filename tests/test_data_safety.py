@@ -57,14 +57,14 @@ def test_a_second_writer_is_refused_naming_the_holder(tmp_path):
 
 def test_a_model_learning_on_a_data_dir_in_use_is_refused(tmp_path):
     holder = EIL(RIGHT_TURN, data_dir=str(tmp_path), seed=0)
-    holder.replay_buffer.data.lock()  # as while it learns
+    holder.data_writer.data.lock()  # as while it learns
     other = EIL(RIGHT_TURN, data_dir=str(tmp_path), seed=1)
     with pytest.raises(DataDirError, match="being written by another process"):
         other.learn(n_iterations=1)
     assert chunks(tmp_path) == []  # nothing was collected
     holder.close()
     other.learn(n_iterations=1)
-    assert not other.replay_buffer.data.locked  # released when learn() returns
+    assert not other.data_writer.data.locked  # released when learn() returns
 
 
 @pytest.mark.slow
@@ -159,7 +159,7 @@ def test_a_corrupt_chunk_is_named_with_what_is_wrong_or_skipped(how, recorded, t
         model = EIL(RIGHT_TURN, data_dir=str(tmp_path), skip_corrupt_data=True, seed=0)
     with np.load(tmp_path / "chunk_00000000.npz") as first:
         assert model.replay_buffer.size() == len(first["labels"]) < rows
-    assert [p.name for p in model.replay_buffer.data.skipped] == ["chunk_00000001.npz"]
+    assert [p.name for p in model.data_writer.data.skipped] == ["chunk_00000001.npz"]
 
 
 # -- the manifest ----------------------------------------------------------------------------------
@@ -520,4 +520,4 @@ def test_a_learn_refused_for_rows_it_cannot_write_lets_the_folder_go(tmp_path, m
     for _ in range(2):  # the second is refused before a step
         with pytest.raises(DataDirError, match="could not be written"):
             model.learn(n_iterations=1)
-        assert not model.replay_buffer.data.locked  # another process may take the folder
+        assert not model.data_writer.data.locked  # another process may take the folder

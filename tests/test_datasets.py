@@ -10,13 +10,14 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from recording import Recorder
 
 import sb3_eil
 from sb3_eil import EIL, HGDAgger, cli
 from sb3_eil.cli import export, parsers
-from sb3_eil.common.buffers import InterventionBuffer, Labeler
 from sb3_eil.common.data_dir import ROW_DTYPES, DataDir
 from sb3_eil.common.datasets import Demonstration, demonstrations_of, export_minari
+from sb3_eil.common.episodes import Labeler
 from sb3_eil.common.files import host_tag
 from sb3_eil.common.labeling import BAD, INTERVENTION
 from sb3_eil.config import ConfigError
@@ -53,11 +54,11 @@ def step(buffer, env, t, executed, learner, expert, intervened, takeover=False, 
     buffer.add_step(env, obs(t + 10 * env), info, None, reward, done)
 
 
-def recorded_buffer(folder) -> InterventionBuffer:
+def recorded_buffer(folder) -> Recorder:
     """Two envs: env 0 settles every step (one chunk per step), takes over at step 2 (its learner
     proposed another action: a rejected row) and terminates; env 1 is truncated by its time
     limit; env 0's next episode is cut by a new learn()."""
-    buffer = InterventionBuffer(0, OBS, ACTIONS, device="cpu")
+    buffer = Recorder(OBS, ACTIONS)
     buffer.attach(DataDir(folder, OBS, ACTIONS, "HGDAgger", env_spec=gym.spec(ENV)))
     buffer.start_episodes(2, HG_DAGGER, iteration=3)
     steps0 = [(0, 0, 0, False), (1, 1, 0, False), (1, 0, 1, True), (0, 0, 0, True), (1, 1, 1, False)]
@@ -152,7 +153,7 @@ def test_a_data_dir_exports_to_minari_and_loads_back_with_every_step_and_label(t
     assert dataset.storage.metadata["algorithm_name"] == "sb3-eil HGDAgger"
     assert_episodes(dataset, EXPECTED)
     # a resumed run loads the trained rows only, the same as before
-    resumed = InterventionBuffer(0, OBS, ACTIONS, device="cpu")
+    resumed = Recorder(OBS, ACTIONS)
     resumed.attach(DataDir(tmp_path / "data", OBS, ACTIONS, "HGDAgger"))
     for name in ("observations", *ROW_DTYPES):
         assert np.array_equal(resumed.array(name), buffer.array(name)), name
@@ -164,7 +165,7 @@ def test_a_minari_dataset_is_the_demonstration_as_an_expert_episode_would_be(tmp
     export_minari(tmp_path / "data", "demo-v0")
     episodes = demonstrations_of("demo-v0", OBS, ACTIONS)  # an id: loaded with minari.load_dataset
     assert [len(e.actions) for e in episodes] == [5, 3, 2]
-    buffer = InterventionBuffer(0, OBS, ACTIONS, device="cpu")
+    buffer = Recorder(OBS, ACTIONS)
     buffer.attach(DataDir(tmp_path / "demo_data", OBS, ACTIONS, "EIL"))
     assert buffer.add_demonstrations(episodes, iteration=0) == 10
     actions = [0, 1, 1, 0, 1, 1, 1, 1, 0, 1]
@@ -200,8 +201,8 @@ def test_demonstrations_from_arrays_and_mismatches_refused(tmp_path):
     dataset = export_minari(tmp_path / "data", "other-v0")
     with pytest.raises(ValueError, match=r"'other-v0' has another observation space than this model: Box.*\(5,\)"):
         demonstrations_of(dataset, gym.spaces.Box(0, 1, (5,)), ACTIONS)
-    masked = InterventionBuffer(0, OBS, ACTIONS, device="cpu")
-    masked.masked = True
+    masked = Recorder(OBS, ACTIONS)
+    masked.buffer.masked = True
     with pytest.raises(ValueError, match="this env has action masks, the demonstration has none"):
         masked.add_demonstrations([episode], iteration=0)
 
@@ -227,7 +228,7 @@ def test_format_1_chunks_load_and_export_with_a_warning_and_the_first_writer_mov
     assert episode.observations[:, 0].tolist() == [0, 1, 2, 2]  # the last repeated: no final observation
     assert episode.actions.tolist() == [0, 1, 1] and np.isnan(episode.rewards).all()
     assert episode.truncations.tolist() == [0, 0, 1] and episode.infos["label"].tolist() == [0, 1, 2, 4]
-    buffer = InterventionBuffer(0, OBS, ACTIONS, device="cpu")
+    buffer = Recorder(OBS, ACTIONS)
     with pytest.warns(UserWarning, match="format 1"):
         assert buffer.attach(DataDir(folder, OBS, ACTIONS, "EIL", env_spec=gym.spec(ENV))) == 3
     buffer.start_episodes(1, HG_DAGGER, iteration=1)

@@ -4,15 +4,16 @@ sets the final expert labels of the last steps, a step still pending at the clos
 import numpy as np
 import pytest
 from gymnasium import spaces
+from recording import Recorder
 
-from sb3_eil.common.buffers import InterventionBuffer, Labeler
+from sb3_eil.common.episodes import Labeler
 from sb3_eil.common.labeling import label_all, label_episode, settled_steps
 
 N_ACTIONS = 8
 
 
-def new_buffer(labeler: Labeler) -> InterventionBuffer:
-    buffer = InterventionBuffer(0, spaces.Box(-10, 10, (1,)), spaces.Discrete(N_ACTIONS), device="cpu")
+def new_buffer(labeler: Labeler) -> Recorder:
+    buffer = Recorder(spaces.Box(-10, 10, (1,)), spaces.Discrete(N_ACTIONS))
     buffer.start_episodes(1, labeler, iteration=0)
     return buffer
 
@@ -21,7 +22,7 @@ def new_buffer(labeler: Labeler) -> InterventionBuffer:
 EVERY_STEP = Labeler(lambda intervened, failed: label_all(len(intervened)), len)
 
 
-def step(buffer: InterventionBuffer, t: int, expert: int, intervened: bool = True, **extra) -> None:
+def step(buffer: Recorder, t: int, expert: int, intervened: bool = True, **extra) -> None:
     info = {
         "executed_action": expert if intervened else 0,
         "learner_action": 0,

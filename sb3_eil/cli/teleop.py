@@ -275,7 +275,7 @@ class TeleopSession(BaseCallback):
     def lines(self) -> list[tuple[str, tuple[int, int, int]]]:
         """The panel: control, iteration, takeovers, the learner's cost, the refit, the keys."""
         model = self.model
-        demonstrating = model.replay_buffer.demonstrating(0) if model.replay_buffer.episodes else False
+        demonstrating = model.episodes.demonstrating(0) if model.episodes else False
         iteration = sum(not h["demonstration"] for h in model.history) + 1
         you = self.expert_in_control or self.wrapper.mode == "expert"
         lines = [

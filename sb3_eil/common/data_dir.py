@@ -1,37 +1,26 @@
 """``DataDir``: a folder of labelled episodes that survives crashes, concurrent runs and bad files.
 
-Layout: ``manifest.json`` (format version, observation and action spaces, algorithm, the env's
-spec), one ``chunk_NNNNNNNN.npz`` per closed episode (or settled part of one), and ``.lock``.
+Layout: ``manifest.json`` (format, spaces, algorithm, env spec), one ``chunk_NNNNNNNN.npz`` per
+closed episode or settled part of one, and ``.lock``. docs/data.md lists the fields.
 
-A chunk of format 2 holds one episode's part: every step written (those an algorithm does not
-train on too, labelled 0), then the rejected proposals kept as BAD rows (``rejected``), with the
-per-row fields :data:`ROW_DTYPES` and :data:`STEP_DTYPES`, the episode's :data:`EPISODE_DTYPES`
-(scalars) and, when the chunk closes the episode, its final observation (``final_<field>``, one
-row; none otherwise). That is what a dataset needs (:mod:`sb3_eil.common.datasets`). A chunk of
-format 1 holds only the trained rows and the :data:`ROW_DTYPES` fields; a folder of format 1 is
-read as it is (with a warning) and its manifest is moved to format 2 by the first writer, which
-records below which number the chunks are of format 1.
+A chunk of format 2 holds one episode's part: its steps, then the rejected proposals kept as BAD
+rows. Steps the algorithm does not train on are there too, labelled 0. The fields are
+:data:`ROW_DTYPES` and :data:`STEP_DTYPES` per row, and :data:`EPISODE_DTYPES` per chunk. A
+closing chunk holds the final observation too. A chunk of format 1 holds the trained rows and
+:data:`ROW_DTYPES` only. It is read with a warning, and the first writer moves the manifest on.
 
 Guarantees:
 
-- a chunk is written to a temporary file and linked into place under a name that is not taken
-  (``os.link`` never replaces a file; :mod:`sb3_eil.common.files`), so a crash leaves the old
-  set of chunks or the new one, and nothing is ever overwritten: the next number is the
-  highest there + 1, never the count;
-- one writer at a time: an OS advisory lock (``fcntl.flock``) is taken when writing starts and
-  released when ``learn()`` ends (or the process dies: the OS releases it, so a killed run never
-  blocks the next); a second writer is refused with the holder's pid. The lock file stays;
-  before each chunk the writer checks that ``.lock`` is still the file it locked (deleted or
-  replaced, a second writer could lock a new one), and stops with an error if not. ``flock``
-  on a network file system may lock only within one machine: see docs/data.md;
-- the chunks another writer added since the folder was read are read when the lock is taken
-  (:meth:`DataDir.read_new`), so episode ids, given under the lock, stay unique in the folder;
-- temporary files of a killed writer (its pid dead, or old) are removed by the next writer,
-  once it holds the lock (:func:`~sb3_eil.common.files.is_stale`);
-- rows from another env (other spaces than the manifest's) are refused, naming both;
-- a corrupt chunk is an error naming the file and what is wrong, unless ``skip_corrupt``;
-- a manifest that does not read is rebuilt from the chunks and the env's spaces by
-  :func:`repair_manifest` (``sb3-eil data repair DIR --env ID``), which its error names.
+- a chunk is linked into place under a free name (:mod:`sb3_eil.common.files`): a crash leaves
+  the old chunks or the new ones, and nothing is overwritten;
+- one writer at a time: ``learn()`` holds an OS lock (``fcntl.flock``) on ``.lock``, which the OS
+  releases if the process dies. A second writer is refused with the holder's pid;
+- before each chunk the writer checks that ``.lock`` is still the file it locked;
+- the chunks another writer added are read when the lock is taken (:meth:`DataDir.read_new`),
+  so episode ids, given under the lock, stay unique;
+- the writer removes a killed writer's temporary files once it holds the lock;
+- rows from another env, or a corrupt chunk, are refused, naming the file and the fault;
+- :func:`repair_manifest` rebuilds a manifest that does not read (``sb3-eil data repair``).
 """
 
 from __future__ import annotations
@@ -98,8 +87,9 @@ class Chunk(NamedTuple):
 
 
 def split_observations(observations: T | dict[str, T]) -> dict[str, T]:
-    """Observations by stored field: ``observations``, or ``obs:<key>`` per entry of a dict
-    (a ``Dict`` space's); :func:`join_observations` undoes it.
+    """Observations by stored field: ``observations``, or ``obs:<key>`` per entry of a ``Dict`` space's dict.
+
+    :func:`join_observations` undoes it.
 
     :param observations: an observation (or rows of them), or a dict of those
     """
@@ -124,8 +114,10 @@ def observation_fields(space: spaces.Space) -> dict[str, spaces.Space]:
 
 
 def field_shape(space: spaces.Space) -> tuple[int, ...]:
-    """SB3's ``get_obs_shape`` of one stored field's space (a ``Dict`` space's fields are its
-    sub-spaces, never ``Dict`` themselves: SB3 refuses nested ones)."""
+    """SB3's ``get_obs_shape`` of one stored field's space.
+
+    A ``Dict`` space's fields are its sub-spaces, never ``Dict`` themselves: SB3 refuses nested ones.
+    """
     return cast("tuple[int, ...]", get_obs_shape(space))
 
 
@@ -154,9 +146,8 @@ class DataDir:
     :param action_space: the rows' action space
     :param algorithm: the algorithm writing (recorded in a new manifest)
     :param skip_corrupt: skip corrupt chunks (with a warning and a count) instead of raising
-    :param env_spec: the env's spec, recorded in a new manifest (a dataset exported from the
-        folder names it, so the env can be made again); ``None`` when the env has none, or it
-        cannot be written as JSON
+    :param env_spec: the env's spec, recorded in a new manifest (an export names it, so the env
+        can be made again); ``None`` when the env has none, or it is not JSON
     """
 
     def __init__(
@@ -250,8 +241,11 @@ class DataDir:
             self._lock_id = None
 
     def check_lock(self) -> None:
-        """The lock is held, on the file that ``.lock`` still is: if it was deleted or replaced, a
-        second writer may hold a new one. Then the lock is let go and a ``DataDirError`` raised."""
+        """Check that the lock is held, on the file that ``.lock`` still is.
+
+        If ``.lock`` was deleted or replaced, a second writer may hold a new one. Then the lock is
+        let go and a ``DataDirError`` raised.
+        """
         try:
             status = os.stat(self.lock_path)
             now: tuple[int, int] | None = (status.st_dev, status.st_ino)
@@ -286,7 +280,7 @@ class DataDir:
         return numbered[-1][0] + 1 if numbered else 0
 
     def write(self, rows: dict[str, np.ndarray]) -> Path:
-        """Write one chunk of rows under a new number (taking the lock first if needed).
+        """Write one chunk of rows under a new number, taking the lock first if needed.
 
         :raises DataDirError: when ``.lock`` is no longer the file this writer locked (:meth:`check_lock`)
         """
@@ -306,14 +300,16 @@ class DataDir:
     def read(self) -> list[Chunk]:
         """Every chunk, checked against the folder's spaces; chunks of format 1 are read with a warning.
 
-        Chunks of format 2 hold every step written, those labelled 0 (not trained on) too: the
+        Chunks of format 2 hold every step written, those labelled 0 (not trained on) too. The
         rows to train on are those labelled non-zero.
         """
         return self._read(self.chunk_paths())
 
     def read_new(self) -> list[Chunk]:
-        """The chunks this object has neither read nor written: another writer's, added since
-        (read when the lock is taken)."""
+        """The chunks this object has neither read nor written: another writer's, added since.
+
+        They are read when the lock is taken.
+        """
         return self._read([path for path in self.chunk_paths() if path.name not in self._known])
 
     def _read(self, paths: list[Path]) -> list[Chunk]:
@@ -376,8 +372,8 @@ def repair_command(path: Path) -> str:
 def read_manifest(path: Path) -> dict[str, Any]:
     """A data folder's manifest (format 1 or 2), or a ``DataDirError`` saying what is wrong.
 
-    A manifest that does not read (or a folder of chunks without one) is named with the repair
-    that rebuilds it (:func:`repair_manifest`).
+    The error for a manifest that does not read, or for chunks without one, names the repair
+    (:func:`repair_manifest`).
     """
     manifest_path = path / "manifest.json"
     if not manifest_path.exists():
@@ -405,8 +401,10 @@ def read_manifest(path: Path) -> dict[str, Any]:
 
 
 def spec_json(spec: EnvSpec | None) -> str | None:
-    """An env spec as Gymnasium's JSON, or ``None`` when there is none or it cannot be written
-    (kwargs that are objects, or a wrapper without recorded arguments)."""
+    """An env spec as Gymnasium's JSON, or ``None`` when there is none or it is not JSON.
+
+    A spec is not JSON when its kwargs are objects, or a wrapper has no recorded arguments.
+    """
     if spec is None:
         return None
     try:
@@ -488,8 +486,11 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
 
 
 class Repair(NamedTuple):
-    """What :func:`repair_manifest` did: the chunks that read, those that do not, and where the
-    unreadable manifest was kept (``None`` when there was none)."""
+    """What :func:`repair_manifest` did.
+
+    It gives the chunks that read, those that do not, and where the unreadable manifest was kept
+    (``None`` when there was none).
+    """
 
     chunks: int
     corrupt: list[str]
@@ -503,14 +504,13 @@ def repair_manifest(
     env_spec: EnvSpec | None = None,
     algorithm: str = "unknown",
 ) -> Repair:
-    """Rebuild a data folder's manifest from its chunks and the spaces of the env they came from
-    (``sb3-eil data repair DIR --env ID``), holding the folder's lock.
+    """Rebuild a data folder's manifest from its chunks and its env's spaces, holding the folder's lock.
 
-    The chunks cannot give the spaces, which the manifest holds: they come from the env, and
-    every chunk is checked against them; when none reads, nothing is written (the spaces are
-    another env's). Chunks of format 1 (no episode fields) must all be numbered below those of
-    format 2, as a folder moved on from format 1 has them. The manifest that does not read is
-    kept beside, as ``manifest.json.garbled`` (``.1``, ``.2``, ... when taken).
+    ``sb3-eil data repair DIR --env ID`` calls it. The chunks cannot give the spaces: they come
+    from the env, and every chunk is checked against them. When none reads, nothing is written:
+    the spaces are another env's. Chunks of format 1 (no episode fields) must all be numbered
+    below those of format 2, as in a folder moved on from format 1. The manifest that does not
+    read is kept beside, as ``manifest.json.garbled`` (``.1``, ``.2``, ... when taken).
 
     :param path: the data folder
     :param observation_space: the env's observation space (the rows')

@@ -4,8 +4,8 @@ An episode is a sequence of control flags: ``intervened[t]`` is true when the ex
 was executed at step ``t``. Each step gets bit flags:
 
 - ``GOOD``: a learner step the expert let pass (eq. 4), constraint ``Q(s, a) <= B``;
-- ``BAD``: one of the last ``alpha_l`` learner steps before a takeover, or one of the first
-  ``alpha_e`` expert steps of a takeover (eq. 5), constraint ``Q(s, a) > B``;
+- ``BAD``: one of the last ``alpha_l`` learner steps before a takeover, or of the first
+  ``alpha_e`` expert steps (eq. 5), constraint ``Q(s, a) > B``;
 - ``INTERVENTION``: every expert step (eq. 6), constraint ``Q(s, a_E) < Q(s, a')``.
 """
 
@@ -31,8 +31,9 @@ Alpha = int | float
 
 
 def check_alpha(alpha: Alpha, name: str = "alpha") -> Alpha:
-    """Validate an ``alpha``: an ``int >= 0`` counts steps, a ``float`` in ``[0, 1]`` is a fraction
-    (the rule of :func:`sb3_eil.common.checks.alpha`, which the YAML reader applies too).
+    """Validate an ``alpha``: an ``int >= 0`` counts steps, a ``float`` in ``[0, 1]`` is a fraction.
+
+    It is the rule of :func:`sb3_eil.common.checks.alpha`, which the YAML reader applies too.
 
     :param alpha: the value to check
     :param name: its name in the error message
@@ -112,10 +113,10 @@ def label_all(n_steps: int) -> np.ndarray:
 def settled_steps(intervened: Sequence[bool] | np.ndarray, alpha_l: Alpha = 15, alpha_e: Alpha = 0) -> int:
     """How many leading steps of an *open* episode have labels that later steps cannot change.
 
-    Used to aggregate data while an episode is still running (the fully online setting): the
-    last ``alpha_l`` learner steps may still turn BAD if the expert takes over, a fractional
-    alpha depends on the final segment length, and a takeover shorter than ``alpha_e`` may still
-    gain BAD steps.
+    It lets data be aggregated while an episode still runs (the fully online setting). The last
+    ``alpha_l`` learner steps may still turn BAD if the expert takes over. A fractional alpha
+    depends on the final segment's length. A takeover shorter than ``alpha_e`` may still gain
+    BAD steps.
     """
     runs = segments(np.asarray(intervened, dtype=bool))
     if not runs:

@@ -7,22 +7,24 @@ from typing import Any
 
 from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_eil.common.base import InterventionAlgorithm
 from sb3_eil.common.checks import check_hyperparameters
+from sb3_eil.common.intervention_algorithm import InterventionAlgorithm
 from sb3_eil.common.policies import QPolicy
 from sb3_eil.wrappers.intervention import check_probability
 
 
 class DAgger(InterventionAlgorithm):
-    """DAgger: the learner drives (the expert's action is executed instead with probability
-    ``beta_i``), the expert labels every visited state, and ``l_C`` is fitted on all of them.
+    """DAgger: the learner drives, and the expert labels every state it visits.
+
+    The expert's action is executed instead with probability ``beta_i``. ``l_C`` is fitted on
+    every state.
 
     :param policy: policy class or alias, or the env as the first argument
     :param env: an intervention env (its wrapper runs in label mode)
     :param p: ``beta_i = p ** (i - 1)`` at iteration ``i`` (``i`` = refits done + 1), so the
         first iteration is the expert's
     :param beta_schedule: a callable ``i -> beta_i`` instead of ``p``
-    :param kwargs: the shared options of :class:`~sb3_eil.common.base.InterventionAlgorithm`
+    :param kwargs: the shared options of :class:`~sb3_eil.common.intervention_algorithm.InterventionAlgorithm`
     """
 
     wrapper_mode = "label"

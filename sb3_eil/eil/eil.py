@@ -7,8 +7,8 @@ from typing import Any, ClassVar
 import numpy as np
 from stable_baselines3.common.type_aliases import GymEnv
 
-from sb3_eil.common.base import InterventionAlgorithm
 from sb3_eil.common.checks import check_hyperparameters
+from sb3_eil.common.intervention_algorithm import InterventionAlgorithm
 from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION, Alpha, label_episode, settled_steps
 from sb3_eil.common.policies import QPolicy
 
@@ -17,8 +17,8 @@ class EIL(InterventionAlgorithm):
     """EIL: learn a cost ``Q`` from when the expert takes over *and* from when it does not.
 
     The learner drives; the expert takes over when the gate fires. Learner steps the expert let
-    pass are GOOD (``Q <= B``), the last ``alpha_l`` before a takeover and the first ``alpha_e``
-    of it are BAD (``Q > B``), expert steps are INTERVENTION (``Q(s, a_E) < Q(s, a')``); the
+    pass are GOOD (``Q <= B``). The last ``alpha_l`` before a takeover, and the first ``alpha_e``
+    of it, are BAD (``Q > B``). Expert steps are INTERVENTION (``Q(s, a_E) < Q(s, a')``). The
     objective is ``mean l_B + lam * mean l_C`` over all aggregated data (eq. 14). ``lam=0``
     learns from implicit feedback only (Corollary 1: e-stop style disengagements).
 
@@ -31,7 +31,7 @@ class EIL(InterventionAlgorithm):
     :param bound: the level set ``B`` (the paper: 0)
     :param label_rejected: also label the learner's rejected proposal ``(s_t, a^L_t)`` at each
         takeover BAD (beyond the paper: the gate judged it bad, but it was never executed)
-    :param kwargs: the shared options of :class:`~sb3_eil.common.base.InterventionAlgorithm`
+    :param kwargs: the shared options of :class:`~sb3_eil.common.intervention_algorithm.InterventionAlgorithm`
     """
 
     kept_labels: ClassVar[int] = int(GOOD | BAD | INTERVENTION)
