@@ -1,8 +1,8 @@
-"""The algorithm table: the name each algorithm goes by on a command line and in a zoo config.
+"""The algorithm table: each algorithm's name on a command line and in a zoo config.
 
 ``sb3-eil`` (:mod:`sb3_eil.cli`) and the rl_zoo3 hook (:mod:`sb3_eil.zoo`) share it, so neither
-face imports the other; the hook adds it to rl_zoo3's ``ALGOS``. The keys are in rl-zoo's style
-(lower case, ``_`` between words) and name the shipped configs ``sb3_eil/zoo_configs/<key>.yml``.
+face imports the other. The hook adds it to rl_zoo3's ``ALGOS``. The keys are in rl-zoo's style
+(lower case, ``_`` between words). They name the shipped configs ``sb3_eil/zoo_configs/<key>.yml``.
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ from sb3_eil.common.episodes import (
     IterationStats,
     Labeler,
     OpenEpisodes,
-    check_demonstration_masks,
+    check_masked,
     demonstration_part,
 )
 
@@ -70,7 +70,7 @@ class Recorder:
 
     def add_demonstrations(self, demonstrations: list[Demonstration], iteration: int) -> int:
         for demo in demonstrations:
-            check_demonstration_masks(demo, self.buffer.masked)
+            check_masked(demo, self.buffer.masked)
             self.aggregate(demonstration_part(demo, iteration, self.writer.new_episode_id()))
             self.stats.expert_samples += len(demo.actions)
         return sum(len(demo.actions) for demo in demonstrations)

@@ -235,3 +235,12 @@ def test_a_zip_and_buffer_saved_by_sb3_eil_0_2_0_load_predict_and_learn_on():
     model.learn(n_iterations=1)
     assert model.n_refits == 4 and buffer.size() > 8
     assert model.replay_buffer.array("labels")[:8].tolist() == SAVED_LABELS
+
+
+def test_the_module_paths_saved_files_and_docs_name_import_the_same_objects():
+    from sb3_eil.common import base, buffers, episodes, intervention_algorithm, sb3_adapter, sb3_base
+
+    assert base.InterventionAlgorithm is intervention_algorithm.InterventionAlgorithm
+    assert sb3_base.SB3Base is sb3_adapter.SB3Adapter
+    for name in ("ClosedEpisode", "EpisodePart", "IterationStats", "Labeler", "OpenEpisode", "obs_at", "stack_obs"):
+        assert getattr(buffers, name) is getattr(episodes, name)

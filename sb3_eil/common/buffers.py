@@ -29,7 +29,7 @@ from stable_baselines3.common.preprocessing import get_obs_shape
 
 from sb3_eil.common.data_dir import ROW_DTYPES, Chunk, field_shape, join_observations, observation_fields
 
-# the episodes' records, importable here too: buffers pickled before they had a module of their own name them here
+# the episodes' records, importable here too (a saved buffer names sb3_eil.common.buffers.IterationStats)
 from sb3_eil.common.episodes import (  # noqa: F401
     ClosedEpisode,
     EpisodePart,
@@ -52,11 +52,12 @@ GROWTH = 1.125
 _LABEL_BITS = {"good": GOOD, "bad": BAD, "intervention": INTERVENTION}
 #: every label bit
 ALL_LABELS = int(GOOD | BAD | INTERVENTION)
-#: what a buffer pickled by an earlier sb3-eil holds besides its rows: the open episodes and the
-#: data folder's writer, which now live beside it
+#: what a saved buffer may hold besides its rows: run-time state (open episodes, the data folder's
+#: writer), dropped when it is loaded
 _RUN_TIME = frozenset(
-    ("data", "unwritten", "_write_error", "next_episode", "episodes", "_labeler", "stats", "demonstrations_to_start")
-) | {"demonstrations_closed"}
+    {"data", "unwritten", "_write_error", "next_episode", "episodes", "_labeler", "stats"}
+    | {"demonstrations_to_start", "demonstrations_closed"}
+)
 
 
 class InterventionSamples(NamedTuple):
@@ -396,8 +397,8 @@ class InterventionBuffer(ReplayBuffer):
 
     # -- persistence ---------------------------------------------------------------------------------
     def __setstate__(self, state: dict[str, Any]) -> None:
-        # a buffer pickled by an earlier sb3-eil: the attributes it lacks get their defaults, and
-        # the run-time state it held is dropped (a loaded buffer holds rows only)
+        # a saved buffer without these attributes gets their defaults; run-time state it holds is
+        # dropped (a loaded buffer holds rows only)
         defaults: dict[str, Any] = {"kept_labels": ALL_LABELS, "relabelled": 0, "episodes_read": 0}
         self.__dict__.update(defaults | {name: value for name, value in state.items() if name not in _RUN_TIME})
 

@@ -1,7 +1,7 @@
 """``CostLearner``: the cost ``Q(s, a)`` fitted to the labelled rows, eq. (14) minimised by the refit.
 
-The policy is greedy over ``Q``; :meth:`CostLearner.train` is the refit of Algorithm 1
-(Follow-the-Leader): it minimises eq. (14) on all aggregated rows, as ``refit`` says.
+The policy is greedy over ``Q``. :meth:`CostLearner.train` is the refit of Algorithm 1
+(Follow-the-Leader). It minimises eq. (14) on all aggregated rows, as ``refit`` says.
 :class:`~sb3_eil.common.intervention_algorithm.InterventionAlgorithm` collects those rows.
 """
 

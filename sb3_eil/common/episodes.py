@@ -117,10 +117,10 @@ class OpenEpisode:
 class EpisodePart:
     """The labelled rows of one episode, or of its settled part, and what a dataset needs besides.
 
-    Per row (steps first, then rejected proposals): the labelled fields, the step index, reward,
-    end flags, who drove and whether the row is a rejected proposal. Per part: the episode id,
-    whether the part closes the episode (and its final observation), and whether it is a
-    demonstration.
+    The rows are the steps, then the rejected proposals. Each row has the labelled fields, the
+    step index, reward, end flags, who drove, and whether it is a rejected proposal. The part has
+    the episode id, whether it closes the episode (and its final observation), and whether it is
+    a demonstration.
     """
 
     observations: np.ndarray | dict[str, np.ndarray]
@@ -153,7 +153,7 @@ class EpisodePart:
         )  # fmt: skip
 
 
-def check_demonstration_masks(demo: Demonstration, masked: bool | None) -> None:
+def check_masked(demo: Demonstration, masked: bool | None) -> None:
     """Refuse a demonstration without action masks for rows that have them.
 
     :param demo: the expert episode

@@ -43,10 +43,10 @@ from sb3_eil.common.episodes import (
     EpisodePart,
     IterationStats,
     Labeler,
+    check_masked,
     demonstration_part,
     obs_at,
 )
-from sb3_eil.common.episodes import check_demonstration_masks as check_masks
 from sb3_eil.common.evaluation import ValidationSet, validation_set_of
 from sb3_eil.common.labeling import label_all
 from sb3_eil.common.losses import ClassificationLoss, LossMean, RankingReduction
@@ -447,7 +447,7 @@ class InterventionAlgorithm(CostLearner):
         """Aggregate the demonstration from data, every step labelled INTERVENTION; returns its steps."""
         steps = 0
         for demo in demonstrations:
-            check_masks(demo, self.replay_buffer.masked)
+            check_masked(demo, self.replay_buffer.masked)
             self._aggregate(demonstration_part(demo, self._row_iteration, self.data_writer.new_episode_id()))
             steps += len(demo.actions)
         self.data_writer.check_written()

@@ -3,13 +3,13 @@
 It holds SB3's collection loop (``collect_rollouts``) with its hook ``_sample_action``, the
 greedy action over the available ones. The algorithm supplies the other hooks,
 ``_store_transition`` and ``_on_step``. It accepts the same envs in the constructor, ``set_env``
-and ``load(env=...)``. It adds ``predict`` with action masks, and saving: atomic zips with the
-optimizer and the first weights, and a class check on ``load``.
+and ``load(env=...)``. It adds ``predict`` with action masks, and saving. A zip is written
+atomically, with the optimizer and the first weights; ``load`` checks its class.
 
-It also holds the data, as SB3 holds a replay buffer: the rows (saved and loaded through
-``save_replay_buffer`` / ``load_replay_buffer``), each env's open episode, and the data folder
-(``data_dir``). It opens the folder, takes its lock for ``learn`` and releases it, through its
-:class:`~sb3_eil.common.data_writer.DataWriter`.
+It also holds the data, as SB3 holds a replay buffer: the rows, each env's open episode, and
+the data folder (``data_dir``). The rows are saved and loaded by ``save_replay_buffer`` and
+``load_replay_buffer``. Its :class:`~sb3_eil.common.data_writer.DataWriter` opens the folder,
+takes its lock for ``learn`` and releases it.
 :class:`~sb3_eil.common.intervention_algorithm.InterventionAlgorithm` adds Algorithm 1.
 """
 
@@ -315,8 +315,9 @@ class SB3Adapter(OffPolicyAlgorithm):
         return OffPolicyAlgorithm._wrap_env(intervention_env(env), verbose, monitor_wrapper)
 
     def set_env(self, env: GymEnv | str, force_reset: bool = True) -> None:
-        """Set the env to learn on: an intervention env (or VecEnv of them), or an env id / bare env
-        with a default expert, as the constructor accepts.
+        """Set the env to learn on, as the constructor accepts it.
+
+        It is an intervention env (or a VecEnv of them), or an env id or bare env with a default expert.
 
         :param env: the env
         :param force_reset: reset the env before the next ``learn`` (SB3's default)
@@ -396,8 +397,8 @@ class SB3Adapter(OffPolicyAlgorithm):
         """SB3's ``load``, refusing a zip saved by another class (naming it and the ``load`` to use).
 
         The zip's pickled objects are read through an allow-list of what Stable-Baselines3 and
-        sb3_eil save (:mod:`sb3_eil.safe_load`): a zip holding anything else, which could run
-        code, is refused with :class:`~sb3_eil.safe_load.UnsafePickleError` unless ``trust``.
+        sb3_eil save (:mod:`sb3_eil.safe_load`). A zip holding anything else could run code: it
+        is refused with :class:`~sb3_eil.safe_load.UnsafePickleError` unless ``trust``.
 
         :param path: the model's zip
         :param env: the env to learn on, as the constructor accepts it (None: predict only)
