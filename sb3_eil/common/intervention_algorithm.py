@@ -437,9 +437,10 @@ class InterventionAlgorithm(CostLearner):
                 for i in range(len(self.episodes)):
                     self._aggregate(self.episodes.label(i, self._row_iteration))
                 self.data_writer.check_written()
-        if demonstration or not self.online:  # online: refitted after every step already
+        # minimise eq. (14) on all aggregated data (online: refitted after every step already)
+        if demonstration or not self.online:
             self.train(self._gradient_steps(collected), self.batch_size)
-        suboptimality = self._validate()
+        suboptimality = self._validate()  # the best iterate on validation is returned
         self._log_iteration(suboptimality, demonstration, log_interval)
         return True
 
