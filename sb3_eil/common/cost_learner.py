@@ -210,7 +210,7 @@ class CostLearner(SB3Adapter):
         return cast(th.Tensor, self.l2 * sum((p**2).sum() for p in self.trainable_parameters()))
 
     def _hinges(self, iteration: int | None, counts: dict[str, int]) -> Hinges:
-        """Eq. (14) on all rows (or one iteration's) as hinges: a linear head's refit works on them."""
+        """Eq. (14) on all rows, or one iteration's, as hinges (a linear head's refit)."""
         objective = Objective(self.lam, self.bound, self.margin, self.ranking_reduction, self.loss_mean)
         return self._hinge_cache.rows(self.policy, self.replay_buffer, iteration).weighted(counts, objective)
 
@@ -229,7 +229,7 @@ class CostLearner(SB3Adapter):
         return solve(self._hinges(iteration, self.replay_buffer.label_counts(iteration)), n_params)
 
     def _objective(self, batch: InterventionSamples, counts: dict[str, int], scale: float) -> EILLoss:
-        """Eq. (14)'s terms on a batch; each set's mean is over its rows in all the data (``counts``)."""
+        """Eq. (14)'s terms on a batch; a set's mean is over all its rows (``counts``)."""
         return eil_loss(
             self.policy(batch.observations),
             batch.actions,
@@ -262,7 +262,7 @@ class CostLearner(SB3Adapter):
         return total
 
     def _record_refits(self) -> None:
-        """Log the last refit's loss and label counts, and what the refits since the last call took."""
+        """Log the last refit's loss and label counts, and what the refits since the last log took."""
         fitted = None if self.aggregate else self._row_iteration - 1  # the rows of the last refit
         final, counts = self.evaluate_loss(fitted), self.replay_buffer.label_counts(fitted)
         scalars = {

@@ -1,7 +1,7 @@
 """Episode labels of the paper's section 4.1 (Fig. 3), as pure functions.
 
-An episode is a sequence of control flags: ``intervened[t]`` is true when the expert's action
-was executed at step ``t``. Each step gets bit flags:
+An episode is a sequence of control flags: ``intervened[t]`` says the expert's action ran at
+step ``t``. Each step gets bit flags:
 
 - ``GOOD``: a learner step the expert let pass (eq. 4), constraint ``Q(s, a) <= B``;
 - ``BAD``: one of the last ``alpha_l`` learner steps before a takeover, or of the first

@@ -165,7 +165,7 @@ class SB3Adapter(OffPolicyAlgorithm):
         self._first_weights = th.nn.utils.parameters_to_vector(self.policy.parameters()).detach().clone()
 
     def _open_data_dir(self, path: str) -> None:
-        """Read the rows of a data folder into the buffer; every part aggregated from now on is written there."""
+        """Read a data folder's rows into the buffer, and write every new part there."""
         self.replay_buffer.kept_labels = self.kept_labels
         resumed = self.data_writer.open(
             path, self.observation_space, self.action_space, type(self).__name__, self.skip_corrupt_data, self._spec()
@@ -185,7 +185,7 @@ class SB3Adapter(OffPolicyAlgorithm):
             return None
 
     def _warn_relabelled(self, n_rows: int, source: str) -> None:
-        """Warn that rows read back lost the labels this class does not train on (an EIL run's GOOD and BAD)."""
+        """Warn that rows read back lost the labels this class does not train on."""
         if n_rows:
             kept = "/".join(name for name, bit in LABEL_NAMES.items() if bit & self.kept_labels)
             warnings.warn(
@@ -317,7 +317,7 @@ class SB3Adapter(OffPolicyAlgorithm):
     def set_env(self, env: GymEnv | str, force_reset: bool = True) -> None:
         """Set the env to learn on, as the constructor accepts it.
 
-        It is an intervention env (or a VecEnv of them), or an env id or bare env with a default expert.
+        It is an intervention env or a VecEnv of them. An env id or bare env gets its default expert.
 
         :param env: the env
         :param force_reset: reset the env before the next ``learn`` (SB3's default)
@@ -424,8 +424,8 @@ class SB3Adapter(OffPolicyAlgorithm):
         """Load rows saved by ``save_replay_buffer``; new parts still go to this model's ``data_dir``.
 
         Rows of another env are refused. The rows keep only the labels this class trains on
-        (:attr:`kept_labels`; warned): HG-DAgger drops an EIL buffer's GOOD and BAD labels. The
-        pickle is read through the allow-list of :mod:`sb3_eil.safe_load` unless ``trust``.
+        (:attr:`kept_labels`), with a warning: HG-DAgger drops an EIL buffer's GOOD and BAD labels.
+        The pickle is read through the allow-list of :mod:`sb3_eil.safe_load` unless ``trust``.
 
         :param path: the ``.pkl`` file
         :param truncate_last_traj: unused (episodes are stored closed)
