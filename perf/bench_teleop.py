@@ -71,7 +71,7 @@ def session(data_dir: str, episodes: int, online: bool, refit: str) -> dict[str,
             pygame.event.post(pygame.event.Event(kind, key=pygame.K_LEFT, mod=0))
         return pygame.event.get()
 
-    from sb3_eil.common.base import InterventionAlgorithm
+    from sb3_eil.common.intervention_algorithm import InterventionAlgorithm
 
     times: dict[str, list[float]] = {"driving": [], "refitting": [], "between episodes": [], "of which the refit": []}
     last: list[float | None] = [None]  # when the previous step's frame was done

@@ -32,7 +32,7 @@ import torch as th
 from scipy.stats import mannwhitneyu
 
 from sb3_eil.benchmark.runs import RunSpec, build_env, build_model
-from sb3_eil.common.base import InterventionAlgorithm
+from sb3_eil.common.intervention_algorithm import InterventionAlgorithm
 from sb3_eil.common.labeling import BAD, GOOD, INTERVENTION
 from sb3_eil.envs.driving import default_expert
 

@@ -18,7 +18,7 @@ from sb3_eil.cli.signals import Stopped, exit_status, stop_signals_as_interrupts
 #: learner has stored its STEP-th env step (the signal's handler runs right after ``os.kill``).
 CHILD = """
 import os, signal, sys
-from sb3_eil.common.base import InterventionAlgorithm
+from sb3_eil.common.intervention_algorithm import InterventionAlgorithm
 real = InterventionAlgorithm._on_step
 def _on_step(self):
     if self.num_timesteps == int(sys.argv[1]):

@@ -28,9 +28,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 import sb3_eil
 from sb3_eil.algorithms import ALGOS
-from sb3_eil.common.base import InterventionAlgorithm
 from sb3_eil.common.checks import check_choice
 from sb3_eil.common.evaluation import model_policy, run_episodes
+from sb3_eil.common.intervention_algorithm import InterventionAlgorithm
 from sb3_eil.common.seeds import EVALUATION_SEED
 from sb3_eil.experts import CallableExpert
 from sb3_eil.wrappers import InterventionWrapper, ThresholdGate

@@ -28,8 +28,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 import sb3_eil
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.benchmark.presets import Settings, b_e_scale, merged, parts, resolve, threshold_for
-from sb3_eil.common.base import InterventionAlgorithm
 from sb3_eil.common.evaluation import Episode, model_policy, run_episodes
+from sb3_eil.common.intervention_algorithm import InterventionAlgorithm
 from sb3_eil.common.seeds import EVALUATION_SEED
 from sb3_eil.config.names import resolve_name
 from sb3_eil.experts import Expert, HumanLikeExpert, human_like_gate

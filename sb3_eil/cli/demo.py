@@ -25,7 +25,7 @@ from sb3_eil.envs.driving import FEATURE_NAMES, PrimitiveDrivingEnv
 from sb3_eil.experts import LinearExpert, known_experts
 
 if TYPE_CHECKING:
-    from sb3_eil.common.base import InterventionAlgorithm
+    from sb3_eil.common.intervention_algorithm import InterventionAlgorithm
 
 #: Iterations of each algorithm in :func:`compare_on_counter_example`.
 COMPARE_ITERATIONS = 6

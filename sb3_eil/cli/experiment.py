@@ -29,10 +29,10 @@ import sb3_eil
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.cli.demo import TABLE_HEADER, IterationPrinter
 from sb3_eil.cli.signals import exit_status, stop_signals_as_interrupts, stop_signals_ignored, stopped_how
-from sb3_eil.common.base import InterventionAlgorithm
 from sb3_eil.common.callbacks import InterventionEvalCallback
 from sb3_eil.common.checks import check_device
 from sb3_eil.common.evaluation import evaluate_interventions
+from sb3_eil.common.intervention_algorithm import InterventionAlgorithm
 from sb3_eil.common.seeds import EVALUATION_SEED
 from sb3_eil.config import ConfigError, RunConfig, wrapper_chain
 from sb3_eil.envs import ensure_registered

@@ -46,7 +46,7 @@ from sb3_eil.experts.registry import make_env
 from sb3_eil.wrappers.intervention import InterventionWrapper
 
 if TYPE_CHECKING:
-    from sb3_eil.common.base import InterventionAlgorithm
+    from sb3_eil.common.intervention_algorithm import InterventionAlgorithm
 
 #: Frames per second when the env's metadata has no ``render_fps``.
 DEFAULT_FPS = 30

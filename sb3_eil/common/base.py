@@ -1,4 +1,4 @@
-"""The short name of :mod:`sb3_eil.common.intervention_algorithm`, which code and docs use too."""
+"""The short name of :mod:`sb3_eil.common.intervention_algorithm`, which DESIGN.md and user code use."""
 
 from sb3_eil.common.episodes import ClosedEpisode, IterationStats, Labeler
 from sb3_eil.common.intervention_algorithm import InterventionAlgorithm, SelfInterventionAlgorithm

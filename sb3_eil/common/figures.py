@@ -52,7 +52,7 @@ def label_figure(episodes: Sequence[Any], title: str, config: dict[str, Any] | N
     The segment from ``s_t`` to ``s_{t+1}`` has step ``t``'s colour. The first step is not drawn:
     the step infos do not hold the reset pose. A cross marks an episode that ended in a failure.
 
-    :param episodes: :class:`~sb3_eil.common.base.ClosedEpisode` objects with ``pose`` infos
+    :param episodes: :class:`~sb3_eil.common.episodes.ClosedEpisode` objects with ``pose`` infos
     :param title: the figure title
     :param config: the env's ``config``, to draw the scene
     """

@@ -15,7 +15,7 @@ import gymnasium as gym
 from stable_baselines3.common.logger import Logger
 
 if TYPE_CHECKING:
-    from sb3_eil.common.base import InterventionAlgorithm
+    from sb3_eil.common.intervention_algorithm import InterventionAlgorithm
 
 #: The settings under which the algorithm's own refit changes no weight and costs nothing.
 #: That means no minibatch step, no return to the first weights, and no L-BFGS: L-BFGS evaluates

@@ -48,7 +48,7 @@ from sb3_eil.config.names import DOTTED_NAME, OBJECT_NAME, ConfigError, Located,
 from sb3_eil.config.rules import GATE_NUMBERS, RULES, find_nan
 
 if TYPE_CHECKING:
-    from sb3_eil.common.base import InterventionAlgorithm
+    from sb3_eil.common.intervention_algorithm import InterventionAlgorithm
 
 #: The shipped hyperparameter files, package data (``<algo>.yml`` per algorithm, ``dqn_experts.yml``),
 #: so an installed wheel has them; the source tree's ``zoo_configs`` is a symlink to this folder.
