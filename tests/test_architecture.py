@@ -192,3 +192,8 @@ def test_no_module_below_the_command_line_imports_it():
 @pytest.mark.slow  # a fresh interpreter
 def test_importing_every_module_below_the_command_line_loads_none_of_it():
     assert {m for m in loaded_by(*BELOW_THE_CLI) if inside(m, "sb3_eil.cli")} == set()
+
+
+def test_no_module_is_over_600_lines():
+    lengths = {str(path.relative_to(PACKAGE)): len(path.read_text().splitlines()) for path in PACKAGE.rglob("*.py")}
+    assert {path: n for path, n in lengths.items() if n > 600} == {}
