@@ -58,6 +58,7 @@ def time_per_step(steps: int, seed: int) -> tuple[float, float]:
         cartpole_env(),
         policy_kwargs={"net_arch": [64, 64]},
         batch_size=64,
+        refit="minibatch",
         gradient_steps=-1,  # one gradient step per env step of the iteration, as DQN above
         n_demo_episodes=0,
         validation_set=None,
