@@ -163,24 +163,26 @@ class InterventionAlgorithm(CostLearner):
         )  # fmt: skip
         chosen_policy, wrapped_env = policy_and_env(policy, env, self.policy_aliases, type(self).__name__)
         super().__init__(
-            chosen_policy, wrapped_env, learning_rate, refit=refit, refit_tolerance=refit_tolerance,
-            n_epochs=options["n_epochs"], reinit=reinit, aggregate=aggregate, margin=margin,
-            classification_loss=classification_loss, ranking_reduction=ranking_reduction, loss_mean=loss_mean, l2=l2,
-            batch_size=options["batch_size"], train_freq=options["train_freq"], gradient_steps=options["gradient_steps"],
-            initial_parameters=initial_parameters, data_dir=data_dir, skip_corrupt_data=skip_corrupt_data,
-            policy_kwargs=policy_kwargs, tensorboard_log=tensorboard_log, verbose=verbose, device=device,
-            seed=options["seed"],
+            chosen_policy, wrapped_env, options["learning_rate"], refit=options["refit"],
+            refit_tolerance=options["refit_tolerance"], n_epochs=options["n_epochs"], reinit=options["reinit"],
+            aggregate=options["aggregate"], margin=options["margin"],
+            classification_loss=options["classification_loss"], ranking_reduction=options["ranking_reduction"],
+            loss_mean=options["loss_mean"], l2=options["l2"], batch_size=options["batch_size"],
+            train_freq=options["train_freq"], gradient_steps=options["gradient_steps"],
+            initial_parameters=options["initial_parameters"], data_dir=options["data_dir"],
+            skip_corrupt_data=options["skip_corrupt_data"], policy_kwargs=options["policy_kwargs"],
+            tensorboard_log=tensorboard_log, verbose=verbose, device=device, seed=options["seed"],
         )  # fmt: skip
         validation_set = options["validation_set"]
         self.n_demo_episodes = 0 if demonstrations is not None else options["n_demo_episodes"]
-        self.online = online
+        self.online = options["online"]
         self.demonstrator = demonstrator
-        self.keep_best = keep_best
+        self.keep_best = options["keep_best"]
         # an int is a setting (saved); a ValidationSet is data (kept out of the zip)
         self.validation_set = None if isinstance(validation_set, ValidationSet) else validation_set
         self.validation_seed = options["validation_seed"]
-        self.label_failures = label_failures
-        self.num_threads = num_threads
+        self.label_failures = options["label_failures"]
+        self.num_threads = options["num_threads"]
         #: the class that saved a zip (``load`` checks it)
         self.algorithm_name = type(self).__name__
         # progress, saved with the model
@@ -199,7 +201,7 @@ class InterventionAlgorithm(CostLearner):
         self.closed_episodes: list[ClosedEpisode] = []
         if _init_setup_model:
             self._setup_model()
-            check_refit_head(refit, self.policy, l2, classification_loss)
+            check_refit_head(options["refit"], self.policy, options["l2"], options["classification_loss"])
 
     def _check_options(self, **options: Any) -> dict[str, Any]:
         """Check the constructor's options by the shared rules of :mod:`~sb3_eil.common.checks`.
@@ -207,15 +209,10 @@ class InterventionAlgorithm(CostLearner):
         Returns them as the algorithm takes them: ``64.0`` becomes ``64``, and an int
         ``train_freq`` counts episodes. The checks that need the env follow once it is built.
         """
-        ruled = (
-            "learning_rate", "batch_size", "gradient_steps", "n_epochs", "train_freq", "n_demo_episodes", "reinit",
-            "online", "aggregate", "margin", "l2", "keep_best", "validation_seed", "label_failures", "data_dir",
-            "skip_corrupt_data", "seed",
-        )  # fmt: skip
         validation_set = options["validation_set"]
-        # the rules the YAML reader applies too (sb3_eil.common.checks.RULES)
+        # the rules the YAML reader applies too (sb3_eil.common.checks.RULES); a ValidationSet is data
         checked = check_hyperparameters(
-            **{name: options[name] for name in ruled},
+            **{name: value for name, value in options.items() if name != "validation_set"},
             **({} if isinstance(validation_set, ValidationSet) else {"validation_set": validation_set}),
         )
         check_policy_kwargs(options["policy_kwargs"])
@@ -233,7 +230,7 @@ class InterventionAlgorithm(CostLearner):
         check_num_threads(options["num_threads"])
         if isinstance(checked["train_freq"], int):
             checked["train_freq"] = (checked["train_freq"], "episode")
-        return options | checked | {"validation_set": checked.get("validation_set", validation_set)}
+        return checked | {"validation_set": checked.get("validation_set", validation_set)}
 
     def _check_env(self, demonstrations: Any) -> Any:
         """Check the env against this algorithm's mode, and the demonstration against the env.

@@ -52,9 +52,7 @@ class EIL(InterventionAlgorithm):
             alpha_l=alpha_l, alpha_e=alpha_e, lam=lam, bound=bound, label_rejected=label_rejected
         )
         self.alpha_l, self.alpha_e = checked["alpha_l"], checked["alpha_e"]
-        self.lam = lam
-        self.bound = bound
-        self.label_rejected = label_rejected
+        self.lam, self.bound, self.label_rejected = checked["lam"], checked["bound"], checked["label_rejected"]
         super().__init__(policy, env, **kwargs)
 
     def label_steps(self, intervened: np.ndarray, failed: bool) -> np.ndarray:
