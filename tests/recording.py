@@ -47,8 +47,9 @@ class Recorder:
 
     def aggregate(self, part: EpisodePart | None) -> None:
         if part is not None:
-            self.buffer.add_part(part)
-            self.writer.write(part)
+            rows = part.rows(self.buffer.obs_fields)
+            self.buffer.add_rows(rows)
+            self.writer.write(part, rows)
 
     def start_episodes(self, n_envs: int, labeler: Labeler, iteration: int, last_obs: Any = None) -> None:
         """Close the open episodes as truncated, then open new ones (as ``learn`` does)."""

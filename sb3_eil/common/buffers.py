@@ -149,12 +149,12 @@ class InterventionBuffer(ReplayBuffer):
         )
         self._append(self._trained(rows))
 
-    def add_part(self, part: EpisodePart) -> None:
-        """Append an episode part's rows to train on (labelled non-zero).
+    def add_rows(self, rows: dict[str, np.ndarray]) -> None:
+        """Append the rows to train on (labelled non-zero) of an episode part.
 
-        :param part: the labelled rows (:meth:`~sb3_eil.common.episodes.OpenEpisodes.label`)
+        :param rows: the part's labelled rows (:meth:`~sb3_eil.common.episodes.EpisodePart.rows`)
         """
-        self._append(self._trained(part.rows(self.obs_fields)))
+        self._append(self._trained(rows))
 
     def add_chunks(self, chunks: list[Chunk]) -> int:
         """Append the rows to train on of chunks read back, their labels cut to ``kept_labels``.

@@ -33,16 +33,19 @@ from sb3_eil.common.data_dir import (
 from sb3_eil.common.episodes import EpisodePart
 
 
-def chunk_of(part: EpisodePart, obs_fields: dict[str, spaces.Space]) -> dict[str, np.ndarray]:
+def chunk_of(
+    part: EpisodePart, rows: dict[str, np.ndarray], obs_fields: dict[str, spaces.Space]
+) -> dict[str, np.ndarray]:
     """An episode part as a chunk: its labelled rows and the fields of format 2.
 
     Those fields are :data:`~sb3_eil.common.data_dir.STEP_DTYPES`, ``EPISODE_DTYPES`` and the
     final observation.
 
-    :param part: the labelled rows
+    :param part: the episode part
+    :param rows: its labelled rows (:meth:`~sb3_eil.common.episodes.EpisodePart.rows`)
     :param obs_fields: the stored observation fields and their spaces
     """
-    fields = part.rows(obs_fields)
+    fields = dict(rows)
     fields |= {name: np.asarray(getattr(part, name), dtype=dtype) for name, dtype in STEP_DTYPES.items()}
     fields |= {name: np.asarray(getattr(part, name), dtype=dtype) for name, dtype in EPISODE_DTYPES.items()}
     finals = None if part.final_observation is None else split_observations(part.final_observation)
@@ -69,6 +72,8 @@ class DataWriter:
         self.read = read
         #: the data folder, or ``None``
         self.data: DataDir | None = None
+        #: the folder's observation fields and their spaces
+        self.obs_fields: dict[str, spaces.Space] = {}
         #: chunks not written yet (their write failed), in order
         self.unwritten: list[dict[str, np.ndarray]] = []
         self._error: BaseException | None = None
@@ -101,6 +106,7 @@ class DataWriter:
         :param data: the data folder
         """
         self.data = data
+        self.obs_fields = observation_fields(data.observation_space)
         return self._read(data.read())
 
     def _read(self, chunks: list[Chunk]) -> int:
@@ -150,14 +156,15 @@ class DataWriter:
         self.next_episode += 1
         return self.next_episode - 1
 
-    def write(self, part: EpisodePart) -> None:
+    def write(self, part: EpisodePart, rows: dict[str, np.ndarray]) -> None:
         """Queue an episode part's chunk and write the queue; a failure waits for :meth:`check_written`.
 
-        :param part: the labelled rows, those not trained on (labelled 0) too
+        :param part: the episode part
+        :param rows: its labelled rows, those not trained on (labelled 0) too
         """
         if self.data is None:
             return
-        self.unwritten.append(chunk_of(part, observation_fields(self.data.observation_space)))
+        self.unwritten.append(chunk_of(part, rows, self.obs_fields))
         self._flush()
 
     def _flush(self) -> None:

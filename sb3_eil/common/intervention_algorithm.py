@@ -270,8 +270,9 @@ class InterventionAlgorithm(CostLearner):
         """Aggregate labelled rows: the buffer keeps those to train on, the data folder all of them."""
         if part is None:  # nothing new: the labels of the rows left are not settled yet
             return
-        self.replay_buffer.add_part(part)
-        self.data_writer.write(part)
+        rows = part.rows(self.replay_buffer.obs_fields)
+        self.replay_buffer.add_rows(rows)
+        self.data_writer.write(part, rows)
 
     def _close_open_episodes(self) -> None:
         """Label and aggregate every open episode as truncated: the env is reset before its next step."""
