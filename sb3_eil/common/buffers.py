@@ -27,7 +27,7 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.preprocessing import get_obs_shape
 
-from sb3_eil.common.data_dir import ROW_DTYPES, Chunk, field_shape, join_observations, observation_fields
+from sb3_eil.common.data_dir import ROW_DTYPES, Chunk, empty_field, join_observations, observation_fields
 
 # the episodes' records, importable here too (a saved buffer names sb3_eil.common.buffers.IterationStats)
 from sb3_eil.common.episodes import (  # noqa: F401
@@ -273,8 +273,7 @@ class InterventionBuffer(ReplayBuffer):
     # -- reading -----------------------------------------------------------------------------------
     def _empty(self, name: str) -> np.ndarray:
         if name in self.obs_fields:
-            space = self.obs_fields[name]
-            return np.zeros((0, *field_shape(space)), dtype=space.dtype)
+            return empty_field(self.obs_fields[name])
         shape = (self.n_actions,) if name == "action_masks" else ()
         dtype = ROW_DTYPES.get(name, np.bool_)
         return np.zeros((0, *shape), dtype=dtype)

@@ -121,6 +121,11 @@ def field_shape(space: spaces.Space) -> tuple[int, ...]:
     return cast("tuple[int, ...]", get_obs_shape(space))
 
 
+def empty_field(space: spaces.Space) -> np.ndarray:
+    """Zero rows of one stored field."""
+    return np.zeros((0, *field_shape(space)), dtype=space.dtype)
+
+
 def row_fields(observation_space: spaces.Space) -> dict[str, tuple[tuple[int, ...], Any]]:
     """The fields of every chunk, observations and :data:`ROW_DTYPES`: name -> (row shape, dtype)."""
     fields: dict[str, tuple[tuple[int, ...], Any]] = {
@@ -235,8 +240,7 @@ class DataDir:
     def unlock(self) -> None:
         """Stop being the writer (the OS also releases the lock when the process ends)."""
         if self._lock_fd is not None:
-            fcntl.flock(self._lock_fd, fcntl.LOCK_UN)
-            os.close(self._lock_fd)
+            release_lock(self._lock_fd)
             self._lock_fd = None
             self._lock_id = None
 
@@ -357,6 +361,15 @@ def take_lock(path: Path) -> int:
     os.ftruncate(fd, 0)
     os.write(fd, str(os.getpid()).encode())
     return fd
+
+
+def release_lock(fd: int) -> None:
+    """Release and close a lock :func:`take_lock` took.
+
+    :param fd: the lock file's descriptor
+    """
+    fcntl.flock(fd, fcntl.LOCK_UN)
+    os.close(fd)
 
 
 def chunk_number(path: Path) -> int:
@@ -570,8 +583,7 @@ def repair_manifest(
         write_json(manifest_path, manifest)
         return Repair(len(numbered) - len(corrupt), sorted(corrupt.values()), kept)
     finally:
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        os.close(fd)
+        release_lock(fd)
 
 
 def _fields_of(path: Path) -> list[str] | None:

@@ -26,7 +26,7 @@ from sb3_eil.common.data_dir import (
     Chunk,
     DataDir,
     DataDirError,
-    field_shape,
+    empty_field,
     observation_fields,
     split_observations,
 )
@@ -51,11 +51,7 @@ def chunk_of(
     finals = None if part.final_observation is None else split_observations(part.final_observation)
     for name, space in obs_fields.items():
         value = None if finals is None else finals[name]
-        fields[FINAL + name] = (
-            np.zeros((0, *field_shape(space)), dtype=space.dtype)
-            if value is None
-            else np.asarray(value, dtype=space.dtype)[None]
-        )
+        fields[FINAL + name] = empty_field(space) if value is None else np.asarray(value, dtype=space.dtype)[None]
     return fields
 
 

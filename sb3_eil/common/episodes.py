@@ -20,7 +20,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from gymnasium import spaces
 
-from sb3_eil.common.data_dir import ROW_DTYPES, field_shape, join_observations, observation_fields, split_observations
+from sb3_eil.common.data_dir import ROW_DTYPES, empty_field, join_observations, observation_fields, split_observations
 from sb3_eil.common.datasets import Demonstration
 from sb3_eil.common.labeling import BAD, INTERVENTION
 
@@ -488,5 +488,4 @@ class OpenEpisodes:
 
     def _no_observations(self) -> np.ndarray | dict[str, np.ndarray]:
         """Zero rows of observations (a closing part whose steps were all aggregated before)."""
-        empty = {name: np.zeros((0, *field_shape(space)), dtype=space.dtype) for name, space in self.obs_fields.items()}
-        return join_observations(empty)
+        return join_observations({name: empty_field(space) for name, space in self.obs_fields.items()})

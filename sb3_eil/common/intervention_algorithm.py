@@ -353,7 +353,7 @@ class InterventionAlgorithm(CostLearner):
         try:
             # one writer per data_dir, from before the first step to the end of learn(); the chunks
             # another writer added since are read first, and those a failure left are written
-            self._begin_writing()
+            self.data_writer.begin()
             if reset_num_timesteps or self._last_obs is None or not self.episodes:
                 # the env is about to be reset: episodes still open are kept, as truncated
                 self._close_open_episodes()

@@ -194,13 +194,6 @@ class SB3Adapter(OffPolicyAlgorithm):
                 stacklevel=3,
             )
 
-    def _begin_writing(self) -> None:
-        """Become the data folder's only writer until :meth:`close` (``learn`` does first).
-
-        The chunks another writer added since are read; those a failure left are written.
-        """
-        self.data_writer.begin()
-
     def close(self) -> None:
         """Release the ``data_dir`` writer lock (``learn()`` does when it returns or raises)."""
         self.data_writer.release()
