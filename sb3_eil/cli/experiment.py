@@ -13,7 +13,6 @@ import dataclasses
 import pickle
 import re
 import shutil
-import signal
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -39,7 +38,6 @@ from sb3_eil.envs import ensure_registered
 from sb3_eil.wrappers.intervention import has_wrapper_attr
 
 #: The exit status after Ctrl-C (128 + SIGINT, as shells report it; SIGTERM gives 128 + SIGTERM).
-INTERRUPTED = 128 + signal.SIGINT
 #: rl_zoo3's names in a run folder: checkpoints ``rl_model_<steps>_steps.zip``, the best evaluated model.
 CHECKPOINT_PREFIX = "rl_model"
 BEST_MODEL = "best_model.zip"

@@ -13,6 +13,7 @@ import argparse
 from typing import Any
 
 from sb3_eil.cli.parsing import add_num_threads, at_least, seed_value
+from sb3_eil.common.checks import REFITS
 
 #: ``--algo`` choices: the keys of :data:`sb3_eil.algorithms.ALGOS`.
 ALGORITHMS = ("bc", "dagger", "eil", "hg_dagger")
@@ -263,7 +264,7 @@ def add_teleop(commands: Any) -> None:
     parser.add_argument("--save", default=None, help="save the model there at the end (a .zip)")
     parser.add_argument(
         "--refit",
-        choices=("auto", "lbfgs", "epochs", "minibatch", "exact"),
+        choices=REFITS,
         default="auto",
         help="how the model refits (auto: L-BFGS for a linear head, else epochs until the loss stops improving)",
     )

@@ -37,8 +37,8 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.cli.demo import TABLE_HEADER, IterationPrinter
 from sb3_eil.cli.signals import stop_signals_as_interrupts, stop_signals_ignored, stopped_how
+from sb3_eil.common.checks import Refit
 from sb3_eil.common.interactive import BackgroundRefit, EndEpisodeOnRequest
-from sb3_eil.common.refit import Refit
 from sb3_eil.config import ConfigError
 from sb3_eil.experts.base import masked_argmin
 from sb3_eil.experts.keyboard import KeyboardExpert, pygame  # pygame imported there, its banner hidden

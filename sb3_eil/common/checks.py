@@ -20,7 +20,7 @@ import zipfile
 from collections.abc import Callable
 from difflib import get_close_matches
 from numbers import Integral, Real
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal, get_args
 
 import numpy as np
 
@@ -40,6 +40,9 @@ SEED_MAX = 2**32 - 1
 #: a run would not end in days (a refit of 1e6 minibatch steps takes about 15 minutes here).
 MAX_UPDATES = 1_000_000
 MAX_EPISODES = 1_000_000
+#: how a refit minimises eq. (14) (see ``InterventionAlgorithm``'s ``refit``)
+Refit = Literal["auto", "lbfgs", "epochs", "minibatch", "exact"]
+REFITS: tuple[str, ...] = get_args(Refit)
 
 
 def is_real(value: Any) -> bool:
@@ -337,7 +340,7 @@ def check_refit(refit: Any, gradient_steps: Any, n_epochs: Any, tolerance: Any) 
     :param n_epochs: the passes of ``refit="minibatch"``, or ``None``
     :param tolerance: the refit's stopping tolerance, or ``None``
     """
-    check_choice(refit, "refit", ("auto", "lbfgs", "epochs", "minibatch", "exact"))
+    check_choice(refit, "refit", REFITS)
     if refit != "minibatch" and n_epochs is not None:
         raise ValueError(
             f"n_epochs={n_epochs} fixes the passes of refit='minibatch', but refit={refit!r} runs until the loss "

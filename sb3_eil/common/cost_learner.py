@@ -16,14 +16,13 @@ from stable_baselines3.common.type_aliases import GymEnv, Schedule
 from stable_baselines3.common.utils import configure_logger
 
 from sb3_eil.common.buffers import InterventionSamples
-from sb3_eil.common.checks import check_refit_head
+from sb3_eil.common.checks import Refit, check_refit_head
 from sb3_eil.common.exact import ExactSolution, solve
 from sb3_eil.common.hinges import HingeCache, Hinges, Objective
 from sb3_eil.common.losses import ClassificationLoss, EILLoss, LossMean, RankingReduction, eil_loss
 from sb3_eil.common.refit import (
     EPOCH_TOLERANCE,
     LBFGS_TOLERANCE,
-    Refit,
     epoch_refit,
     lbfgs_refit,
     minibatch_refit,

@@ -27,6 +27,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 
 from sb3_eil.common.buffers import InterventionBuffer
 from sb3_eil.common.checks import (
+    Refit,
     check_budget,
     check_choice,
     check_finite,
@@ -51,7 +52,6 @@ from sb3_eil.common.evaluation import ValidationSet, validation_set_of
 from sb3_eil.common.labeling import label_all
 from sb3_eil.common.losses import ClassificationLoss, LossMean, RankingReduction
 from sb3_eil.common.policies import QPolicy
-from sb3_eil.common.refit import Refit
 from sb3_eil.common.sb3_adapter import Weights
 from sb3_eil.common.seeds import VALIDATION_SEED
 from sb3_eil.common.threads import NumThreads, check_num_threads, threads_for, use_threads

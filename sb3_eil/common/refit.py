@@ -13,7 +13,6 @@ from __future__ import annotations
 import copy
 import itertools
 from collections.abc import Callable, Iterable, Iterator
-from typing import Literal
 
 import numpy as np
 import torch as th
@@ -23,9 +22,6 @@ from threadpoolctl import threadpool_limits
 from sb3_eil.common.buffers import InterventionSamples
 from sb3_eil.common.hinges import Hinges
 
-#: how a refit minimises eq. (14) (see ``InterventionAlgorithm``'s ``refit``)
-Refit = Literal["auto", "lbfgs", "epochs", "minibatch", "exact"]
-REFITS: tuple[str, ...] = ("auto", "lbfgs", "epochs", "minibatch", "exact")
 #: L-BFGS stops when a step lowers the loss by less than this, relative to the loss (absolute below 1)
 LBFGS_TOLERANCE = 1e-9
 #: the widths of the smoothed hinge, in margins: from wide (a quadratic model that sees far) to a
