@@ -11,13 +11,14 @@ refit") says which refit runs when, and why.
 from __future__ import annotations
 
 import copy
+import functools
 import itertools
 from collections.abc import Callable, Iterable, Iterator
 
 import numpy as np
 import torch as th
 from scipy.optimize import minimize
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from sb3_eil.common.buffers import InterventionSamples
 from sb3_eil.common.hinges import Hinges
@@ -33,6 +34,12 @@ EPOCH_TOLERANCE, EPOCH_LR_FACTOR, EPOCH_CUTS = 1e-3, 0.2, 2
 
 #: a batch's loss: ``(rows, scale) -> loss`` (``scale``: rows in the data / rows in the batch)
 BatchLoss = Callable[[InterventionSamples, float], th.Tensor]
+
+
+@functools.cache
+def blas_threads() -> ThreadpoolController:
+    """The loaded BLAS libraries (torch's and scipy's), found once: a scan per refit costs ~2 ms."""
+    return ThreadpoolController()
 
 
 def smoothed_loss(theta: np.ndarray, hinges: Hinges, width: float, l2: float = 0.0) -> tuple[float, np.ndarray]:
@@ -82,7 +89,7 @@ def lbfgs_refit(
     unit = margin if margin > 0 else 1.0
     theta = np.asarray(theta, dtype=np.float64)
     evaluations = 0
-    with threadpool_limits(1, "blas"):  # BLAS threads cost more than they give on these sizes
+    with blas_threads().limit(limits=1, user_api="blas"):  # BLAS threads cost more than they give here
         working = hinges.c @ theta + hinges.d > -unit
         while evaluations < max_evaluations:
             part = hinges.select(working)
