@@ -23,13 +23,15 @@ def lazy_attributes(
     once imported, is set on the package, so later accesses are plain lookups.
 
     :param package: the module's ``__name__``
-    :param attributes: attribute name -> the module that defines it
+    :param attributes: attribute name -> the module that defines it, or ``"module:name"`` where
+        the module calls it otherwise
     """
 
     def __getattr__(name: str) -> Any:
         if name not in attributes:
             raise AttributeError(f"module {package!r} has no attribute {name!r}")
-        value = getattr(importlib.import_module(attributes[name]), name)
+        module, _, defined_as = attributes[name].partition(":")
+        value = getattr(importlib.import_module(module), defined_as or name)
         setattr(sys.modules[package], name, value)
         return value
 

@@ -17,6 +17,7 @@ from sb3_eil.envs import DRIVING_ENVS  # noqa: F401  (the ids, registered by the
 from sb3_eil.envs.primitives import bicycle_step, build_library
 from sb3_eil.envs.projection import hold_distances, nearest_primitive
 from sb3_eil.envs.scenarios import HALLWAY, HALLWAY_HARD, RIGHT_TURN, TRACK, DrivingMap
+from sb3_eil.lazy import lazy_attributes
 
 if TYPE_CHECKING:
     from sb3_eil.experts.registry import driving_expert as default_expert  # noqa: F401  (made lazily below)
@@ -445,10 +446,5 @@ def driving_view(env: gym.Env) -> dict[str, np.ndarray]:
     return {"features": driving.action_features(), "pose": driving.pose.copy()}
 
 
-def __getattr__(name: str) -> Any:
-    # default_expert is built on the experts' side, so importing a task loads no expert
-    if name == "default_expert":
-        from sb3_eil.experts.registry import driving_expert
-
-        return driving_expert
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+# default_expert is built on the experts' side, so importing a task loads no expert
+__getattr__, __dir__ = lazy_attributes(__name__, {"default_expert": "sb3_eil.experts.registry:driving_expert"})
