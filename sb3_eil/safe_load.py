@@ -150,16 +150,16 @@ def _within(module: str, packages: tuple[str, ...]) -> bool:
     return any(module == p or module.startswith(p + ".") for p in packages)
 
 
-def _named(name: str) -> Any:
-    module, _, attr = name.partition(":")
-    return getattr(importlib.import_module(module), attr)
-
-
 def _resolve(module: str, qualname: str) -> Any:
     obj: Any = importlib.import_module(module)
     for part in qualname.split("."):
         obj = getattr(obj, part)
     return obj
+
+
+def _named(name: str) -> Any:
+    module, _, qualname = name.partition(":")
+    return _resolve(module, qualname)
 
 
 def is_allowed(module: str, qualname: str, obj: Any) -> bool:
