@@ -16,6 +16,7 @@ from stable_baselines3.common.logger import Logger
 
 if TYPE_CHECKING:
     from sb3_eil.common.intervention_algorithm import InterventionAlgorithm
+    from sb3_eil.common.policies import QPolicy
 
 #: The settings under which the algorithm's own refit changes no weight and costs nothing.
 #: That means no minibatch step, no return to the first weights, and no L-BFGS: L-BFGS evaluates
@@ -68,6 +69,8 @@ class BackgroundRefit:
         self._thread: threading.Thread | None = None
         self._trained: InterventionAlgorithm | None = None
         self._error: BaseException | None = None
+        #: the policy the worker refits: one object, so the hinge cache (keyed by it) is kept
+        self._worker: QPolicy | None = None
 
     @contextmanager
     def deferred(self) -> Iterator[None]:
@@ -94,7 +97,12 @@ class BackgroundRefit:
         trainer = copy.copy(self.model)  # shares the buffer; its policy and logger are its own
         for name, value in self.settings.items():
             setattr(trainer, name, value)
-        trainer.policy = copy.deepcopy(self.model.policy)  # with its optimizer and its state
+        if self._worker is None:
+            self._worker = copy.deepcopy(self.model.policy)  # with its optimizer and its state
+        else:  # the model's weights may have moved since (the best iterate on validation)
+            self._worker.load_state_dict(self.model.policy.state_dict())
+            self._worker.optimizer.load_state_dict(copy.deepcopy(self.model.policy.optimizer.state_dict()))
+        trainer.policy = self._worker
         trainer.set_logger(Logger(None, []))  # the model's logger is written by the main thread
         self._thread = threading.Thread(target=self._refit, args=(trainer, collected), daemon=True)
         self._thread.start()
