@@ -362,7 +362,7 @@ def test_unsettled_open_episode_is_kept_when_learning_restarts():
     model.learn(total_timesteps=10)
     episode = model.episodes[0]  # still open: the budget aggregated its settled rows
     assert len(episode.actions) == 10
-    assert model.replay_buffer.size() == episode.written == model.settled_steps(np.array(episode.intervened)) < 10
+    assert 0 < model.replay_buffer.size() == episode.written == model.settled_steps(np.array(episode.intervened)) < 10
     model.learn(total_timesteps=5)  # reset_num_timesteps=True resets the env: keep what was collected
     assert model.replay_buffer.size() == 10 + model.episodes[0].written
 

@@ -3,14 +3,13 @@ label; a Minari dataset (or plain arrays) as the demonstration; format-1 folders
 
 import argparse
 import json
-import subprocess
-import sys
 import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
 from recording import Recorder
+from test_data_safety import dead_pid
 
 import sb3_eil
 from sb3_eil import EIL, HGDAgger, cli
@@ -306,8 +305,7 @@ def test_an_export_that_fails_half_way_leaves_no_dataset_and_the_next_one_writes
         export_minari(tmp_path / "data", "cut/export-v0")
     assert "cut/export-v0" not in minari.list_local_datasets()
     monkeypatch.setattr(HDF5Storage, "update_episodes", real)
-    child = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
-    killed = tmp_path / f".sb3_eil.{int(child.stdout)}.{host_tag()}.abc.tmp"  # a SIGKILLed export's folder
+    killed = tmp_path / f".sb3_eil.{dead_pid()}.{host_tag()}.abc.tmp"  # a SIGKILLed export's folder
     (killed / "cut" / "export-v0").mkdir(parents=True)
     dataset = export_minari(tmp_path / "data", "cut/export-v0")
     assert dataset.total_episodes == len(EXPECTED) == minari.load_dataset("cut/export-v0").total_episodes

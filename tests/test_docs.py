@@ -263,3 +263,5 @@ def test_the_benchmark_commands_run_as_written_in_order(tmp_path: Path, monkeypa
     monkeypatch.chdir(tmp_path)
     for words in shell_lines(BENCHMARKS.read_text(encoding="utf-8")):
         cli.main(words[1:] if words[2:3] == ["report"] else [*words[1:], "--no-progress"])
+        results = words[3] if words[2:3] == ["report"] else words[words.index("--results") + 1]
+        assert (tmp_path / results / "report" / "report.md").is_file(), shlex.join(words)

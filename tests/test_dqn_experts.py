@@ -145,7 +145,7 @@ def test_train_expert_reads_its_conf_with_the_safe_reader(tmp_path):
     with pytest.raises(ConfigError, match="alias"):
         load_hyperparams(conf, "CartPole-v1")
     conf.write_text("CartPole-v1:\n  n_timesteps: !!python/object/apply:os.system [true]\n")
-    with pytest.raises(ConfigError):
+    with pytest.raises(ConfigError, match="Python tags are refused"):
         load_hyperparams(conf, "CartPole-v1")
 
 
