@@ -349,12 +349,7 @@ def no_demo_grid(seeds: int | None = None) -> list[RunSpec]:
 
     :param seeds: how many seeds (default: the experiment's own)
     """
-    return [
-        paper_run(a, t, s, preset="no_demo")
-        for t in MOTION_TASKS
-        for a in ALL_ALGORITHMS
-        for s in _seeds(seeds, MOTION_SEEDS)
-    ]
+    return _condition_grid("no_demo", seeds)
 
 
 def unseen_grid(seeds: int | None = None) -> list[RunSpec]:
@@ -365,8 +360,13 @@ def unseen_grid(seeds: int | None = None) -> list[RunSpec]:
 
     :param seeds: how many seeds (default: the experiment's own)
     """
+    return _condition_grid("unseen", seeds)
+
+
+def _condition_grid(preset: str, seeds: int | None) -> list[RunSpec]:
+    """The four algorithms in ``preset`` on HallwayHard and RightTurn, 24 iterations each."""
     return [
-        paper_run(a, t, s, preset="unseen")
+        paper_run(a, t, s, preset=preset)
         for t in MOTION_TASKS
         for a in ALL_ALGORITHMS
         for s in _seeds(seeds, MOTION_SEEDS)
@@ -386,13 +386,18 @@ def regularisation_runs(seeds: int | None = None) -> list[tuple[str, RunSpec]]:
     for l2 in (0.0, *L2_SWEEP):
         overrides = {"l2": l2} if l2 else {}
         label = f"l2={l2:g}"
-        for t in (*MOTION_TASKS, COUNTER_EXAMPLE):
-            for a in PAIR:
-                for s in _seeds(seeds, FACTOR_SEEDS):
-                    if t == COUNTER_EXAMPLE:
-                        rows.append((label, paper_run(a, t, s, overrides, n_iterations=APPENDIX_B_ITERATIONS)))
-                    else:
-                        rows.append((label, paper_run(a, t, s) if not l2 else final_run(a, t, s, overrides)))
+        motion_run = final_run if l2 else paper_run  # l2=0: the paper preset's own runs
+        rows += [
+            (label, motion_run(a, t, s, overrides))
+            for t in MOTION_TASKS
+            for a in PAIR
+            for s in _seeds(seeds, FACTOR_SEEDS)
+        ]
+        rows += [
+            (label, paper_run(a, COUNTER_EXAMPLE, s, overrides, n_iterations=APPENDIX_B_ITERATIONS))
+            for a in PAIR
+            for s in _seeds(seeds, FACTOR_SEEDS)
+        ]
         rows += [
             (label, fig8_run("eil", t, s, overrides))
             for t in (CAR_RACING, HIGHWAY)

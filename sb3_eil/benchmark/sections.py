@@ -452,27 +452,18 @@ def section_appendix_b(found: Found, context: Context) -> list[str]:
     ]
 
 
-def section_quick(found: Found, context: Context) -> list[str]:
-    """The quick grid: per preset, Fig. 5's and Table 2's analyses of its runs.
-
-    :param found: the experiment's runs and their results
-    :param context: what else the section reads
-    """
-    return section_conditions(found, context)
-
-
 def section_regularisation(found: Found, context: Context) -> list[str]:
     """The L2 penalty under the converged refit, per weight, task and algorithm.
 
     :param found: the experiment's runs and their results
     :param context: what else the section reads
     """
-    return [
+    return _grid_section(
         "The L2 weight against the paper preset's `l2=0` (target: HG-DAgger's median final suboptimality "
         "in the paper preset, where there is one):",
-        "",
-        *section_grid_table(labelled(ex.regularisation_runs(context.seeds), context.results), context.targets),
-    ]
+        ex.regularisation_runs(context.seeds),
+        context,
+    )
 
 
 def section_ablations(found: Found, context: Context) -> list[str]:
@@ -499,12 +490,17 @@ def section_beyond(found: Found, context: Context) -> list[str]:
     :param found: the experiment's runs and their results
     :param context: what else the section reads
     """
-    return [
+    return _grid_section(
         "EIL variants beyond the paper against the paper preset's EIL and HG-DAgger (target: HG-DAgger's "
         "median final suboptimality in the paper preset):",
-        "",
-        *section_grid_table(labelled(ex.beyond_runs(context.seeds), context.results), context.targets),
-    ]
+        ex.beyond_runs(context.seeds),
+        context,
+    )
+
+
+def _grid_section(intro: str, rows: list[tuple[str, RunSpec]], context: Context) -> list[str]:
+    """An introduction, then the table of a labelled grid's results."""
+    return [intro, "", *section_grid_table(labelled(rows, context.results), context.targets)]
 
 
 #: Experiment -> its section's title and its writer.
@@ -522,5 +518,5 @@ SECTIONS: dict[str, tuple[str, Callable[[Found, Context], list[str]]]] = {
     "no_demo": ("Conditions: the expert only corrects", section_conditions),
     "unseen": ("Conditions: unseen starts and obstacles", section_conditions),
     "regularisation": ("The L2 penalty under the converged refit", section_regularisation),
-    "quick": ("Quick: the tiny grid", section_quick),
+    "quick": ("Quick: the tiny grid", section_conditions),  # per preset, Fig. 5's and Table 2's analyses
 }
