@@ -63,6 +63,16 @@ def refuse_untrusted_config(prog: str, what: str, instead: str) -> NoReturn:
     raise SystemExit(2)
 
 
+def refuse_unshipped_config(prog: str, conf: str | os.PathLike) -> None:
+    """Exit with status 2 unless ``conf`` is a hyperparameter file the package ships.
+
+    :param prog: the command, as its messages start
+    :param conf: the file given on the command line
+    """
+    if not is_shipped_config(conf):
+        refuse_untrusted_config(prog, f"{conf} is not a file sb3_eil ships, and {ZOO_EVALUATES}", SAFE_TRAIN)
+
+
 #: What rl_zoo3 does with a hyperparameter file, for :func:`refuse_untrusted_config`.
 ZOO_EVALUATES = (
     "rl_zoo3 evaluates the strings of a hyperparameter file (policy_kwargs, replay_buffer_kwargs, "

@@ -38,10 +38,8 @@ from sb3_eil.common.callbacks import OBJECTIVES, InterventionEvalCallback
 from sb3_eil.config import CONFIG_DIR, ConfigError
 from sb3_eil.envs import ensure_registered
 from sb3_eil.extras import (
-    SAFE_TRAIN,
     TRUST_CONFIG,
-    ZOO_EVALUATES,
-    is_shipped_config,
+    refuse_unshipped_config,
     refuse_untrusted_config,
     require_zoo,
 )
@@ -231,10 +229,7 @@ def check_trusted(prog: str, command: str, rest: Sequence[str]) -> None:
             "sb3-eil enjoy replays the runs of sb3-eil train safely",
         )
     for conf in _flag_values(rest, "-conf", "--conf-file"):
-        if not is_shipped_config(conf):
-            refuse_untrusted_config(
-                f"{prog} {command}", f"{conf} is not a file sb3_eil ships, and {ZOO_EVALUATES}", SAFE_TRAIN
-            )
+        refuse_unshipped_config(f"{prog} {command}", conf)
 
 
 def main(argv: Sequence[str] | None = None) -> None:

@@ -18,6 +18,7 @@ from sb3_eil import zoo
 from sb3_eil.algorithms import ALGOS
 from sb3_eil.common.callbacks import InterventionEvalCallback
 from sb3_eil.config import CONFIG_DIR, valid_keys
+from sb3_eil.extras import is_shipped_config
 
 HALLWAY = "sb3_eil/Hallway-v0"
 COUNTER = "sb3_eil/CounterExample-v0"
@@ -95,7 +96,7 @@ def test_zoo_train_runs_a_conf_sb3_eil_does_not_ship_only_with_trust_config(tmp_
         assert "is not a file sb3_eil ships, and rl_zoo3 evaluates the strings" in err and "--trust-config" in err
     zoo.main([*argv, "--trust-config"])
     assert marker.read_text() == "ran"  # rl_zoo3 evaluated the string, as it does
-    assert zoo.is_shipped_config(CONFIG_DIR / "eil.yml") and zoo.is_shipped_config(CONFIG_DIR / "dqn_experts.yml")
+    assert is_shipped_config(CONFIG_DIR / "eil.yml") and is_shipped_config(CONFIG_DIR / "dqn_experts.yml")
 
 
 def test_two_trial_optimization_shared_through_a_journal_file(tmp_path):

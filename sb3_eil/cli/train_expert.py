@@ -57,11 +57,8 @@ from sb3_eil.experts.training import (
     save_compact,
 )
 from sb3_eil.extras import (
-    SAFE_TRAIN,
     TRUST_CONFIG,
-    ZOO_EVALUATES,
-    is_shipped_config,
-    refuse_untrusted_config,
+    refuse_unshipped_config,
     require_zoo,
 )
 from sb3_eil.safe_load import UnsafePickleError
@@ -186,10 +183,8 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(error.args[0])
     except ConfigError as error:
         parser.error(str(error))
-    if not args.trust_config and not is_shipped_config(args.conf):
-        refuse_untrusted_config(
-            parser.prog, f"{args.conf} is not a file sb3_eil ships, and {ZOO_EVALUATES}", SAFE_TRAIN
-        )
+    if not args.trust_config:
+        refuse_unshipped_config(parser.prog, args.conf)
     require_zoo(parser.prog)
     th.set_num_threads(1)
     os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")  # highway-env: "dummy" renders black frames
