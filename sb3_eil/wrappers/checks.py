@@ -135,6 +135,19 @@ def _at(step: int | str) -> str:
     return f"step {step}" if isinstance(step, int) else step
 
 
+def as_action(raw: Any, action_space: spaces.Space) -> Any:
+    """A ``Discrete`` action as a plain int (SB3 and experts hand over 0-d or 1-element arrays).
+
+    :param raw: the action given
+    :param action_space: the env's action space
+    """
+    if isinstance(action_space, spaces.Discrete):
+        array = np.asarray(raw)
+        if array.size == 1 and np.issubdtype(array.dtype, np.integer):
+            return int(array.reshape(()))
+    return raw
+
+
 def check_expert_choice(
     raw: Any, action_space: spaces.Space, mask: np.ndarray | None, step: int | str, expert: Any
 ) -> Any:
@@ -149,11 +162,7 @@ def check_expert_choice(
     :param expert: the expert, for the message
     :return: the action (a plain int for a ``Discrete`` space)
     """
-    action = raw
-    if isinstance(action_space, spaces.Discrete):
-        array = np.asarray(raw)
-        if array.size == 1 and np.issubdtype(array.dtype, np.integer):
-            action = int(array.reshape(()))
+    action = as_action(raw, action_space)
     if not action_space.contains(action):
         raise ValueError(
             f"{_at(step)}: expert {expert!r} returned action {raw!r}, which is not in the env's action space "

@@ -13,6 +13,7 @@ from sb3_eil.envs.projection import project_to_primitive
 from sb3_eil.experts.base import Expert
 from sb3_eil.experts.continuous import ContinuousExpert
 from sb3_eil.wrappers.checks import (
+    as_action,
     check_control,
     check_cost,
     check_discrete,
@@ -222,7 +223,7 @@ class InterventionWrapper(gym.Wrapper):
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         if self._obs is None:
             raise RuntimeError("InterventionWrapper.step() called before reset()")
-        learner_action = self._normalise(action)
+        learner_action = as_action(action, self.action_space)
         step = self.total_steps
         mask = self._action_mask(step)
         view = self.expert_obs(self.env) if self.expert_obs is not None else self._obs
@@ -380,14 +381,6 @@ class InterventionWrapper(gym.Wrapper):
         return len(labels), labels
 
     # -- helpers --------------------------------------------------------------------------------
-    def _normalise(self, action: Any) -> Any:
-        """Discrete actions as plain ints (SB3 hands over 0-d or 1-element arrays)."""
-        if isinstance(self.action_space, spaces.Discrete):
-            arr = np.asarray(action)
-            if arr.size == 1 and np.issubdtype(arr.dtype, np.integer):
-                return int(arr.reshape(()))
-        return action
-
     def _action_mask(self, step: int) -> np.ndarray | None:
         """The env's ``action_masks()`` of the current state, checked (``None`` without masks)."""
         if not self._has_masks:
@@ -512,7 +505,7 @@ class ReportedInterventionWrapper(InterventionWrapper):
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         if self._obs is None:
             raise RuntimeError("InterventionWrapper.step() called before reset()")
-        learner_action = self._normalise(action)
+        learner_action = as_action(action, self.action_space)
         step = self.total_steps
         mask = self._action_mask(step)
         obs, reward, terminated, truncated, info = self.env.step(learner_action)
@@ -556,7 +549,7 @@ class ReportedInterventionWrapper(InterventionWrapper):
                 "executed action: name its key with action_key="
             )
         raw = info[self.action_key]
-        action = self._normalise(raw if self.to_discrete is None else self.to_discrete(raw))
+        action = as_action(raw if self.to_discrete is None else self.to_discrete(raw), self.action_space)
         if not self.action_space.contains(action):
             fix = (
                 f"to_discrete returned {action!r}: make it return an action of {self.action_space}"
