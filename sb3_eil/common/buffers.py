@@ -149,6 +149,13 @@ class InterventionBuffer(ReplayBuffer):
         )
         self._append(self._trained(rows))
 
+    def add_part(self, part: EpisodePart) -> None:
+        """Append an episode part's rows to train on (labelled non-zero).
+
+        :param part: the labelled rows (:meth:`~sb3_eil.common.episodes.OpenEpisodes.label`)
+        """
+        self.add_rows(part.rows(self.obs_fields))
+
     def add_rows(self, rows: dict[str, np.ndarray]) -> None:
         """Append the rows to train on (labelled non-zero) of an episode part.
 
